@@ -1,0 +1,1 @@
+"""``covpath`` commands for planning and evaluation: plan, evaluate, profile-figure."""

@@ -1,0 +1,111 @@
+"""The path profile and the flight constraints (DESIGN 2.7, 2.8; the paper, section II-C/D).
+
+All planners plan in the *path profile*: the vertical slice of a map's volume along the straight
+segment start -> goal, sampled every ~1 m along the segment (``n = round(L) + 1`` evenly spaced samples,
+spacing ``step = L / (n - 1)``) and every 1 m in height (the volume's levels). Each sample takes the
+values of the voxel column nearest to it.
+
+Flight constraints (one feasibility rule shared by every planner): a voxel at altitude ``z`` above a
+sample is feasible when
+
+    z >= ground + min_agl                      (10 m above the terrain)
+    z >= max_{|q - p| <= guard} dsm(q) + guard (3 m from any obstacle: the surface dilated by ``guard``
+                                                horizontally, a disc, and vertically)
+    z <= ground + ceiling_agl                  (120 m regulatory ceiling)
+
+so per sample the feasible heights are the interval ``[floor, ceiling]`` (empty when floor > ceiling).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated
+
+import numpy as np
+from pydantic import Field
+
+from covpath.city import Frozen
+
+
+class FlightConstraints(Frozen):
+    """Where a UAV may fly (DESIGN 2.7)."""
+
+    min_agl: Annotated[float, Field(ge=0.0, le=500.0)] = 10.0
+    guard: Annotated[float, Field(ge=0.0, le=50.0)] = 3.0
+    ceiling_agl: Annotated[float, Field(gt=0.0, le=500.0)] = 120.0
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A vertical slice of one band's volume along start -> goal.
+
+    Arrays are indexed ``[sample, level]`` (sample-major: each sample's column is contiguous).
+
+    Attributes
+    ----------
+    cols, rows : (n,) float64 grid coordinates of the samples (start first, goal last).
+    step : horizontal distance between consecutive samples, m (~1; exactly L / (n - 1)).
+    z : (nz,) float32 altitudes of the levels, m (1 m apart, ascending).
+    sinr : (n, nz) float32 SINR in dB, NaN inside the surface.
+    serving : (n, nz) int16 serving cell index, -1 inside the surface.
+    ground, surface : (n,) float32 terrain and surface (DSM) altitude at each sample.
+    floor, ceiling : (n,) float32 lowest and highest feasible altitude at each sample.
+    """
+
+    cols: np.ndarray
+    rows: np.ndarray
+    step: float
+    z: np.ndarray
+    sinr: np.ndarray
+    serving: np.ndarray
+    ground: np.ndarray
+    surface: np.ndarray
+    floor: np.ndarray
+    ceiling: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.cols.shape[0])
+
+    def feasible(self) -> np.ndarray:
+        """(n, nz) bool: the feasible voxels of the profile."""
+        zz = self.z[None, :]
+        return (zz >= self.floor[:, None]) & (zz <= self.ceiling[:, None])
+
+    def level_of(self, altitude: float) -> int:
+        """Index of the level nearest to ``altitude`` (clipped to the volume)."""
+        return int(np.clip(round(float(altitude) - float(self.z[0])), 0, self.z.shape[0] - 1))
+
+
+def sample_segment(start: tuple[float, float], goal: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, float]:
+    """Evenly spaced samples ~1 m apart from ``start`` to ``goal`` (grid coordinates, both included).
+
+    Returns ``(cols, rows, step)``; a zero-length segment gives a single sample and ``step = 0``.
+    """
+    (c0, r0), (c1, r1) = start, goal
+    length = float(np.hypot(c1 - c0, r1 - r0))
+    n = max(int(round(length)), 0) + 1
+    t = np.linspace(0.0, 1.0, n) if n > 1 else np.zeros(1)
+    step = length / (n - 1) if n > 1 else 0.0
+    return c0 + t * (c1 - c0), r0 + t * (r1 - r0), step
+
+
+def guard_surface(dsm: np.ndarray, rows: np.ndarray, cols: np.ndarray, guard: float) -> np.ndarray:
+    """Highest surface within ``guard`` m (a disc, pixel centres) of each point ``(rows[i], cols[i])``.
+
+    ``dsm`` is indexed in the same grid as the points; pixels outside it are ignored.
+    """
+    g = int(np.ceil(guard))
+    dy, dx = np.mgrid[-g : g + 1, -g : g + 1]
+    ri = np.rint(rows).astype(np.int64)
+    ci = np.rint(cols).astype(np.int64)
+    out = np.full(ri.shape[0], -np.inf, dtype=np.float32)
+    for oy, ox in zip(dy.ravel(), dx.ravel(), strict=True):
+        qr, qc = ri + oy, ci + ox
+        inside = (qr >= 0) & (qr < dsm.shape[0]) & (qc >= 0) & (qc < dsm.shape[1])
+        # a pixel is within the guard when its centre is within `guard` of the sample point
+        near = np.hypot(qr - rows, qc - cols) <= guard + 1e-9
+        ok = inside & near
+        vals = np.where(ok, dsm[np.clip(qr, 0, dsm.shape[0] - 1), np.clip(qc, 0, dsm.shape[1] - 1)], -np.inf)
+        out = np.maximum(out, vals.astype(np.float32))
+    return out

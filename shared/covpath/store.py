@@ -1,0 +1,436 @@
+"""The zarr v3 store of cities and maps (DESIGN 3), and the read API of built maps.
+
+Layout under the store root (a local folder, or any fsspec URL such as ``s3://bucket/prefix``)::
+
+    cities/<city_id>/       dsm, ground (y, x) float32; attrs: meta (CityMeta JSON)
+    maps/<map_id>/          dsm, ground (y, x) of the whole city; horizon (site, y, x) over the area;
+                            <band>/sinr (z, y, x) float16 dB, NaN inside the surface;
+                            <band>/serving (z, y, x) int8 (int16 above 127 cells), -1 inside;
+                            <band>/stats (tile, agl, 3) float64 per-tile sums for per-height summaries;
+                            attrs: spec, city meta, z0, nz, dz, transform, crs, area, model version,
+                            input digests, timings and ``complete`` (written last)
+
+SINR is stored as float16: its rounding error is at most 2^-11 relative, i.e. <= 0.016 dB below
+32 dB and <= 0.031 dB below 64 dB (SINR above 64 dB occurs only within metres of an antenna), which
+with the kernel's < 0.001 dB keeps the stored volume within DESIGN 2.6's 0.05 dB of float64. It halves
+the bytes to write, to move and to hold in memory. Compression: Blosc lz4 with byte shuffle.
+
+Volumes are chunked ``(nz, tile, tile)``: a chunk holds whole columns, which is what path profiles read,
+and a tile of the build writes exactly one chunk per array, so tiles are independent and idempotent and
+can run in any order, in parallel, in different processes or machines over a shared store. A map whose
+``complete`` attribute is not true is never opened as a map (:class:`~covpath.errors.MapNotReady`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import zarr
+from zarr.codecs import BloscCodec
+
+from covpath.city import City, CityMeta
+from covpath.errors import InvalidInput, MapNotReady, NotFound, OutsideArea
+from covpath.los import horizon_heights
+from covpath.profile import FlightConstraints, Profile, guard_surface, sample_segment
+from covpath.volume import MapSpec, VolumeGrid, cells_of, compute_tile
+
+OUTAGE_DB = -6.0
+_CODEC = BloscCodec(cname="lz4", clevel=5, shuffle="shuffle")
+_ARRAY_CONFIG = {"write_empty_chunks": True}
+
+
+class Store:
+    """Cities and maps under one root (a local path or an fsspec URL)."""
+
+    def __init__(self, url: str, storage_options: dict[str, Any] | None = None) -> None:
+        self.url = str(url)
+        self.storage_options = storage_options
+        if "://" in self.url:
+            self._store = zarr.storage.FsspecStore.from_url(self.url, storage_options=storage_options)
+        else:
+            self._store = zarr.storage.LocalStore(self.url)
+        self.root = zarr.open_group(store=self._store, mode="a", zarr_format=3)
+        self._build_ctx: dict[str, tuple] = {}  # map id -> (group, spec, grid, city, arrays) for tiles
+
+    # -- cities --------------------------------------------------------------------------------------
+    def put_city(self, city: City) -> str:
+        """Store ``city`` under its content address (a no-op when it is already there)."""
+        cid = city.city_id
+        path = f"cities/{cid}"
+        if path in self.root and self.root[path].attrs.get("complete"):
+            return cid
+        g = self.root.require_group(path)
+        for name, arr in (("dsm", city.dsm), ("ground", city.ground)):
+            a = g.create_array(
+                name, shape=arr.shape, dtype="float32", chunks=(512, 512), compressors=_CODEC, overwrite=True
+            )
+            a[...] = arr
+        g.attrs.update({"meta": city.meta.model_dump(mode="json")})
+        g.attrs["complete"] = True
+        return cid
+
+    def has_city(self, city_id: str) -> bool:
+        path = f"cities/{city_id}"
+        return path in self.root and bool(self.root[path].attrs.get("complete"))
+
+    def get_city(self, city_id: str) -> City:
+        """The stored city ``city_id`` (``NotFound`` when absent)."""
+        if not self.has_city(city_id):
+            raise NotFound(f"no city {city_id!r}", "city")
+        g = self.root[f"cities/{city_id}"]
+        return City(CityMeta.model_validate(g.attrs["meta"]), g["dsm"][...], g["ground"][...])
+
+    def list_cities(self) -> list[str]:
+        return sorted(k for k in self.root.require_group("cities").group_keys())
+
+    # -- maps: build ---------------------------------------------------------------------------------
+    def map_state(self, map_id: str) -> str:
+        """``"missing"``, ``"building"`` or ``"complete"``."""
+        path = f"maps/{map_id}"
+        if path not in self.root:
+            return "missing"
+        return "complete" if self.root[path].attrs.get("complete") else "building"
+
+    def create_map(self, city: City, spec: MapSpec) -> VolumeGrid:
+        """Create the map group of ``spec`` (idempotent): arrays, attributes and the horizon maps.
+
+        Tiles are then computed by :meth:`build_tile` and the map closed by :meth:`finalize`.
+        """
+        if spec.city_id != city.city_id:
+            raise InvalidInput("spec.city_id does not match the city", "city_id")
+        a = spec.area
+        if a.row1 > city.dsm.shape[0] or a.col1 > city.dsm.shape[1]:
+            raise InvalidInput(f"{a} is not inside the DSM of shape {city.dsm.shape}", "area")
+        map_id = spec.map_id
+        grid = VolumeGrid.for_city(city, spec)
+        path = f"maps/{map_id}"
+        if path in self.root and self.root[path].attrs.get("created"):
+            return grid
+        t0 = time.perf_counter()
+        g = self.root.require_group(path)
+        for name, arr in (("dsm", city.dsm), ("ground", city.ground)):
+            za = g.create_array(
+                name, shape=arr.shape, dtype="float32", chunks=(512, 512), compressors=_CODEC, overwrite=True
+            )
+            za[...] = arr
+        hor = horizon_heights(city, a)
+        t_h = time.perf_counter() - t0
+        ny, nx = a.shape
+        t = spec.tile
+        zh = g.create_array(
+            "horizon", shape=hor.shape, dtype="float32", chunks=(1, t, t), compressors=_CODEC, overwrite=True
+        )
+        zh[...] = hor
+        n_tiles = len(grid.tiles())
+        cells = cells_of(city, spec.antenna)
+        serving_dtype = "int8" if len(cells.ids) <= 127 else "int16"
+        for band in spec.bands:
+            bg = g.require_group(band.id)
+            for name, dtype, fill in (("sinr", "float16", float("nan")), ("serving", serving_dtype, -1)):
+                bg.create_array(
+                    name,
+                    shape=(grid.nz, ny, nx),
+                    dtype=dtype,
+                    chunks=(grid.nz, t, t),
+                    compressors=_CODEC,
+                    fill_value=fill,
+                    config=_ARRAY_CONFIG,
+                    overwrite=True,
+                    dimension_names=("z", "y", "x"),
+                )
+            bg.create_array(
+                "stats", shape=(n_tiles, grid.nz, 3), dtype="float64", chunks=(1, grid.nz, 3),
+                fill_value=0.0, config=_ARRAY_CONFIG, overwrite=True,
+            )
+        g.attrs.update(
+            {
+                "spec": spec.model_dump(mode="json"),
+                "city": city.meta.model_dump(mode="json"),
+                "map_id": map_id,
+                "z0": grid.z0,
+                "nz": grid.nz,
+                "dz": 1.0,
+                "transform": list(city.meta.transform),
+                "crs_epsg": city.meta.crs_epsg,
+                "area": a.model_dump(),
+                "model_version": spec.model_version,
+                "cells": list(cells.ids),
+                "input_digests": {"city_id": city.city_id},
+                "timings": {"horizon_s": round(t_h, 4)},
+                "complete": False,
+                "created": True,
+            }
+        )
+        return grid
+
+    def _map_group(self, map_id: str) -> zarr.Group:
+        path = f"maps/{map_id}"
+        if path not in self.root or not self.root[path].attrs.get("created"):
+            raise NotFound(f"no map {map_id!r}", "map")
+        return self.root[path]
+
+    def _city_of_map(self, g: zarr.Group) -> City:
+        return City(CityMeta.model_validate(g.attrs["city"]), g["dsm"][...], g["ground"][...])
+
+    def tiles(self, map_id: str) -> list[tuple[int, int]]:
+        """Tile indices of a created map."""
+        g = self._map_group(map_id)
+        spec = MapSpec.model_validate(g.attrs["spec"])
+        return VolumeGrid(area=spec.area, z0=g.attrs["z0"], nz=g.attrs["nz"], tile=spec.tile).tiles()
+
+    def _tile_context(self, map_id: str, city: City | None) -> tuple:
+        ctx = self._build_ctx.get(map_id)
+        if ctx is None:
+            g = self._map_group(map_id)
+            spec = MapSpec.model_validate(g.attrs["spec"])
+            city = city if city is not None else self._city_of_map(g)
+            grid = VolumeGrid(area=spec.area, z0=g.attrs["z0"], nz=g.attrs["nz"], tile=spec.tile)
+            arrays = {
+                (b.id, name): g[f"{b.id}/{name}"] for b in spec.bands for name in ("sinr", "serving", "stats")
+            }
+            ctx = (g, spec, grid, city, arrays, grid.tiles(), g["horizon"])
+            self._build_ctx = {map_id: ctx}
+        return ctx
+
+    def build_tile(self, map_id: str, tile: tuple[int, int], city: City | None = None) -> float:
+        """Compute and write one tile of every band (idempotent); returns the compute seconds."""
+        _g, spec, grid, city, arrays, tiles, horizon = self._tile_context(map_id, city)
+        tile = (int(tile[0]), int(tile[1]))
+        r0, r1, c0, c1 = grid.tile_bounds(tile)
+        hor = horizon[:, r0:r1, c0:c1]
+        t0 = time.perf_counter()
+        sinr, serv = compute_tile(city, spec, grid, hor, tile)
+        dt = time.perf_counter() - t0
+        a = spec.area
+        ground = city.ground[a.row0 + r0 : a.row0 + r1, a.col0 + c0 : a.col0 + c1]
+        agl = np.clip(np.rint(grid.z[:, None, None] - ground[None]), 0, grid.nz - 1).astype(np.int64)
+        tix = tiles.index(tile)
+        for b, band in enumerate(spec.bands):
+            arrays[(band.id, "sinr")][:, r0:r1, c0:c1] = sinr[b].astype(np.float16)
+            arrays[(band.id, "serving")][:, r0:r1, c0:c1] = serv[b]
+            ok = np.isfinite(sinr[b])
+            idx, vals = agl[ok], sinr[b][ok].astype(np.float64)
+            st = np.stack(
+                [
+                    np.bincount(idx, weights=vals, minlength=grid.nz),
+                    np.bincount(idx, minlength=grid.nz).astype(np.float64),
+                    np.bincount(idx, weights=(vals <= OUTAGE_DB).astype(np.float64), minlength=grid.nz),
+                ],
+                axis=1,
+            )[: grid.nz]
+            arrays[(band.id, "stats")][tix] = st
+        return dt
+
+    def finalize(self, map_id: str, timings: dict[str, float] | None = None) -> None:
+        """Check every chunk is written, then set ``complete`` (last). Raises if tiles are missing."""
+        g = self._map_group(map_id)
+        spec = MapSpec.model_validate(g.attrs["spec"])
+        for band in spec.bands:
+            for name in ("sinr", "serving"):
+                arr = g[f"{band.id}/{name}"]
+                if arr.nchunks_initialized != arr.nchunks:
+                    missing = arr.nchunks - arr.nchunks_initialized
+                    raise MapNotReady(f"{missing} tile(s) of {band.id}/{name} are not built", "map")
+        t = dict(g.attrs.get("timings", {}))
+        t.update(timings or {})
+        g.attrs["timings"] = t
+        g.attrs["complete"] = True
+
+    def build_map(
+        self,
+        city: City,
+        spec: MapSpec,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> str:
+        """Build the whole map in this process (no-op when complete); returns the map id."""
+        map_id = spec.map_id
+        if self.map_state(map_id) == "complete":
+            return map_id
+        t0 = time.perf_counter()
+        self.create_map(city, spec)
+        t_create = time.perf_counter() - t0
+        tiles = self.tiles(map_id)
+        compute = 0.0
+        for k, tile in enumerate(tiles):
+            compute += self.build_tile(map_id, tile, city)
+            if progress is not None:
+                progress(k + 1, len(tiles))
+        total = time.perf_counter() - t0
+        self.finalize(
+            map_id,
+            {"create_s": round(t_create, 3), "compute_s": round(compute, 3), "total_s": round(total, 3)},
+        )
+        return map_id
+
+    # -- maps: read ----------------------------------------------------------------------------------
+    def list_maps(self) -> list[str]:
+        return sorted(k for k in self.root.require_group("maps").group_keys())
+
+    def open_map(self, map_id: str) -> CoverageMap:
+        """The complete map ``map_id`` (``NotFound`` when absent, ``MapNotReady`` while building)."""
+        state = self.map_state(map_id)
+        if state == "missing":
+            raise NotFound(f"no map {map_id!r}", "map")
+        if state != "complete":
+            raise MapNotReady(f"map {map_id!r} is still being built", "map")
+        g = self.root[f"maps/{map_id}"]
+        return CoverageMap(group=g, map_id=map_id, city=self._city_of_map(g),
+                           spec=MapSpec.model_validate(g.attrs["spec"]), z0=float(g.attrs["z0"]),
+                           nz=int(g.attrs["nz"]))
+
+
+@dataclass
+class CoverageMap:
+    """A complete map: metadata plus lazily loaded, then memory-resident, band volumes.
+
+    Positions are grid coordinates ``(col, row)`` of the city (see :mod:`covpath.city`); altitudes are
+    metres in the city's vertical datum. Volumes load on first use and stay in memory, transposed to
+    ``(y, x, z)`` so that a column is contiguous.
+    """
+
+    group: zarr.Group
+    map_id: str
+    city: City
+    spec: MapSpec
+    z0: float
+    nz: int
+    _vol: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False)
+
+    @property
+    def area(self):  # noqa: ANN201 - Area
+        return self.spec.area
+
+    @property
+    def z(self) -> np.ndarray:
+        return (self.z0 + np.arange(self.nz)).astype(np.float32)
+
+    @property
+    def bands(self) -> tuple[str, ...]:
+        return tuple(b.id for b in self.spec.bands)
+
+    @property
+    def attrs(self) -> dict[str, Any]:
+        return dict(self.group.attrs)
+
+    def _band(self, band: str) -> str:
+        if band not in self.bands:
+            raise NotFound(f"map {self.map_id} has no band {band!r}; it has {list(self.bands)}", "band")
+        return band
+
+    def volume(self, band: str) -> tuple[np.ndarray, np.ndarray]:
+        """``(sinr, serving)`` of ``band`` as in-memory ``(y, x, z)`` arrays (loaded once)."""
+        band = self._band(band)
+        if band not in self._vol:
+            s = np.ascontiguousarray(np.transpose(self.group[f"{band}/sinr"][...], (1, 2, 0)))
+            v = np.ascontiguousarray(np.transpose(self.group[f"{band}/serving"][...], (1, 2, 0)))
+            s.setflags(write=False)
+            v.setflags(write=False)
+            self._vol[band] = (s, v)
+        return self._vol[band]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the loaded volumes."""
+        return sum(s.nbytes + v.nbytes for s, v in self._vol.values())
+
+    def _local(self, cols: np.ndarray, rows: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+        a = self.area
+        ri = np.rint(np.asarray(rows, dtype=np.float64)).astype(np.int64) - a.row0
+        ci = np.rint(np.asarray(cols, dtype=np.float64)).astype(np.int64) - a.col0
+        ny, nx = a.shape
+        bad = (ri < 0) | (ri >= ny) | (ci < 0) | (ci >= nx)
+        if bad.any():
+            k = int(np.argmax(bad))
+            x, y = self.city.grid_to_xy(np.atleast_1d(cols)[k], np.atleast_1d(rows)[k])
+            raise OutsideArea(f"({float(x):.1f}, {float(y):.1f}) is outside the map's area", what)
+        return ri, ci
+
+    def column_limits(
+        self, cols: np.ndarray, rows: np.ndarray, constraints: FlightConstraints = FlightConstraints()
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(ground, surface, floor, ceiling)`` at grid points (DESIGN 2.7; see :mod:`covpath.profile`)."""
+        cols = np.atleast_1d(np.asarray(cols, dtype=np.float64))
+        rows = np.atleast_1d(np.asarray(rows, dtype=np.float64))
+        ri = np.rint(rows).astype(np.int64)
+        ci = np.rint(cols).astype(np.int64)
+        ground = self.city.ground[ri, ci]
+        surface = self.city.dsm[ri, ci]
+        guard = guard_surface(self.city.dsm, rows, cols, constraints.guard)
+        floor = np.maximum(ground + constraints.min_agl, guard + constraints.guard).astype(np.float32)
+        ceiling = (ground + constraints.ceiling_agl).astype(np.float32)
+        return ground, surface, floor, ceiling
+
+    def profile(
+        self,
+        band: str,
+        start: tuple[float, float],
+        goal: tuple[float, float],
+        constraints: FlightConstraints = FlightConstraints(),
+    ) -> Profile:
+        """The path profile of ``band`` from ``start`` to ``goal`` (grid coordinates ``(col, row)``)."""
+        sinr, serv = self.volume(band)
+        self._local(np.array([start[0]]), np.array([start[1]]), "start")
+        self._local(np.array([goal[0]]), np.array([goal[1]]), "goal")
+        cols, rows, step = sample_segment(start, goal)
+        ri, ci = self._local(cols, rows, "goal")
+        ground, surface, floor, ceiling = self.column_limits(cols, rows, constraints)
+        return Profile(
+            cols=cols, rows=rows, step=step, z=self.z, sinr=sinr[ri, ci], serving=serv[ri, ci],
+            ground=ground, surface=surface, floor=floor, ceiling=ceiling,
+        )
+
+    def point(self, band: str, col: float, row: float, z: float) -> tuple[float, int]:
+        """SINR (dB; NaN inside the surface) and serving cell at the voxel nearest ``(col, row, z)``."""
+        sinr, serv = self.volume(band)
+        ri, ci = self._local(np.array([col]), np.array([row]), "position")
+        k = int(round(float(z) - self.z0))
+        if not 0 <= k < self.nz:
+            raise OutsideArea(f"altitude {z} m is outside the volume [{self.z0}, {self.z0 + self.nz - 1}]", "z")
+        return float(sinr[ri[0], ci[0], k]), int(serv[ri[0], ci[0], k])
+
+    def column(self, band: str, col: float, row: float) -> tuple[np.ndarray, np.ndarray]:
+        """SINR and serving cell over all levels of the column nearest ``(col, row)``."""
+        sinr, serv = self.volume(band)
+        ri, ci = self._local(np.array([col]), np.array([row]), "position")
+        return sinr[ri[0], ci[0]].copy(), serv[ri[0], ci[0]].copy()
+
+    def horizontal_slice(self, band: str, agl: float) -> np.ndarray:
+        """SINR (dB) over the area at ``agl`` m above the ground of each column (NaN inside surfaces)."""
+        sinr, _ = self.volume(band)
+        a = self.area
+        g = self.city.ground[a.row0 : a.row1, a.col0 : a.col1]
+        k = np.clip(np.rint(g + agl - self.z0).astype(np.int64), 0, self.nz - 1)
+        return np.take_along_axis(sinr, k[:, :, None], axis=2)[:, :, 0]
+
+    def height_summary(self, band: str) -> list[dict[str, float]]:
+        """Per height above ground (1 m bins): voxel count, mean SINR (dB) and outage share."""
+        st = self.group[f"{self._band(band)}/stats"][...].sum(axis=0)
+        out = []
+        for h in range(st.shape[0]):
+            n = st[h, 1]
+            if n > 0:
+                out.append({"agl": float(h), "voxels": int(n), "mean_sinr_db": float(st[h, 0] / n),
+                            "outage_share": float(st[h, 2] / n)})
+        return out
+
+    def info(self) -> dict[str, Any]:
+        """JSON-ready metadata."""
+        at = self.attrs
+        return {
+            "map_id": self.map_id,
+            "city_id": self.spec.city_id,
+            "city": self.city.meta.name,
+            "bands": [b.model_dump(mode="json") for b in self.spec.bands],
+            "antenna": self.spec.antenna.model_dump(mode="json"),
+            "area": self.area.model_dump(),
+            "grid": {"z0": self.z0, "nz": self.nz, "dz": 1.0, "shape": [self.nz, *self.area.shape],
+                     "transform": at["transform"], "crs_epsg": at["crs_epsg"]},
+            "cells": at.get("cells", []),
+            "model_version": self.spec.model_version,
+            "timings": at.get("timings", {}),
+        }
+
