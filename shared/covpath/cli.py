@@ -16,7 +16,8 @@ from collections.abc import Callable
 from covpath.errors import CovpathError, InvalidInput
 
 DEFAULT_STORE = "data/store"
-COMMANDS: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]] = {}
+Handler = Callable[[argparse.Namespace], int]
+COMMANDS: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Handler]] = {}
 
 
 def command(name: str, configure: Callable[[argparse.ArgumentParser], None]):  # noqa: ANN201

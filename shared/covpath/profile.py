@@ -35,6 +35,9 @@ class FlightConstraints(Frozen):
     ceiling_agl: Annotated[float, Field(gt=0.0, le=500.0)] = 120.0
 
 
+DEFAULT_CONSTRAINTS = FlightConstraints()
+
+
 @dataclass(frozen=True)
 class Profile:
     """A vertical slice of one band's volume along start -> goal.
@@ -77,7 +80,9 @@ class Profile:
         return int(np.clip(round(float(altitude) - float(self.z[0])), 0, self.z.shape[0] - 1))
 
 
-def sample_segment(start: tuple[float, float], goal: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, float]:
+def sample_segment(
+    start: tuple[float, float], goal: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray, float]:
     """Evenly spaced samples ~1 m apart from ``start`` to ``goal`` (grid coordinates, both included).
 
     Returns ``(cols, rows, step)``; a zero-length segment gives a single sample and ``step = 0``.

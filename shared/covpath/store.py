@@ -35,7 +35,7 @@ from zarr.codecs import BloscCodec
 from covpath.city import City, CityMeta
 from covpath.errors import InvalidInput, MapNotReady, NotFound, OutsideArea
 from covpath.los import horizon_heights
-from covpath.profile import FlightConstraints, Profile, guard_surface, sample_segment
+from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile, guard_surface, sample_segment
 from covpath.volume import MapSpec, VolumeGrid, cells_of, compute_tile
 
 OUTAGE_DB = -6.0
@@ -350,7 +350,7 @@ class CoverageMap:
         return ri, ci
 
     def column_limits(
-        self, cols: np.ndarray, rows: np.ndarray, constraints: FlightConstraints = FlightConstraints()
+        self, cols: np.ndarray, rows: np.ndarray, constraints: FlightConstraints = DEFAULT_CONSTRAINTS
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(ground, surface, floor, ceiling)`` at grid points (DESIGN 2.7; see :mod:`covpath.profile`)."""
         cols = np.atleast_1d(np.asarray(cols, dtype=np.float64))
@@ -369,7 +369,7 @@ class CoverageMap:
         band: str,
         start: tuple[float, float],
         goal: tuple[float, float],
-        constraints: FlightConstraints = FlightConstraints(),
+        constraints: FlightConstraints = DEFAULT_CONSTRAINTS,
     ) -> Profile:
         """The path profile of ``band`` from ``start`` to ``goal`` (grid coordinates ``(col, row)``)."""
         sinr, serv = self.volume(band)
@@ -389,7 +389,8 @@ class CoverageMap:
         ri, ci = self._local(np.array([col]), np.array([row]), "position")
         k = int(round(float(z) - self.z0))
         if not 0 <= k < self.nz:
-            raise OutsideArea(f"altitude {z} m is outside the volume [{self.z0}, {self.z0 + self.nz - 1}]", "z")
+            top = self.z0 + self.nz - 1
+            raise OutsideArea(f"altitude {z} m is outside the volume [{self.z0}, {top}]", "z")
         return float(sinr[ri[0], ci[0], k]), int(serv[ri[0], ci[0], k])
 
     def column(self, band: str, col: float, row: float) -> tuple[np.ndarray, np.ndarray]:
