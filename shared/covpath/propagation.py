@@ -41,7 +41,7 @@ UMA_MIN_H = 1.5
 
 def _uma_av(d3: np.ndarray, h: np.ndarray, fc: float, los: np.ndarray) -> np.ndarray:
     pl_los = 28.0 + 22.0 * np.log10(d3) + 20.0 * np.log10(fc)
-    hn = np.minimum(h, UMA_AV_NLOS_MAX_H)
+    hn = np.clip(h, UMA_MIN_H, UMA_AV_NLOS_MAX_H)  # only used where h > 22.5 m
     pl_nlos = -17.5 + (46.0 - 7.0 * np.log10(hn)) * np.log10(d3) + 20.0 * np.log10(40.0 * np.pi * fc / 3.0)
     return np.where(los, pl_los, np.maximum(pl_los, pl_nlos))
 

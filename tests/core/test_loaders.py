@@ -647,3 +647,14 @@ def test_sites_file_errors(tmp_path: Path) -> None:
     with pytest.raises(InvalidInput) as ei:
         load_sites("id,x,y,height\na,1,2,20\n", fmt="xml")  # type: ignore[arg-type]
     assert_invalid(ei, "fmt")
+
+
+def test_estimate_ground_on_the_demo_city() -> None:
+    # the demo city's true terrain is known: measure the DTM-less estimate against it
+    from covpath.demo import demo_city
+
+    city = demo_city()
+    err = np.abs(estimate_ground(city.dsm) - city.ground)
+    assert float(np.median(err)) < 0.1
+    assert float(np.percentile(err, 95)) < 0.5
+    assert float(np.percentile(err, 99)) < 1.5

@@ -1,0 +1,81 @@
+"""The covpath CLI end to end: import a GeoTIFF city, build a map, show it; errors exit non-zero."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import rasterio
+from rasterio.transform import from_origin
+
+from covpath.city import default_area
+from covpath.demo import demo_city
+
+
+def run(*args: str, store: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "COVPATH_STORE": str(store)}
+    return subprocess.run(
+        [sys.executable, "-m", "covpath.cli", *args], capture_output=True, text=True, env=env, timeout=300
+    )
+
+
+def test_import_build_info(tmp_path: Path) -> None:
+    city = demo_city(200, n_sites=3, seed=2)
+    c, f = city.meta.transform[2], city.meta.transform[5]
+    tif = tmp_path / "dsm.tif"
+    with rasterio.open(
+        tif,
+        "w",
+        driver="GTiff",
+        height=200,
+        width=200,
+        count=1,
+        dtype="float32",
+        crs="EPSG:31370",
+        transform=from_origin(c, f, 1.0, 1.0),
+    ) as dst:
+        dst.write(city.dsm, 1)
+    dtm = tmp_path / "dtm.tif"
+    with rasterio.open(
+        dtm,
+        "w",
+        driver="GTiff",
+        height=200,
+        width=200,
+        count=1,
+        dtype="float32",
+        crs="EPSG:31370",
+        transform=from_origin(c, f, 1.0, 1.0),
+    ) as dst:
+        dst.write(city.ground, 1)
+    sites = tmp_path / "sites.csv"
+    sites.write_text(
+        "id,x,y,height\n" + "".join(f"{s.id},{s.x},{s.y},{s.height_agl}\n" for s in city.meta.sites)
+    )
+    store = tmp_path / "store"
+    r = run("import-city", "--dsm", str(tif), "--dtm", str(dtm), "--sites", str(sites), store=store)
+    assert r.returncode == 0, r.stderr
+    cid = r.stdout.strip()
+    assert len(cid) == 16
+    r = run("build-map", "--city", cid, "--bands", "lte1800,mmw28", store=store)
+    assert r.returncode == 0, r.stderr
+    map_id = r.stdout.strip().splitlines()[-1]
+    r2 = run("build-map", "--city", cid, "--bands", "lte1800,mmw28", store=store)
+    assert "already built" in r2.stdout and r2.stdout.strip().splitlines()[-1] == map_id
+    r = run("info", map_id, store=store)
+    assert r.returncode == 0, r.stderr
+    info = json.loads(r.stdout)
+    assert [b["id"] for b in info["bands"]] == ["lte1800", "mmw28"]
+    assert info["grid"]["shape"][1:] == list(default_area((200, 200)).shape)
+    assert np.isfinite(info["height_summary"]["lte1800"][0]["mean_sinr_db"])
+
+
+def test_errors_exit_2_with_a_message(tmp_path: Path) -> None:
+    r = run("build-map", "--city", "demo", "--bands", "lte900", store=tmp_path)
+    assert r.returncode == 2 and "bands" in r.stderr and "lte900" in r.stderr and "Traceback" not in r.stderr
+    r = run("info", "0123456789abcdef", store=tmp_path)
+    assert r.returncode == 2 and "no map" in r.stderr
+    r = run("import-city", "--dsm", str(tmp_path / "missing.tif"), "--sites", "x.csv", store=tmp_path)
+    assert r.returncode == 2 and "Traceback" not in r.stderr

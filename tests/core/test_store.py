@@ -1,0 +1,126 @@
+"""The zarr store: ids, idempotent tiles, complete flag, read API (DESIGN 3)."""
+
+import numpy as np
+import pytest
+import zarr
+
+from covpath.bands import DEFAULT_BANDS
+from covpath.city import City
+from covpath.demo import demo_city
+from covpath.errors import MapNotReady, NotFound, OutsideArea
+from covpath.los import horizon_heights
+from covpath.store import Store
+from covpath.volume import MapSpec, VolumeGrid, sinr_reference
+
+BANDS = tuple(DEFAULT_BANDS.values())
+
+
+@pytest.fixture(scope="module")
+def city() -> City:
+    return demo_city(220, n_sites=3, seed=11)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory, city: City) -> tuple[Store, MapSpec]:
+    store = Store(str(tmp_path_factory.mktemp("store")))
+    store.put_city(city)
+    spec = MapSpec(city_id=city.city_id, bands=BANDS, area=city.meta.area, tile=32)
+    store.build_map(city, spec)
+    return store, spec
+
+
+def test_city_round_trip(built, city: City) -> None:
+    store, _ = built
+    back = store.get_city(city.city_id)
+    assert back.city_id == city.city_id
+    assert np.array_equal(back.dsm, city.dsm) and back.meta == city.meta
+    with pytest.raises(NotFound):
+        store.get_city("0123456789abcdef")
+
+
+def test_layout_and_attributes(built, city: City) -> None:
+    store, spec = built
+    g = zarr.open_group(store.url + f"/maps/{spec.map_id}", mode="r")
+    assert g.attrs["complete"] is True
+    grid = VolumeGrid.for_city(city, spec)
+    for b in BANDS:
+        assert g[f"{b.id}/sinr"].shape == grid.shape
+        assert g[f"{b.id}/sinr"].chunks == (grid.nz, 32, 32)
+        assert g[f"{b.id}/serving"].shape == grid.shape
+    assert g["horizon"].shape == (3, *city.meta.area.shape)
+    for key in ("transform", "crs_epsg", "z0", "dz", "area", "spec", "model_version", "timings"):
+        assert key in g.attrs
+
+
+def test_stored_volume_within_0_05_db_of_float64(built, city: City) -> None:
+    store, spec = built
+    m = store.open_map(spec.map_id)
+    grid = VolumeGrid.for_city(city, spec)
+    hor = horizon_heights(city)
+    rng = np.random.default_rng(1)
+    ny, nx = city.meta.area.shape
+    rr, cc = rng.integers(0, ny, 300), rng.integers(0, nx, 300)
+    ref, ref_serv = sinr_reference(city, spec, grid, hor, rr, cc)
+    for b, band in enumerate(BANDS):
+        sinr, serv = m.volume(band.id)
+        got = sinr[rr, cc].T.astype(np.float64)
+        assert np.array_equal(np.isnan(got), np.isnan(ref[b]))
+        ok = np.isfinite(ref[b])
+        assert np.abs(got[ok] - ref[b][ok]).max() <= 0.05
+        assert np.mean(serv[rr, cc].T[ok] == ref_serv[b][ok]) >= 0.999
+
+
+def test_rebuild_is_a_no_op(built, city: City) -> None:
+    store, spec = built
+    before = dict(store.open_map(spec.map_id).attrs)
+    assert store.build_map(city, spec) == spec.map_id
+    assert dict(store.open_map(spec.map_id).attrs) == before
+
+
+def test_tiles_in_any_order_give_the_same_map(built, city: City, tmp_path) -> None:
+    store, spec = built
+    other = Store(str(tmp_path / "s2"))
+    other.create_map(city, spec)
+    tiles = other.tiles(spec.map_id)
+    with pytest.raises(MapNotReady):
+        other.open_map(spec.map_id)
+    for t in reversed(tiles[1:]):
+        other.build_tile(spec.map_id, t)
+    with pytest.raises(MapNotReady):  # one tile missing: finalize refuses
+        other.finalize(spec.map_id)
+    other.build_tile(spec.map_id, tiles[0])
+    other.build_tile(spec.map_id, tiles[3])  # a repeated tile is harmless
+    other.finalize(spec.map_id)
+    a, b = store.open_map(spec.map_id), other.open_map(spec.map_id)
+    for band in a.bands:
+        sa, va = a.volume(band)
+        sb, vb = b.volume(band)
+        assert np.array_equal(sa, sb, equal_nan=True) and np.array_equal(va, vb)
+
+
+def test_read_api(built, city: City) -> None:
+    store, spec = built
+    m = store.open_map(spec.map_id)
+    a = city.meta.area
+    sinr, serv = m.volume("nr3500")
+    col, row = a.col0 + 40, a.row0 + 50
+    z = float(city.ground[row, col]) + 60.0
+    k = int(round(z - m.z0))
+    s, c = m.point("nr3500", col, row, z)
+    assert s == pytest.approx(float(sinr[50, 40, k])) and c == int(serv[50, 40, k])
+    colv, _ = m.column("nr3500", col, row)
+    assert colv.shape == (m.nz,)
+    p = m.profile("nr3500", (a.col0 + 5.0, a.row0 + 5.0), (a.col1 - 6.0, a.row1 - 9.0))
+    assert p.sinr.shape == (p.n, m.nz) and p.step == pytest.approx(1.0, abs=0.01)
+    assert np.array_equal(p.sinr[0], sinr[5, 5], equal_nan=True)
+    assert (p.floor >= p.ground + 10.0 - 1e-4).all() and (p.floor >= p.surface + 3.0 - 1e-4).all()
+    sl = m.horizontal_slice("nr3500", 30.0)
+    assert sl.shape == a.shape
+    hs = m.height_summary("nr3500")
+    assert any(h["agl"] == 30.0 for h in hs)
+    with pytest.raises(OutsideArea):
+        m.point("nr3500", a.col0 - 5, row, z)
+    with pytest.raises(NotFound):
+        m.volume("lte900")
+    with pytest.raises(NotFound):
+        store.open_map("ffffffffffffffff")

@@ -1,0 +1,107 @@
+"""SINR volumes: the fast kernel against the float64 model (DESIGN 2.5, 2.6)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from covpath.antennas import AntennaModel
+from covpath.bands import DEFAULT_BANDS
+from covpath.city import Area, City, CityMeta, Site
+from covpath.demo import demo_city
+from covpath.los import horizon_heights
+from covpath.propagation import path_loss_db
+from covpath.volume import MapSpec, VolumeGrid, compute_tile, noise_mw, sinr_reference
+
+BANDS = tuple(DEFAULT_BANDS.values())
+
+
+@pytest.fixture(scope="module")
+def city() -> City:
+    return demo_city(240, n_sites=4, seed=5)
+
+
+@pytest.mark.parametrize("kind", ["omni", "sector3"])
+def test_kernel_matches_float64(city: City, kind: str) -> None:
+    spec = MapSpec(
+        city_id=city.city_id, bands=BANDS, area=city.meta.area, antenna=AntennaModel(kind=kind), tile=32
+    )
+    grid = VolumeGrid.for_city(city, spec)
+    hor = horizon_heights(city)
+    rng = np.random.default_rng(0)
+    errs, agree = [], []
+    for tile in [grid.tiles()[0], grid.tiles()[-1], grid.tiles()[len(grid.tiles()) // 2]]:
+        r0, r1, c0, c1 = grid.tile_bounds(tile)
+        sinr, serv = compute_tile(city, spec, grid, hor[:, r0:r1, c0:c1], tile)
+        assert sinr.shape == (len(BANDS), grid.nz, r1 - r0, c1 - c0)
+        rr = rng.integers(r0, r1, 150)
+        cc = rng.integers(c0, c1, 150)
+        ref, ref_serv = sinr_reference(city, spec, grid, hor, rr, cc)
+        got = sinr[:, :, rr - r0, cc - c0]
+        assert np.array_equal(np.isnan(ref), np.isnan(got)), "NaN exactly inside the surface"
+        ok = np.isfinite(ref)
+        errs.append(np.abs(ref[ok] - got[ok]).max())
+        agree.append(np.mean(ref_serv[ok] == serv[:, :, rr - r0, cc - c0][ok]))
+    assert max(errs) <= 0.05, f"max error {max(errs):.4f} dB"
+    assert min(agree) >= 0.999
+
+
+def test_nan_inside_surface(city: City) -> None:
+    spec = MapSpec(city_id=city.city_id, bands=BANDS[:1], area=city.meta.area, tile=32)
+    grid = VolumeGrid.for_city(city, spec)
+    tile = grid.tiles()[5]
+    r0, r1, c0, c1 = grid.tile_bounds(tile)
+    sinr, serv = compute_tile(city, spec, grid, horizon_heights(city)[:, r0:r1, c0:c1], tile)
+    a = city.meta.area
+    top = city.dsm[a.row0 + r0 : a.row0 + r1, a.col0 + c0 : a.col0 + c1]
+    inside = grid.z[:, None, None] < top[None]
+    assert np.array_equal(np.isnan(sinr[0]), inside)
+    assert (serv[0][inside] == -1).all() and (serv[0][~inside] >= 0).all()
+
+
+def test_single_site_is_snr_by_hand() -> None:
+    # one site, flat empty city: no interference, SINR = P_rx / N computed from the formulas by hand
+    n = 60
+    dsm = np.zeros((n, n), np.float32)
+    meta = CityMeta(
+        name="one",
+        shape=(n, n),
+        area=Area(row0=0, row1=n, col0=0, col1=n),
+        sites=(Site(id="a", x=10.5, y=-10.5, height_agl=25.0),),
+    )
+    city = City(meta, dsm, dsm.copy())
+    band = DEFAULT_BANDS["lte1800"]
+    spec = MapSpec(city_id=city.city_id, bands=(band,), area=meta.area, tile=64)
+    grid = VolumeGrid.for_city(city, spec)
+    sinr, _ = compute_tile(city, spec, grid, horizon_heights(city), (0, 0))
+    # voxel at col 50, row 40, z = 60 m: d2D = 50, dz = 35, UMa-AV LoS
+    d3 = math.sqrt(40**2 + 30**2 + 35**2)
+    pl = 28.0 + 22.0 * math.log10(d3) + 20.0 * math.log10(1.8)
+    assert pl == pytest.approx(float(path_loss_db(band, 50.0, -35.0, 60.0, 25.0, True)))
+    expected = 46.0 - pl - band.noise_dbm
+    assert float(sinr[0, 60, 40, 50]) == pytest.approx(expected, abs=0.01)
+    assert 10 * math.log10(noise_mw(band)) == pytest.approx(band.noise_dbm)
+
+
+def test_disabled_band_override(city: City) -> None:
+    from covpath.city import BandOverride
+
+    sites = list(city.meta.sites)
+    sites[0] = sites[0].model_copy(update={"bands": {"lte1800": BandOverride(enabled=False)}})
+    off = City(city.meta.model_copy(update={"sites": tuple(sites)}), city.dsm, city.ground)
+    spec = MapSpec(city_id=off.city_id, bands=BANDS[:1], area=off.meta.area, tile=32)
+    grid = VolumeGrid.for_city(off, spec)
+    tile = grid.tiles()[3]
+    r0, r1, c0, c1 = grid.tile_bounds(tile)
+    _, serv = compute_tile(off, spec, grid, horizon_heights(off)[:, r0:r1, c0:c1], tile)
+    assert not (serv == 0).any()
+
+
+def test_map_id_is_content_addressed(city: City) -> None:
+    a = MapSpec(city_id=city.city_id, bands=BANDS, area=city.meta.area)
+    b = MapSpec.model_validate_json(a.model_dump_json())
+    assert a.map_id == b.map_id
+    c = MapSpec(
+        city_id=city.city_id, bands=(BANDS[0].model_copy(update={"tx_power_dbm": 43.0}),), area=a.area
+    )
+    assert c.map_id != a.map_id
