@@ -23,7 +23,9 @@ can run in any order, in parallel, in different processes or machines over a sha
 
 from __future__ import annotations
 
+import asyncio
 import time
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -31,6 +33,7 @@ from typing import Any
 import numpy as np
 import zarr
 from zarr.codecs import BloscCodec
+from zarr.core.sync import sync
 
 from covpath.city import City, CityMeta
 from covpath.errors import InvalidInput, MapNotReady, NotFound, OutsideArea
@@ -41,6 +44,15 @@ from covpath.volume import MapSpec, VolumeGrid, cells_of, compute_tile
 OUTAGE_DB = -6.0
 _CODEC = BloscCodec(cname="lz4", clevel=5, shuffle="shuffle")
 _ARRAY_CONFIG = {"write_empty_chunks": True}
+
+
+def _write_concurrently(writes: list[tuple[zarr.Array, tuple, np.ndarray]]) -> None:
+    """Write several (array, selection, value) at once: zarr encodes chunks in its thread pool."""
+
+    async def run() -> None:
+        await asyncio.gather(*(arr._async_array.setitem(sel, val) for arr, sel, val in writes))
+
+    sync(run())
 
 
 class Store:
@@ -198,32 +210,48 @@ class Store:
 
     def build_tile(self, map_id: str, tile: tuple[int, int], city: City | None = None) -> float:
         """Compute and write one tile of every band (idempotent); returns the compute seconds."""
-        _g, spec, grid, city, arrays, tiles, horizon = self._tile_context(map_id, city)
+        tile, sinr, serv, dt = self._compute(map_id, tile, city)
+        self._write(map_id, tile, sinr, serv)
+        return dt
+
+    def _compute(self, map_id: str, tile: tuple[int, int], city: City | None) -> tuple:
+        _g, spec, grid, city, _arrays, _tiles, horizon = self._tile_context(map_id, city)
         tile = (int(tile[0]), int(tile[1]))
         r0, r1, c0, c1 = grid.tile_bounds(tile)
         hor = horizon[:, r0:r1, c0:c1]
         t0 = time.perf_counter()
         sinr, serv = compute_tile(city, spec, grid, hor, tile)
-        dt = time.perf_counter() - t0
+        return tile, sinr, serv, time.perf_counter() - t0
+
+    def _write(self, map_id: str, tile: tuple[int, int], sinr: np.ndarray, serv: np.ndarray) -> None:
+        _g, spec, grid, city, arrays, tiles, _h = self._tile_context(map_id, None)
+        r0, r1, c0, c1 = grid.tile_bounds(tile)
         a = spec.area
         ground = city.ground[a.row0 + r0 : a.row0 + r1, a.col0 + c0 : a.col0 + c1]
-        agl = np.clip(np.rint(grid.z[:, None, None] - ground[None]), 0, grid.nz - 1).astype(np.int64)
+        # level k of a column is round(z0 + k - ground) = k + round(z0 - ground) m above its ground
+        offsets = np.rint(grid.z0 - ground).astype(np.int64).ravel()
+        groups = [(int(o), offsets == o) for o in np.unique(offsets)]
         tix = tiles.index(tile)
+        writes = []
         for b, band in enumerate(spec.bands):
-            arrays[(band.id, "sinr")][:, r0:r1, c0:c1] = sinr[b].astype(np.float16)
-            arrays[(band.id, "serving")][:, r0:r1, c0:c1] = serv[b]
-            ok = np.isfinite(sinr[b])
-            idx, vals = agl[ok], sinr[b][ok].astype(np.float64)
-            st = np.stack(
-                [
-                    np.bincount(idx, weights=vals, minlength=grid.nz),
-                    np.bincount(idx, minlength=grid.nz).astype(np.float64),
-                    np.bincount(idx, weights=(vals <= OUTAGE_DB).astype(np.float64), minlength=grid.nz),
-                ],
-                axis=1,
-            )[: grid.nz]
-            arrays[(band.id, "stats")][tix] = st
-        return dt
+            s = sinr[b].reshape(grid.nz, -1)
+            ok = np.isfinite(s)
+            vals = np.where(ok, s, np.float32(0.0))
+            outage = s <= OUTAGE_DB
+            st = np.zeros((grid.nz, 3))
+            for o, cols in groups:
+                k = np.arange(grid.nz) + o
+                keep = (k >= 0) & (k < grid.nz)
+                part = np.stack(
+                    [vals[:, cols].sum(axis=1, dtype=np.float64), ok[:, cols].sum(axis=1),
+                     outage[:, cols].sum(axis=1)], axis=1
+                )
+                st[k[keep]] += part[keep]
+            sel = (slice(None), slice(r0, r1), slice(c0, c1))
+            writes.append((arrays[(band.id, "sinr")], sel, sinr[b].astype(np.float16)))
+            writes.append((arrays[(band.id, "serving")], sel, serv[b]))
+            writes.append((arrays[(band.id, "stats")], (slice(tix, tix + 1),), st[None]))
+        _write_concurrently(writes)
 
     def finalize(self, map_id: str, timings: dict[str, float] | None = None) -> None:
         """Check every chunk is written, then set ``complete`` (last). Raises if tiles are missing."""
@@ -255,10 +283,19 @@ class Store:
         t_create = time.perf_counter() - t0
         tiles = self.tiles(map_id)
         compute = 0.0
-        for k, tile in enumerate(tiles):
-            compute += self.build_tile(map_id, tile, city)
-            if progress is not None:
-                progress(k + 1, len(tiles))
+        # pipeline: tile k is encoded and written in a background thread while tile k+1 is computed
+        with ThreadPoolExecutor(max_workers=1) as writer:
+            pending = None
+            for k, tile in enumerate(tiles):
+                t, sinr, serv, dt = self._compute(map_id, tile, city)
+                compute += dt
+                if pending is not None:
+                    pending.result()
+                pending = writer.submit(self._write, map_id, t, sinr, serv)
+                if progress is not None:
+                    progress(k + 1, len(tiles))
+            if pending is not None:
+                pending.result()
         total = time.perf_counter() - t0
         self.finalize(
             map_id,

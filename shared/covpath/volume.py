@@ -45,7 +45,7 @@ class MapSpec(Frozen):
     antenna: AntennaModel = AntennaModel()
     area: Area
     top_agl: Annotated[float, Field(gt=10.0, le=500.0)] = 120.0
-    tile: Annotated[int, Field(ge=8, le=1024)] = 64
+    tile: Annotated[int, Field(ge=8, le=1024)] = 128
     model_version: str = MODEL_VERSION
 
     @property
