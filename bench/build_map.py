@@ -59,15 +59,22 @@ def compute_only(city: City, spec: MapSpec, hor: np.ndarray) -> float:
 def build(city: City, antenna: str, root: Path) -> dict[str, float]:
     store = Store(str(root / antenna))
     spec = MapSpec(
-        city_id=city.city_id, bands=tuple(DEFAULT_BANDS.values()), area=city.meta.area,
+        city_id=city.city_id,
+        bands=tuple(DEFAULT_BANDS.values()),
+        area=city.meta.area,
         antenna=AntennaModel(kind=antenna),
     )
     t0 = time.perf_counter()
     store.build_map(city, spec)
     total = time.perf_counter() - t0
     t = store.open_map(spec.map_id).info()["timings"]
-    return {"total_s": total, "horizon_s": t["horizon_s"], "create_s": t["create_s"], "compute_s": t["compute_s"],
-            "write_s": total - t["create_s"] - t["compute_s"]}
+    return {
+        "total_s": total,
+        "horizon_s": t["horizon_s"],
+        "create_s": t["create_s"],
+        "compute_s": t["compute_s"],
+        "write_s": total - t["create_s"] - t["compute_s"],
+    }
 
 
 def gdal_viewshed(city: City, site_index: int, tmp: Path) -> tuple[np.ndarray, float] | None:
@@ -80,15 +87,42 @@ def gdal_viewshed(city: City, site_index: int, tmp: Path) -> tuple[np.ndarray, f
 
     a, _b, c, _d, _e, f = city.meta.transform
     src = tmp / "dsm.tif"
-    with rasterio.open(src, "w", driver="GTiff", height=city.dsm.shape[0], width=city.dsm.shape[1], count=1,
-                       dtype="float32", crs=f"EPSG:{city.meta.crs_epsg}", transform=from_origin(c, f, a, a)) as d:
+    with rasterio.open(
+        src,
+        "w",
+        driver="GTiff",
+        height=city.dsm.shape[0],
+        width=city.dsm.shape[1],
+        count=1,
+        dtype="float32",
+        crs=f"EPSG:{city.meta.crs_epsg}",
+        transform=from_origin(c, f, a, a),
+    ) as d:
         d.write(city.dsm, 1)
     site = city.meta.sites[site_index]
     col, row, zs = city.site_grid()[site_index]
     oz = zs - float(city.dsm[int(round(row)), int(round(col))])
     out = tmp / "vs.tif"
-    cmd = [exe, "-q", "-om", "GROUND", "-ox", str(site.x), "-oy", str(site.y), "-oz", f"{oz:.3f}", "-tz", "0",
-           "-cc", "1.0", "-f", "GTiff", str(src), str(out)]
+    cmd = [
+        exe,
+        "-q",
+        "-om",
+        "GROUND",
+        "-ox",
+        str(site.x),
+        "-oy",
+        str(site.y),
+        "-oz",
+        f"{oz:.3f}",
+        "-tz",
+        "0",
+        "-cc",
+        "1.0",
+        "-f",
+        "GTiff",
+        str(src),
+        str(out),
+    ]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, capture_output=True)
     dt = time.perf_counter() - t0
@@ -114,10 +148,18 @@ def main() -> int:
     # warm the JIT (compilation is cached on disk, but loading it is not free)
     small = demo_city(200, n_sites=2)
     with tempfile.TemporaryDirectory() as d:
-        Store(d).build_map(small, MapSpec(city_id=small.city_id, bands=tuple(DEFAULT_BANDS.values()),
-                                          area=small.meta.area, antenna=AntennaModel(kind="sector3")))
-        Store(d).build_map(small, MapSpec(city_id=small.city_id, bands=tuple(DEFAULT_BANDS.values()),
-                                          area=small.meta.area))
+        Store(d).build_map(
+            small,
+            MapSpec(
+                city_id=small.city_id,
+                bands=tuple(DEFAULT_BANDS.values()),
+                area=small.meta.area,
+                antenna=AntennaModel(kind="sector3"),
+            ),
+        )
+        Store(d).build_map(
+            small, MapSpec(city_id=small.city_id, bands=tuple(DEFAULT_BANDS.values()), area=small.meta.area)
+        )
     t0 = time.perf_counter()
     hor = horizon_heights(city)
     t_hor_area = time.perf_counter() - t0
