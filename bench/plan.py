@@ -1,0 +1,246 @@
+"""Benchmark: planning on the demo map (DESIGN 5), and the paper's evaluation.
+
+On 1 km profiles of the built demo map (seeded, all three bands), in process and warm:
+
+- each planner alone on a ready profile (the kernel targets: caastar <= 2 ms median, others <= 1 ms);
+- the whole :func:`covpath.planning.plan` (validation, profile extraction, planner, per-node data,
+  lon/lat and metrics), and the profile extraction alone;
+- beside them, scikit-image's ``MCP_Geometric`` (Dijkstra with the same 8-neighbour moves and
+  anisotropic sampling) on the same grid with non-negative costs ``1 + max(c(n), 0)`` (feasible voxels;
+  others impassable), for scale;
+
+then the full evaluation (3000 pairs x 3 bands, with and without the ``allow_backward`` CAA*
+variant; target <= 30 s for the 4 planners), whose report goes to ``docs/eval/<map_id>``.
+
+Builds the demo map into ``data/store`` first when it is missing (as ``covpath build-map --city demo``).
+Prints and writes to ``bench/RESULTS.md`` (section "Planning").
+
+Run: ``.venv/bin/python bench/plan.py [--profiles 100] [--pairs 3000] [--no-eval]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from covpath.bands import DEFAULT_BANDS
+from covpath.demo import demo_city
+from covpath.evaluation import VARIANTS, evaluate, write_report
+from covpath.planners import PLANNERS, feasible_band
+from covpath.planners._kernels import guard_surface as fast_guard_surface
+from covpath.planning import PlanRequest, plan
+from covpath.profile import guard_surface as profile_guard_surface
+from covpath.profile import sample_segment
+from covpath.store import Store
+from covpath.volume import MapSpec
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "bench" / "RESULTS.md"
+SECTION = "## Planning (bench/plan.py)"
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines():
+            if line.startswith("Model name"):
+                cpu = line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    nproc = subprocess.run(["nproc"], capture_output=True, text=True).stdout.strip() or str(os.cpu_count())
+    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    return (f"nproc {nproc}, {cpu}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M')}, "
+            f"load average at start {load} (the machine is shared: timings vary with the other load)")
+
+
+Segment = tuple[tuple[float, float], tuple[float, float]]
+
+
+def one_km_segments(cmap, n: int, seed: int) -> list[Segment]:  # noqa: ANN001
+    """``n`` seeded 1000 m segments inside the area whose profiles have a feasible path."""
+    a = cmap.area
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        c0, r0 = rng.uniform(a.col0, a.col1 - 1), rng.uniform(a.row0, a.row1 - 1)
+        th = rng.uniform(0.0, 2 * np.pi)
+        c1, r1 = c0 + 1000.0 * np.cos(th), r0 + 1000.0 * np.sin(th)
+        if not (a.col0 <= c1 <= a.col1 - 1 and a.row0 <= r1 <= a.row1 - 1):
+            continue
+        prof = cmap.profile("nr3500", (c0, r0), (c1, r1))
+        lo, hi = feasible_band(prof)
+        if (lo > hi).any() or np.any((lo[1:] > hi[:-1] + 1) | (lo[:-1] > hi[1:] + 1)):
+            continue
+        out.append(((c0, r0), (c1, r1)))
+    return out
+
+
+def stats(ts: list[float]) -> tuple[float, float]:
+    a = np.asarray(ts) * 1e3
+    return float(np.median(a)), float(np.percentile(a, 99))
+
+
+def mcp_time(prof, ks: int, kg: int) -> float:  # noqa: ANN001
+    from skimage.graph import MCP_Geometric
+
+    feas = prof.feasible()
+    c = (-3.0 - prof.sinr.astype(np.float64)) / 1.5
+    costs = np.where(feas, 1.0 + np.maximum(c, 0.0), np.inf)
+    t0 = time.perf_counter()
+    m = MCP_Geometric(costs, fully_connected=True, sampling=(prof.step, 1.0))
+    m.find_costs([(0, ks)], [(prof.n - 1, kg)], find_all_ends=True)
+    m.traceback((prof.n - 1, kg))
+    return time.perf_counter() - t0
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--store", default=str(ROOT / "data" / "store"))
+    ap.add_argument("--profiles", type=int, default=100, help="1 km profiles per band")
+    ap.add_argument("--pairs", type=int, default=3000)
+    ap.add_argument("--no-eval", action="store_true")
+    args = ap.parse_args()
+    lines: list[str] = []
+
+    def say(s: str = "") -> None:
+        print(s, flush=True)
+        lines.append(s)
+
+    store = Store(args.store)
+    city = demo_city()
+    spec = MapSpec(city_id=city.city_id, bands=tuple(DEFAULT_BANDS.values()), area=city.meta.area)
+    if store.map_state(spec.map_id) != "complete":
+        print(f"building the demo map {spec.map_id} into {args.store} ...", flush=True)
+        store.put_city(city)
+        store.build_map(city, spec)
+    cmap = store.open_map(spec.map_id)
+    t0 = time.perf_counter()
+    for b in cmap.bands:
+        cmap.volume(b)
+    t_load = time.perf_counter() - t0
+
+    say(f"Machine: {machine()}. Demo map `{cmap.map_id}` ({cmap.area.shape[1]} x {cmap.area.shape[0]} x "
+        f"{cmap.nz} voxels, 3 bands); volumes loaded into memory in {t_load:.1f} s (not counted below).")
+    say()
+    segs = one_km_segments(cmap, args.profiles, seed=1)
+    profs = []
+    t_prof: list[float] = []
+    for band in cmap.bands:
+        for s, g in segs:
+            t = time.perf_counter()
+            prof = cmap.profile(band, s, g)
+            t_prof.append(time.perf_counter() - t)
+            prof = replace(prof, sinr=prof.sinr.astype(np.float32))
+            lo, _ = feasible_band(prof)
+            profs.append((band, prof, int(lo[0]), int(lo[-1])))
+    for v in VARIANTS:  # warm up: numba loads its cache on the first call
+        PLANNERS[v.planner](profs[0][1], profs[0][2], profs[0][3], v.params)
+
+    say(f"One plan on a 1 km profile ({len(profs)} profiles: {args.profiles} per band, ~1000 samples x "
+        f"{cmap.nz} levels each), in process, warm; ms:")
+    say()
+    say("| planner | kernel median | kernel p99 | target (median) | mean expanded nodes "
+        "| mean length / straight | `plan()` median | `plan()` p99 |")
+    say("|---|---|---|---|---|---|---|---|")
+    straight_len = {}
+    for v in VARIANTS:
+        ts, exp, ratio = [], [], []
+        for k, (_band, prof, ks, kg) in enumerate(profs):
+            fn = PLANNERS[v.planner]
+            t = time.perf_counter()
+            path = fn(prof, ks, kg, v.params)
+            ts.append(time.perf_counter() - t)
+            exp.append(path.expanded)
+            ln = path.length(prof.step)
+            if v.name == "straight":
+                straight_len[k] = ln
+            ratio.append(ln / straight_len[k])
+        tp = []
+        for band in cmap.bands:
+            for s, g in segs[: max(1, 100 // len(cmap.bands))]:
+                sx, sy = cmap.city.grid_to_xy(*s)
+                gx, gy = cmap.city.grid_to_xy(*g)
+                req = PlanRequest(band=band, planner=v.planner, start={"x": float(sx), "y": float(sy)},
+                                  goal={"x": float(gx), "y": float(gy)}, params=v.params.model_dump())
+                t = time.perf_counter()
+                plan(cmap, req)
+                tp.append(time.perf_counter() - t)
+        med, p99 = stats(ts)
+        pmed, pp99 = stats(tp)
+        target = {"caastar": "<= 2", "caastar_backward": "-"}.get(v.name, "<= 1")
+        say(f"| {v.name} | {med:.3f} | {p99:.3f} | {target} | {np.mean(exp):.0f} | {np.mean(ratio):.3f} | "
+            f"{pmed:.2f} | {pp99:.2f} |")
+    tm = [mcp_time(prof, ks, kg) for _b, prof, ks, kg in profs]
+    med, p99 = stats(tm)
+    say(f"| skimage `MCP_Geometric` (Dijkstra, costs `1 + max(c, 0)`) | {med:.3f} | {p99:.3f} "
+        "| - | - | - | - | - |")
+    pm, pp = stats(t_prof)
+    t_guard, t_fast = [], []
+    for s, g in segs:
+        cols, rows, _ = sample_segment(s, g)
+        t = time.perf_counter()
+        slow = profile_guard_surface(cmap.city.dsm, rows, cols, 3.0)
+        t_guard.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        fast = fast_guard_surface(cmap.city.dsm, rows, cols, 3.0)
+        t_fast.append(time.perf_counter() - t)
+        assert np.array_equal(slow, fast)
+    say()
+    say(f"`plan()` = validation + `CoverageMap.profile` + planner + straight reference + per-node data, "
+        f"lon/lat and metrics. `CoverageMap.profile` alone: median {pm:.2f} ms, p99 {pp:.2f} ms; most of "
+        f"it is `profile.guard_surface` (49 numpy passes), median {stats(t_guard)[0]:.2f} ms per 1 km line, "
+        f"where the compiled `covpath.planners._kernels.guard_surface` (the same values; the evaluation "
+        f"uses it) takes {stats(t_fast)[0]:.3f} ms.")
+
+    if not args.no_eval:
+        say()
+        say(f"Evaluation, {args.pairs} seeded pairs (seed 0) x 3 bands, in process, volumes in memory, "
+            f"{os.cpu_count()} planning threads:")
+        say()
+        say("| planners | pairs + profiles (s) | planning + metrics (s) | total (s) "
+            "| CPU time, all threads (s) | target (total) |")
+        say("|---|---|---|---|---|---|")
+        four = tuple(v for v in VARIANTS if v.name != "caastar_backward")
+        evaluate(cmap, 5, seed=0)  # warm
+        ev4 = evaluate(cmap, args.pairs, seed=0, variants=four)
+        t = ev4.timings
+        say(f"| 4 (straight, agl22, caastar, och) | {t['pairs_s']:.1f} | {t['plan_s']:.1f} "
+            f"| {t['total_s']:.1f} | {t['cpu_s']:.1f} | <= 30 |")
+        ev = evaluate(cmap, args.pairs, seed=0)
+        t = ev.timings
+        say(f"| 5 (+ caastar allow_backward) | {t['pairs_s']:.1f} | {t['plan_s']:.1f} "
+            f"| {t['total_s']:.1f} | {t['cpu_s']:.1f} | - |")
+        out = ROOT / "docs" / "eval" / cmap.map_id
+        write_report(ev, out)
+        say()
+        say(f"Report with tables and figures: `docs/eval/{cmap.map_id}/README.md`. Its tables:")
+        say()
+        readme = (out / "README.md").read_text()
+        body = readme.split("## Figures")[0].split("\n## ", 1)[1]
+        say("### " + body.replace("\n## ", "\n### ").strip())
+    write_section("\n".join(lines))
+    return 0
+
+
+def write_section(body: str) -> None:
+    text = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"
+    if SECTION in text:
+        head, rest = text.split(SECTION, 1)
+        nxt = rest.find("\n## ")
+        tail = rest[nxt:] if nxt >= 0 else ""
+        text = head + SECTION + "\n\n" + body + "\n" + tail
+    else:
+        text = text.rstrip() + "\n\n" + SECTION + "\n\n" + body + "\n"
+    RESULTS.write_text(text)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,546 @@
+"""The paper's evaluation (section III; DESIGN 2.9): every planner x band on the same random pairs.
+
+Pairs: seeded (``numpy.random.default_rng(seed)``), start and goal uniform over the map's area (grid
+coordinates between the first and last pixel centres), both feasible at their lowest feasible
+altitude, at least ``min_distance_m`` (100 m) apart, and joined by a feasible corridor (a pair whose
+line crosses an obstacle above the ceiling is drawn again, so every planner plans every pair). Each
+path starts and ends at the lowest feasible altitude of its endpoints.
+
+Planner variants: ``straight``, ``agl22``, ``caastar`` (``allow_backward=False``, the paper's),
+``caastar_backward`` (``allow_backward=True``) and ``och``, all with their default parameters.
+
+Aggregates over all pairs of a variant and band (the paper's way: the SINR logged along every path):
+
+- mean SINR: mean over all nodes of all paths (dB); SINR CDF: over the same nodes;
+- outage probability: outage nodes / nodes, over all paths;
+- mean outage length: mean over all outages of all paths (:mod:`covpath.metrics` defines a run's
+  length); outage-length CDF: over the same outages;
+- normalised path length: mean path length / mean ``straight`` path length (the paper: "first
+  averaged and afterwards normalised"); the mean of the per-pair ratios is reported beside it.
+
+:func:`write_report` writes the tables (Markdown and CSV, with the paper's numbers side by side),
+the figures (PNG) and the per-pair data to a folder.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from covpath.city import Frozen
+from covpath.errors import InvalidInput, NotFound
+from covpath.metrics import OUTAGE_DB
+from covpath.planners import (
+    PLANNERS,
+    Agl22Params,
+    CaaStarParams,
+    OchParams,
+    StraightParams,
+)
+from covpath.planners._kernels import guard_surface as _guard_surface
+from covpath.planners._kernels import path_summary
+from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile, sample_segment
+from covpath.store import CoverageMap
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A planner with fixed parameters, as one row of the evaluation."""
+
+    name: str
+    planner: str
+    params: Frozen
+    label: str
+
+
+VARIANTS: tuple[Variant, ...] = (
+    Variant("straight", "straight", StraightParams(), "Straight path"),
+    Variant("agl22", "agl22", Agl22Params(), "22 m AGL"),
+    Variant("caastar", "caastar", CaaStarParams(), "CAA*"),
+    Variant("caastar_backward", "caastar", CaaStarParams(allow_backward=True), "CAA* (allow_backward)"),
+    Variant("och", "och", OchParams(), "OCH"),
+)
+"""The evaluated variants, in the paper's table order (the backward CAA* beside CAA*)."""
+
+PAPER_BANDS: dict[str, str] = {"lte1800": "4G", "nr3500": "5G 3.5 GHz", "mmw28": "5G 28 GHz"}
+"""The paper's column for each of covpath's default bands."""
+
+PAPER: dict[str, dict[str, tuple[str, str, str]]] = {
+    "mean_sinr_db": {
+        "straight": ("1.61", "1.62", "-0.12"),
+        "agl22": ("3.08", "3.12", "1.29"),
+        "caastar": ("4.88", "4.97", "4.43"),
+        "och": ("5.46", "5.58", "4.80"),
+    },
+    "mean_outage_length_m": {
+        "straight": ("49.9", "50.0", "61.9"),
+        "agl22": ("18.2", "18.2", "32.7"),
+        "caastar": ("19.0", "18.6", "21.8"),
+        "och": ("18.1", "20.1", "15.5"),
+    },
+    "outage_probability_pct": {
+        "straight": ("~2", "~2", "~10"),
+        "caastar": ("0.2", "0.2", "1.0"),
+    },
+    "length_normalised": {
+        "straight": ("1.00", "1.00", "1.00"),
+        "caastar": ("1.07-1.08", "1.07-1.08", "1.07-1.08"),
+        "och": ("1.38-1.54", "1.38-1.54", "1.38-1.54"),
+    },
+}
+"""The paper's numbers (Table I, Table II, the text of section III; "~": 10x CAA*'s, as the text says)."""
+
+HIST_LO_DB, HIST_HI_DB, HIST_BIN_DB = -40.0, 80.0, 0.05
+"""SINR histogram of the CDFs: range and bin width (values outside fall into the end bins)."""
+
+
+@dataclass(frozen=True)
+class PairGeometry:
+    """A start/goal pair with its band-independent profile geometry."""
+
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    cols: np.ndarray
+    rows: np.ndarray
+    step: float
+    ground: np.ndarray
+    surface: np.ndarray
+    floor: np.ndarray
+    ceiling: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+def _levels(z: np.ndarray, floor: np.ndarray, ceiling: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lo = np.searchsorted(z, floor, side="left").astype(np.int64)
+    hi = (np.searchsorted(z, ceiling, side="right") - 1).astype(np.int64)
+    return lo, hi
+
+
+def _passable(lo: np.ndarray, hi: np.ndarray) -> bool:
+    if (lo > hi).any():
+        return False
+    return not bool(np.any((lo[1:] > hi[:-1] + 1) | (lo[:-1] > hi[1:] + 1)))
+
+
+def column_limits(
+    cmap: CoverageMap, cols: np.ndarray, rows: np.ndarray, constraints: FlightConstraints
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:meth:`CoverageMap.column_limits` with the guard surface from the compiled kernel.
+
+    The same rule and the same values (the tests compare them); ~50x faster, which the evaluation's
+    thousands of profiles need.
+    """
+    cols = np.ascontiguousarray(cols, dtype=np.float64)
+    rows = np.ascontiguousarray(rows, dtype=np.float64)
+    ri = np.rint(rows).astype(np.int64)
+    ci = np.rint(cols).astype(np.int64)
+    city = cmap.city
+    ground = city.ground[ri, ci]
+    surface = city.dsm[ri, ci]
+    guard = _guard_surface(city.dsm, rows, cols, float(constraints.guard))
+    floor = np.maximum(ground + constraints.min_agl, guard + constraints.guard).astype(np.float32)
+    ceiling = (ground + constraints.ceiling_agl).astype(np.float32)
+    return ground, surface, floor, ceiling
+
+
+def pair_geometry(
+    cmap: CoverageMap, start: tuple[float, float], goal: tuple[float, float], constraints: FlightConstraints
+) -> PairGeometry:
+    """The band-independent part of the profile start -> goal (grid coordinates)."""
+    cols, rows, step = sample_segment(start, goal)
+    ground, surface, floor, ceiling = column_limits(cmap, cols, rows, constraints)
+    lo, hi = _levels(cmap.z, floor, ceiling)
+    return PairGeometry(start, goal, cols, rows, step, ground, surface, floor, ceiling, lo, hi)
+
+
+def iter_pairs(
+    cmap: CoverageMap,
+    seed: int = 0,
+    constraints: FlightConstraints = DEFAULT_CONSTRAINTS,
+    min_distance_m: float = 100.0,
+    batch: int = 256,
+) -> Iterator[PairGeometry]:
+    """The endless, seeded stream of evaluation pairs (see the module docstring)."""
+    a = cmap.area
+    if np.hypot(a.shape[0] - 1, a.shape[1] - 1) < min_distance_m:
+        raise InvalidInput(f"the area {a.shape} has no two points {min_distance_m:g} m apart", "area")
+    rng = np.random.default_rng(seed)
+    z = cmap.z
+    misses = 0
+    while True:
+        pts = np.empty((batch, 4))
+        pts[:, 0] = rng.uniform(a.col0, a.col1 - 1, batch)
+        pts[:, 1] = rng.uniform(a.row0, a.row1 - 1, batch)
+        pts[:, 2] = rng.uniform(a.col0, a.col1 - 1, batch)
+        pts[:, 3] = rng.uniform(a.row0, a.row1 - 1, batch)
+        ends = np.concatenate([pts[:, :2], pts[:, 2:]])
+        _, _, f_end, c_end = column_limits(cmap, ends[:, 0], ends[:, 1], constraints)
+        lo_end, hi_end = _levels(z, f_end, c_end)
+        ok_end = lo_end <= hi_end
+        far = np.hypot(pts[:, 2] - pts[:, 0], pts[:, 3] - pts[:, 1]) >= min_distance_m
+        found = False
+        for p in pts[ok_end[:batch] & ok_end[batch:] & far]:
+            pg = pair_geometry(cmap, (float(p[0]), float(p[1])), (float(p[2]), float(p[3])), constraints)
+            if _passable(pg.lo, pg.hi):
+                found = True
+                yield pg
+        misses = 0 if found else misses + 1
+        if misses > 20:
+            raise InvalidInput("no feasible start/goal pairs found in this area", "area")
+
+
+def sample_pairs(
+    cmap: CoverageMap, n: int, seed: int = 0, constraints: FlightConstraints = DEFAULT_CONSTRAINTS
+) -> np.ndarray:
+    """The first ``n`` evaluation pairs as ``(n, 4)`` grid coordinates: start col, row, goal col, row."""
+    out = np.empty((n, 4))
+    for k, pg in zip(range(n), iter_pairs(cmap, seed, constraints), strict=False):
+        out[k] = (*pg.start, *pg.goal)
+    return out
+
+
+@dataclass
+class Evaluation:
+    """Per-pair results of every variant x band, and the pooled data of the CDFs.
+
+    Arrays ``nodes``, ``outage_nodes``, ``sinr_sum`` (dB summed over nodes), ``length_m``,
+    ``handovers`` are indexed ``[variant, band, pair]``; ``hist`` is ``[variant, band, bin]`` over
+    :func:`hist_edges`; ``runs[(variant, band)]`` holds every outage length (m), pairs in order.
+    """
+
+    map_id: str
+    bands: tuple[str, ...]
+    variants: tuple[Variant, ...]
+    seed: int
+    pairs: np.ndarray
+    pairs_xy: np.ndarray
+    nodes: np.ndarray
+    outage_nodes: np.ndarray
+    sinr_sum: np.ndarray
+    length_m: np.ndarray
+    handovers: np.ndarray
+    hist: np.ndarray
+    runs: dict[tuple[str, str], np.ndarray]
+    constraints: FlightConstraints = DEFAULT_CONSTRAINTS
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def n_pairs(self) -> int:
+        return int(self.pairs.shape[0])
+
+    def _v(self, name: str) -> int:
+        return [v.name for v in self.variants].index(name)
+
+    def table(self, metric: str) -> dict[str, dict[str, float | None]]:
+        """``{variant: {band: value}}`` of ``mean_sinr_db``, ``outage_probability``,
+        ``mean_outage_length_m``, ``length_normalised``, ``length_normalised_per_pair`` or
+        ``handovers_per_km``."""
+        has_straight = "straight" in [v.name for v in self.variants]
+        out: dict[str, dict[str, float | None]] = {}
+        for vi, var in enumerate(self.variants):
+            row: dict[str, float | None] = {}
+            for bi, band in enumerate(self.bands):
+                nodes = self.nodes[vi, bi].sum()
+                val: float | None
+                if metric == "mean_sinr_db":
+                    val = self.sinr_sum[vi, bi].sum() / nodes
+                elif metric == "outage_probability":
+                    val = self.outage_nodes[vi, bi].sum() / nodes
+                elif metric == "mean_outage_length_m":
+                    r = self.runs[(var.name, band)]
+                    val = float(r.mean()) if r.size else None
+                elif metric in ("length_normalised", "length_normalised_per_pair"):
+                    if not has_straight:
+                        val = None
+                    else:
+                        ref = self.length_m[self._v("straight"), bi]
+                        own = self.length_m[vi, bi]
+                        if metric == "length_normalised":
+                            val = own.sum() / ref.sum()
+                        else:
+                            val = float(np.mean(own / np.maximum(ref, 1e-9)))
+                elif metric == "handovers_per_km":
+                    val = self.handovers[vi, bi].sum() / (self.length_m[vi, bi].sum() / 1000.0)
+                else:
+                    raise KeyError(metric)
+                row[band] = None if val is None else float(val)
+            out[var.name] = row
+        return out
+
+
+def hist_edges() -> np.ndarray:
+    """Bin edges (dB) of :attr:`Evaluation.hist`."""
+    n = int(round((HIST_HI_DB - HIST_LO_DB) / HIST_BIN_DB))
+    return HIST_LO_DB + HIST_BIN_DB * np.arange(n + 1)
+
+
+def evaluate(
+    cmap: CoverageMap,
+    n_pairs: int = 3000,
+    seed: int = 0,
+    bands: tuple[str, ...] | None = None,
+    variants: tuple[Variant, ...] = VARIANTS,
+    constraints: FlightConstraints = DEFAULT_CONSTRAINTS,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Evaluation:
+    """Run every variant x band on ``n_pairs`` seeded pairs (see the module docstring).
+
+    ``workers`` threads (default: the CPU count, at most 8) plan disjoint chunks of pairs; the
+    planner kernels release the GIL. Results do not depend on ``workers``.
+    """
+    bands = tuple(bands or cmap.bands)
+    for b in bands:
+        if b not in cmap.bands:
+            raise NotFound(f"map {cmap.map_id} has no band {b!r}; it has {list(cmap.bands)}", "bands")
+    if n_pairs < 1:
+        raise InvalidInput("at least one pair", "pairs")
+    workers = max(1, min(8, os.cpu_count() or 1) if workers is None else int(workers))
+    t0 = time.perf_counter()
+    cpu0 = time.process_time()
+    vols = [cmap.volume(b) for b in bands]
+    t_load = time.perf_counter() - t0
+    pairs = sample_pairs(cmap, n_pairs, seed, constraints)
+    t_pairs = time.perf_counter() - t0 - t_load
+    nv, nb = len(variants), len(bands)
+    shape = (nv, nb, n_pairs)
+    nodes = np.zeros(shape, np.int64)
+    outage = np.zeros(shape, np.int64)
+    sinr_sum = np.zeros(shape)
+    length = np.zeros(shape)
+    hand = np.zeros(shape, np.int64)
+    nbins = hist_edges().shape[0] - 1
+    runs: list[list[np.ndarray | None]] = [[None] * n_pairs for _ in range(nv * nb)]
+    fns = [PLANNERS[v.planner] for v in variants]
+    a = cmap.area
+    z = cmap.z
+
+    def work(chunk: range) -> np.ndarray:
+        hist = np.zeros((nv, nb, nbins), np.int64)
+        for p in chunk:
+            c0, r0, c1, r1 = pairs[p]
+            pg = pair_geometry(cmap, (c0, r0), (c1, r1), constraints)
+            ri = np.rint(pg.rows).astype(np.int64) - a.row0
+            ci = np.rint(pg.cols).astype(np.int64) - a.col0
+            ks, kg = int(pg.lo[0]), int(pg.lo[-1])
+            for bi, (svol, vvol) in enumerate(vols):
+                prof = Profile(
+                    cols=pg.cols, rows=pg.rows, step=pg.step, z=z,
+                    sinr=svol[ri, ci].astype(np.float32), serving=vvol[ri, ci],
+                    ground=pg.ground, surface=pg.surface, floor=pg.floor, ceiling=pg.ceiling,
+                )
+                for vi, (var, fn) in enumerate(zip(variants, fns, strict=True)):
+                    path = fn(prof, ks, kg, var.params)
+                    tot, n_out, ln, ho, rl = path_summary(
+                        prof.sinr, prof.serving, path.sample, path.level, pg.step, OUTAGE_DB,
+                        hist[vi, bi], HIST_LO_DB, HIST_BIN_DB,
+                    )
+                    nodes[vi, bi, p] = path.n_nodes
+                    outage[vi, bi, p] = n_out
+                    sinr_sum[vi, bi, p] = tot
+                    length[vi, bi, p] = ln
+                    hand[vi, bi, p] = ho
+                    if rl.shape[0]:
+                        runs[vi * nb + bi][p] = rl
+        return hist
+
+    size = max(1, min(50, -(-n_pairs // (4 * workers))))
+    chunks = [range(k, min(k + size, n_pairs)) for k in range(0, n_pairs, size)]
+    hist = np.zeros((nv, nb, nbins), np.int64)
+    done = 0
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(work, c): c for c in chunks}
+        for fut in as_completed(futures):
+            hist += fut.result()
+            done += len(futures[fut])
+            if progress is not None:
+                progress(done, n_pairs)
+    t_plan = time.perf_counter() - t0 - t_load - t_pairs
+    xs, ys = cmap.city.grid_to_xy(pairs[:, 0], pairs[:, 1])
+    xg, yg = cmap.city.grid_to_xy(pairs[:, 2], pairs[:, 3])
+    run_arrays = {}
+    for vi, var in enumerate(variants):
+        for bi, band in enumerate(bands):
+            got = [r for r in runs[vi * nb + bi] if r is not None]
+            run_arrays[(var.name, band)] = np.concatenate(got) if got else np.empty(0)
+    return Evaluation(
+        map_id=cmap.map_id,
+        bands=bands,
+        variants=tuple(variants),
+        seed=seed,
+        pairs=pairs,
+        pairs_xy=np.stack([xs, ys, xg, yg], axis=1),
+        nodes=nodes,
+        outage_nodes=outage,
+        sinr_sum=sinr_sum,
+        length_m=length,
+        handovers=hand,
+        hist=hist,
+        runs=run_arrays,
+        constraints=constraints,
+        timings={"load_s": t_load, "pairs_s": t_pairs, "plan_s": t_plan, "total_s": time.perf_counter() - t0,
+                 "cpu_s": time.process_time() - cpu0, "workers": workers},
+    )
+
+
+# -- report ---------------------------------------------------------------------------------------------
+_TABLES: tuple[tuple[str, str, str, str], ...] = (
+    # (metric, paper key, title, format)
+    ("mean_sinr_db", "mean_sinr_db", "Mean SINR (dB) - the paper's Table I", "{:.2f}"),
+    ("mean_outage_length_m", "mean_outage_length_m", "Mean outage length (m) - the paper's Table II",
+     "{:.1f}"),
+    ("outage_probability", "outage_probability_pct", "Outage probability (%, SINR <= -6 dB)", "{:.2f}"),
+    ("length_normalised", "length_normalised", "Normalised path length (mean length / mean straight length)",
+     "{:.3f}"),
+)
+
+
+def _cell(value: float | None, fmt: str, scale: float = 1.0) -> str:
+    return "-" if value is None else fmt.format(value * scale)
+
+
+def table_rows(ev: Evaluation, metric: str, paper_key: str, fmt: str) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of one table: per band, our value and the paper's."""
+    values = ev.table(metric)
+    scale = 100.0 if metric == "outage_probability" else 1.0
+    header = ["planner"]
+    for b in ev.bands:
+        header += [f"{b} (covpath)", f"{PAPER_BANDS.get(b, b)} (paper)"]
+    rows = []
+    for var in ev.variants:
+        row = [var.label]
+        paper = PAPER.get(paper_key, {}).get(var.name)
+        for b in ev.bands:
+            row.append(_cell(values[var.name][b], fmt, scale))
+            col = list(PAPER_BANDS).index(b) if b in PAPER_BANDS else None
+            row.append(paper[col] if paper is not None and col is not None else "-")
+        rows.append(row)
+    return header, rows
+
+
+def _markdown(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(ev: Evaluation, out: str | Path, figures: bool = True) -> dict[str, Path]:
+    """Write tables (``.md``, ``.csv``), ``summary.json``, ``pairs.csv``, ``paths.csv``, figures and
+    ``README.md`` (everything together) to ``out``; returns the written files by name."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Path] = {}
+    md_parts = [
+        f"# Evaluation of map `{ev.map_id}`\n",
+        f"{ev.n_pairs} seeded pairs (seed {ev.seed}), bands {', '.join(ev.bands)}, planners "
+        f"{', '.join(v.name for v in ev.variants)}; constraints {ev.constraints.model_dump()}. "
+        f"Wall time {ev.timings.get('total_s', 0.0):.1f} s (volumes {ev.timings.get('load_s', 0.0):.1f} s, "
+        f"pairs and profiles {ev.timings.get('pairs_s', 0.0):.1f} s, planning and metrics "
+        f"{ev.timings.get('plan_s', 0.0):.1f} s).\n",
+        "The paper's numbers are for Ghent with its radio parameters: compare trends, not digits. "
+        "Mean SINR and outage probability pool every node of every path; the mean outage length pools "
+        "every outage; the normalised length is mean length / mean straight length. The paper gives "
+        "outage probabilities only for CAA* (and 'a factor 10' for straight) and length ranges over "
+        "the bands.\n",
+    ]
+    for metric, paper_key, title, fmt in _TABLES:
+        header, rows = table_rows(ev, metric, paper_key, fmt)
+        md = _markdown(header, rows)
+        (out / f"{metric}.md").write_text(f"## {title}\n\n{md}")
+        with open(out / f"{metric}.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow([h.replace(" (covpath)", "").replace(" (paper)", "_paper") for h in header])
+            w.writerows(rows)
+        files[f"{metric}.md"] = out / f"{metric}.md"
+        files[f"{metric}.csv"] = out / f"{metric}.csv"
+        md_parts.append(f"## {title}\n\n{md}")
+    summary: dict[str, Any] = {
+        "map_id": ev.map_id,
+        "pairs": ev.n_pairs,
+        "seed": ev.seed,
+        "bands": list(ev.bands),
+        "variants": [
+            {"name": v.name, "planner": v.planner, "params": v.params.model_dump()} for v in ev.variants
+        ],
+        "constraints": ev.constraints.model_dump(),
+        "timings": ev.timings,
+        "tables": {
+            m: ev.table(m)
+            for m in ("mean_sinr_db", "outage_probability", "mean_outage_length_m", "length_normalised",
+                      "length_normalised_per_pair", "handovers_per_km")
+        },
+        "outages": {f"{k[0]}/{k[1]}": int(v.size) for k, v in ev.runs.items()},
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    files["summary.json"] = out / "summary.json"
+    with open(out / "pairs.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["pair", "start_x", "start_y", "goal_x", "goal_y", "distance_m"])
+        for k, (x0, y0, x1, y1) in enumerate(ev.pairs_xy):
+            d = np.hypot(x1 - x0, y1 - y0)
+            w.writerow([k, f"{x0:.2f}", f"{y0:.2f}", f"{x1:.2f}", f"{y1:.2f}", f"{d:.2f}"])
+    files["pairs.csv"] = out / "pairs.csv"
+    with open(out / "paths.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(
+            ["pair", "planner", "band", "nodes", "mean_sinr_db", "outage_nodes", "length_m", "handovers"]
+        )
+        for vi, var in enumerate(ev.variants):
+            for bi, band in enumerate(ev.bands):
+                for k in range(ev.n_pairs):
+                    n = int(ev.nodes[vi, bi, k])
+                    w.writerow([k, var.name, band, n, f"{ev.sinr_sum[vi, bi, k] / n:.3f}",
+                                int(ev.outage_nodes[vi, bi, k]), f"{ev.length_m[vi, bi, k]:.2f}",
+                                int(ev.handovers[vi, bi, k])])
+    files["paths.csv"] = out / "paths.csv"
+    if figures:
+        files.update(_figures(ev, out))
+        pngs = [n for n in files if n.endswith(".png")]
+        md_parts.append("## Figures\n\n" + "\n".join(f"![{n}]({n})" for n in pngs) + "\n")
+    (out / "README.md").write_text("\n".join(md_parts))
+    files["README.md"] = out / "README.md"
+    return files
+
+
+def _figures(ev: Evaluation, out: Path) -> dict[str, Path]:
+    from covpath import plots
+
+    labels = {v.name: v.label for v in ev.variants}
+    files: dict[str, Path] = {}
+    edges = hist_edges()
+    for bi, band in enumerate(ev.bands):
+        name = f"sinr_cdf_{band}.png"
+        plots.sinr_cdf_figure(
+            edges, {labels[v.name]: ev.hist[vi, bi] for vi, v in enumerate(ev.variants)},
+            f"SINR CDF, {band} ({PAPER_BANDS.get(band, band)})", out / name,
+        )
+        files[name] = out / name
+    op = ev.table("outage_probability")
+    plots.bars_figure(
+        {labels[k]: {b: (None if v is None else 100 * v) for b, v in row.items()} for k, row in op.items()},
+        "outage probability (%)", "Outage probability (SINR <= -6 dB)", out / "outage_probability.png",
+    )
+    files["outage_probability.png"] = out / "outage_probability.png"
+    plots.outage_length_cdf_figure(
+        {b: {labels[v.name]: ev.runs[(v.name, b)] for v in ev.variants} for b in ev.bands},
+        out / "outage_length_cdf.png",
+    )
+    files["outage_length_cdf.png"] = out / "outage_length_cdf.png"
+    ln = ev.table("length_normalised")
+    plots.bars_figure(
+        {labels[k]: row for k, row in ln.items()}, "mean length / mean straight length",
+        "Normalised path length", out / "length_normalised.png", reference=1.0,
+    )
+    files["length_normalised.png"] = out / "length_normalised.png"
+    return files
+

@@ -1,0 +1,120 @@
+"""What every planner shares: the path type, the feasible band of a profile, its checks, toy profiles."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from covpath.errors import InfeasiblePosition, NoFeasiblePath
+from covpath.profile import Profile
+
+
+@dataclass(frozen=True)
+class ProfilePath:
+    """A path in a profile: node ``m`` is sample ``sample[m]`` at level ``level[m]``.
+
+    Consecutive nodes are neighbours (8-connectivity); the first node is ``(0, start_level)`` and the
+    last ``(n - 1, goal_level)``. ``expanded`` counts the nodes a search expanded (0 for the direct
+    planners).
+    """
+
+    sample: np.ndarray
+    level: np.ndarray
+    expanded: int = 0
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.sample.shape[0])
+
+    def segment_lengths(self, step: float) -> np.ndarray:
+        """(m - 1,) metres between consecutive nodes: ``step`` horizontally, 1 m vertically."""
+        di = np.diff(self.sample).astype(np.float64) * step
+        dk = np.diff(self.level).astype(np.float64)
+        return np.sqrt(di * di + dk * dk)
+
+    def length(self, step: float) -> float:
+        """Path length in metres."""
+        return float(self.segment_lengths(step).sum())
+
+
+def feasible_band(profile: Profile) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample, the lowest and highest feasible level ``(lo, hi)`` (int64; ``lo > hi`` when none).
+
+    Level ``k`` of sample ``i`` is feasible exactly when ``profile.feasible()[i, k]`` is true.
+    """
+    lo = np.searchsorted(profile.z, profile.floor, side="left").astype(np.int64)
+    hi = (np.searchsorted(profile.z, profile.ceiling, side="right") - 1).astype(np.int64)
+    return lo, hi
+
+
+def _where(profile: Profile, i: int) -> str:
+    return f"{i * profile.step:.0f} m from the start along the line"
+
+
+def check_passable(profile: Profile, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Raise :class:`NoFeasiblePath` unless feasible nodes connect sample 0 to the last sample.
+
+    The feasible nodes of each sample are one interval; consecutive intervals connect when they overlap
+    or touch (a diagonal move), and then every feasible node reaches every other one.
+    """
+    empty = np.flatnonzero(lo > hi)
+    if empty.size:
+        i = int(empty[0])
+        raise NoFeasiblePath(
+            f"no feasible altitude {_where(profile, i)}: the lowest allowed "
+            f"({float(profile.floor[i]):.1f} m, obstacle clearance) is above the ceiling "
+            f"({float(profile.ceiling[i]):.1f} m)"
+        )
+    if lo.shape[0] > 1:
+        cut = np.flatnonzero((lo[1:] > hi[:-1] + 1) | (lo[:-1] > hi[1:] + 1))
+        if cut.size:
+            raise NoFeasiblePath(f"the feasible corridor is cut {_where(profile, int(cut[0]))}")
+
+
+def check_endpoints(lo: np.ndarray, hi: np.ndarray, start_level: int, goal_level: int) -> None:
+    """Raise :class:`InfeasiblePosition` when an endpoint level is not feasible in its sample."""
+    for name, i, k in (("start", 0, start_level), ("goal", lo.shape[0] - 1, goal_level)):
+        if not lo[i] <= k <= hi[i]:
+            raise InfeasiblePosition(f"level {k} is not feasible (feasible: {lo[i]}..{hi[i]})", name)
+
+
+def hand_profile(
+    sinr: np.ndarray,
+    floor: np.ndarray | float | None = None,
+    ceiling: np.ndarray | float | None = None,
+    ground: np.ndarray | float = 0.0,
+    step: float = 1.0,
+    z0: float = 0.0,
+) -> Profile:
+    """A profile from a hand-written ``(n, nz)`` SINR table (tests, examples).
+
+    Levels are ``z0, z0 + 1, ...``; samples lie on the grid row 0 at ``col = i * step``. ``floor`` and
+    ``ceiling`` default to the whole column (every voxel feasible); the serving cell is 0 everywhere.
+    """
+    sinr = np.asarray(sinr, dtype=np.float32)
+    n, nz = sinr.shape
+    z = (z0 + np.arange(nz)).astype(np.float32)
+
+    def per_sample(v: np.ndarray | float | None, default: float) -> np.ndarray:
+        v = default if v is None else v
+        return np.broadcast_to(np.asarray(v, dtype=np.float32), (n,)).copy()
+
+    g = per_sample(ground, 0.0)
+    return Profile(
+        cols=np.arange(n, dtype=np.float64) * step,
+        rows=np.zeros(n),
+        step=float(step) if n > 1 else 0.0,
+        z=z,
+        sinr=sinr,
+        serving=np.zeros((n, nz), np.int16),
+        ground=g,
+        surface=g.copy(),
+        floor=per_sample(floor, float(z[0])),
+        ceiling=per_sample(ceiling, float(z[-1])),
+    )
+
+
+def sinr32(profile: Profile) -> np.ndarray:
+    """The profile's SINR as C-contiguous float32 (a no-op when it already is)."""
+    return np.ascontiguousarray(profile.sinr, dtype=np.float32)
