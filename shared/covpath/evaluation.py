@@ -46,7 +46,6 @@ from covpath.planners import (
     OchParams,
     StraightParams,
 )
-from covpath.planners._kernels import guard_surface as _guard_surface
 from covpath.planners._kernels import path_summary
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile, sample_segment
 from covpath.store import CoverageMap
@@ -132,33 +131,12 @@ def _passable(lo: np.ndarray, hi: np.ndarray) -> bool:
     return not bool(np.any((lo[1:] > hi[:-1] + 1) | (lo[:-1] > hi[1:] + 1)))
 
 
-def column_limits(
-    cmap: CoverageMap, cols: np.ndarray, rows: np.ndarray, constraints: FlightConstraints
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:meth:`CoverageMap.column_limits` with the guard surface from the compiled kernel.
-
-    The same rule and the same values (the tests compare them); ~50x faster, which the evaluation's
-    thousands of profiles need.
-    """
-    cols = np.ascontiguousarray(cols, dtype=np.float64)
-    rows = np.ascontiguousarray(rows, dtype=np.float64)
-    ri = np.rint(rows).astype(np.int64)
-    ci = np.rint(cols).astype(np.int64)
-    city = cmap.city
-    ground = city.ground[ri, ci]
-    surface = city.dsm[ri, ci]
-    guard = _guard_surface(city.dsm, rows, cols, float(constraints.guard))
-    floor = np.maximum(ground + constraints.min_agl, guard + constraints.guard).astype(np.float32)
-    ceiling = (ground + constraints.ceiling_agl).astype(np.float32)
-    return ground, surface, floor, ceiling
-
-
 def pair_geometry(
     cmap: CoverageMap, start: tuple[float, float], goal: tuple[float, float], constraints: FlightConstraints
 ) -> PairGeometry:
     """The band-independent part of the profile start -> goal (grid coordinates)."""
     cols, rows, step = sample_segment(start, goal)
-    ground, surface, floor, ceiling = column_limits(cmap, cols, rows, constraints)
+    ground, surface, floor, ceiling = cmap.column_limits(cols, rows, constraints)
     lo, hi = _levels(cmap.z, floor, ceiling)
     return PairGeometry(start, goal, cols, rows, step, ground, surface, floor, ceiling, lo, hi)
 
@@ -184,7 +162,7 @@ def iter_pairs(
         pts[:, 2] = rng.uniform(a.col0, a.col1 - 1, batch)
         pts[:, 3] = rng.uniform(a.row0, a.row1 - 1, batch)
         ends = np.concatenate([pts[:, :2], pts[:, 2:]])
-        _, _, f_end, c_end = column_limits(cmap, ends[:, 0], ends[:, 1], constraints)
+        _, _, f_end, c_end = cmap.column_limits(ends[:, 0], ends[:, 1], constraints)
         lo_end, hi_end = _levels(z, f_end, c_end)
         ok_end = lo_end <= hi_end
         far = np.hypot(pts[:, 2] - pts[:, 0], pts[:, 3] - pts[:, 1]) >= min_distance_m

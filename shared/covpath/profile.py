@@ -49,8 +49,8 @@ class Profile:
     cols, rows : (n,) float64 grid coordinates of the samples (start first, goal last).
     step : horizontal distance between consecutive samples, m (~1; exactly L / (n - 1)).
     z : (nz,) float32 altitudes of the levels, m (1 m apart, ascending).
-    sinr : (n, nz) float32 SINR in dB, NaN inside the surface.
-    serving : (n, nz) int16 serving cell index, -1 inside the surface.
+    sinr : (n, nz) float16 SINR in dB as stored (see :mod:`covpath.store`), NaN inside the surface.
+    serving : (n, nz) int8/int16 serving cell index (into the map's ``cells``), -1 inside the surface.
     ground, surface : (n,) float32 terrain and surface (DSM) altitude at each sample.
     floor, ceiling : (n,) float32 lowest and highest feasible altitude at each sample.
     """
@@ -99,18 +99,18 @@ def guard_surface(dsm: np.ndarray, rows: np.ndarray, cols: np.ndarray, guard: fl
     """Highest surface within ``guard`` m (a disc, pixel centres) of each point ``(rows[i], cols[i])``.
 
     ``dsm`` is indexed in the same grid as the points; pixels outside it are ignored.
+
+    Examples
+    --------
+    >>> dsm = np.zeros((9, 9), np.float32); dsm[4, 7] = 20.0
+    >>> guard_surface(dsm, np.array([4.0, 4.0]), np.array([4.0, 3.5]), 3.0).tolist()
+    [20.0, 0.0]
     """
-    g = int(np.ceil(guard))
-    dy, dx = np.mgrid[-g : g + 1, -g : g + 1]
-    ri = np.rint(rows).astype(np.int64)
-    ci = np.rint(cols).astype(np.int64)
-    out = np.full(ri.shape[0], -np.inf, dtype=np.float32)
-    for oy, ox in zip(dy.ravel(), dx.ravel(), strict=True):
-        qr, qc = ri + oy, ci + ox
-        inside = (qr >= 0) & (qr < dsm.shape[0]) & (qc >= 0) & (qc < dsm.shape[1])
-        # a pixel is within the guard when its centre is within `guard` of the sample point
-        near = np.hypot(qr - rows, qc - cols) <= guard + 1e-9
-        ok = inside & near
-        vals = np.where(ok, dsm[np.clip(qr, 0, dsm.shape[0] - 1), np.clip(qc, 0, dsm.shape[1] - 1)], -np.inf)
-        out = np.maximum(out, vals.astype(np.float32))
-    return out
+    from covpath.planners._kernels import guard_surface as _compiled
+
+    return _compiled(
+        np.ascontiguousarray(dsm, dtype=np.float32),
+        np.ascontiguousarray(rows, dtype=np.float64),
+        np.ascontiguousarray(cols, dtype=np.float64),
+        float(guard),
+    )

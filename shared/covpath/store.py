@@ -38,10 +38,10 @@ from zarr.core.sync import sync
 from covpath.city import City, CityMeta
 from covpath.errors import InvalidInput, MapNotReady, NotFound, OutsideArea
 from covpath.los import horizon_heights
+from covpath.metrics import OUTAGE_DB
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile, guard_surface, sample_segment
 from covpath.volume import MapSpec, VolumeGrid, cells_of, compute_tile
 
-OUTAGE_DB = -6.0
 _CODEC = BloscCodec(cname="lz4", clevel=5, shuffle="shuffle")
 _ARRAY_CONFIG = {"write_empty_chunks": True}
 

@@ -12,13 +12,12 @@ from covpath.cli import main
 from covpath.evaluation import (
     VARIANTS,
     Evaluation,
-    column_limits,
     evaluate,
     sample_pairs,
     write_report,
 )
 from covpath.planning import PlanRequest, plan
-from covpath.profile import DEFAULT_CONSTRAINTS
+from covpath.profile import guard_surface
 from covpath.store import CoverageMap, Store
 
 N = 12
@@ -29,15 +28,18 @@ def ev(small_map: CoverageMap) -> Evaluation:
     return evaluate(small_map, N, seed=3, workers=2)
 
 
-def test_fast_column_limits_equal_the_maps(small_map: CoverageMap) -> None:
+def test_guard_surface_matches_a_brute_force_disc(small_map: CoverageMap) -> None:
     rng = np.random.default_rng(0)
     a = small_map.area
-    cols = rng.uniform(a.col0, a.col1 - 1, 3000)
-    rows = rng.uniform(a.row0, a.row1 - 1, 3000)
+    dsm = small_map.city.dsm
+    cols = rng.uniform(a.col0, a.col1 - 1, 400)
+    rows = rng.uniform(a.row0, a.row1 - 1, 400)
     cols[:50] = np.round(cols[:50]) + 0.5  # exact half pixels, where rounding matters
-    fast = column_limits(small_map, cols, rows, DEFAULT_CONSTRAINTS)
-    for want, got in zip(small_map.column_limits(cols, rows), fast, strict=True):
-        assert np.array_equal(want, got)
+    got = guard_surface(dsm, rows, cols, 3.0)
+    rr, cc = np.mgrid[0 : dsm.shape[0], 0 : dsm.shape[1]]
+    for k in range(400):
+        near = np.hypot(rr - rows[k], cc - cols[k]) <= 3.0
+        assert got[k] == dsm[near].max()
 
 
 def test_pairs_are_seeded_feasible_and_far_apart(small_map: CoverageMap, ev: Evaluation) -> None:
