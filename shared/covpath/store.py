@@ -134,7 +134,8 @@ class Store:
         ny, nx = a.shape
         t = spec.tile
         zh = g.create_array(
-            "horizon", shape=hor.shape, dtype="float32", chunks=(1, t, t), compressors=_CODEC, overwrite=True
+            "horizon", shape=hor.shape, dtype="float32", chunks=(hor.shape[0], t, t), compressors=_CODEC,
+            overwrite=True,
         )
         zh[...] = hor
         n_tiles = len(grid.tiles())

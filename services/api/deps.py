@@ -1,0 +1,168 @@
+"""What the endpoints depend on, as ``Annotated`` aliases (after titiler and full-stack-fastapi-template).
+
+:class:`Services` holds one process's clients -- Redis, the job manager, the Celery producer, the done
+waiter, the store -- and the small in-memory caches of immutable things (the metadata of complete maps,
+city metadata, the demo city's id). Store calls are blocking, so they run in the thread pool.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hmac
+from collections import OrderedDict
+from collections.abc import Callable
+from typing import Annotated, Any, TypeVar
+
+import redis.asyncio as aioredis
+from fastapi import Depends, Request, Security
+from fastapi.security import APIKeyHeader
+from kombu.exceptions import OperationalError as KombuOperationalError
+from starlette.concurrency import run_in_threadpool
+
+from covpath.errors import MapNotReady, NotFound
+from services.api.errors import InvalidApiKey, MissingApiKey, ServiceUnavailable
+from services.api.waiter import DoneWaiter
+from services.jobs import AsyncJobs
+from services.settings import Settings
+
+T = TypeVar("T")
+API_KEY_HEADER = "X-API-Key"
+
+
+class _Lru(OrderedDict):
+    def __init__(self, size: int) -> None:
+        super().__init__()
+        self.size = size
+
+    def put(self, k: str, v: Any) -> Any:
+        self[k] = v
+        self.move_to_end(k)
+        while len(self) > self.size:
+            self.popitem(last=False)
+        return v
+
+
+class Services:
+    """Per-process clients and caches of the API."""
+
+    def __init__(self, settings: Settings) -> None:
+        from services.worker.app import make_app
+
+        self.settings = settings
+        self.redis = aioredis.Redis.from_url(
+            settings.redis_url, socket_connect_timeout=1.0, socket_timeout=3.0, max_connections=256,
+            health_check_interval=10,
+        )
+        self.jobs = AsyncJobs(self.redis, settings.job_ttl_s, stale_s=settings.visibility_timeout_s)
+        self.celery = make_app()
+        self.waiter = DoneWaiter(settings.redis_url)
+        self._store = None
+        self._demo: str | None = None
+        self._demo_lock = asyncio.Lock()
+        self.map_infos: _Lru = _Lru(256)
+        self.city_metas: _Lru = _Lru(256)
+
+    async def start(self) -> None:
+        await self.waiter.start()
+
+    async def stop(self) -> None:
+        await self.waiter.stop()
+        await self.redis.aclose()
+
+    # -- store -------------------------------------------------------------------------------------
+    @property
+    def store(self):  # noqa: ANN201 - covpath.store.Store
+        if self._store is None:
+            from covpath.store import Store
+
+            self._store = Store(self.settings.store, storage_options=self.settings.store_options or None)
+        return self._store
+
+    async def in_thread(self, fn: Callable[..., T], *args: Any, **kw: Any) -> T:
+        """Run blocking ``fn`` (store, loaders) in the thread pool."""
+        return await run_in_threadpool(fn, *args, **kw)
+
+    # -- cities ------------------------------------------------------------------------------------
+    async def demo_city_id(self) -> str:
+        """The id of the built-in demo city (generated and stored on first use)."""
+        if self._demo is None:
+            async with self._demo_lock:
+                if self._demo is None:
+                    s = self.settings
+
+                    def make() -> str:
+                        from covpath.demo import demo_city
+
+                        city = demo_city(s.demo_size, n_sites=s.demo_sites)
+                        self.city_metas.put(city.city_id, city.meta)
+                        return self.store.put_city(city)
+
+                    self._demo = await self.in_thread(make)
+        return self._demo
+
+    async def city_id(self, ref: str) -> str:
+        """``demo`` or a stored city id -> the city id (``NotFound`` otherwise)."""
+        if ref == "demo":
+            return await self.demo_city_id()
+        if ref in self.city_metas:
+            return ref
+        if not await self.in_thread(self.store.has_city, ref):
+            raise NotFound(f"no city {ref!r}; create one with POST /v1/cities", "city")
+        return ref
+
+    async def city_meta(self, city_id: str):  # noqa: ANN201 - CityMeta
+        meta = self.city_metas.get(city_id)
+        if meta is None:
+            city = await self.in_thread(self.store.get_city, city_id)
+            meta = self.city_metas.put(city_id, city.meta)
+        return meta
+
+    # -- maps ----------------------------------------------------------------------------------------
+    async def map_state(self, map_id: str) -> str:
+        if map_id in self.map_infos:
+            return "complete"
+        return await self.in_thread(self.store.map_state, map_id)
+
+    async def map_info(self, map_id: str) -> dict[str, Any]:
+        """Metadata of a complete map (cached: a complete map never changes)."""
+        info = self.map_infos.get(map_id)
+        if info is not None:
+            return info
+        state = await self.in_thread(self.store.map_state, map_id)
+        if state == "missing":
+            raise NotFound(f"no map {map_id!r}", "map")
+        if state != "complete":
+            raise MapNotReady(f"map {map_id!r} is still being built", "map")
+        from services.api.views import map_document
+
+        info = await self.in_thread(lambda: map_document(self.store.open_map(map_id)))
+        return self.map_infos.put(map_id, info)
+
+    # -- queue ---------------------------------------------------------------------------------------
+    async def send(self, name: str, args: list[Any]) -> None:
+        """Enqueue task ``name`` (routed to its queue by the Celery config)."""
+        try:
+            await run_in_threadpool(self.celery.send_task, name, args=args)
+        except (KombuOperationalError, OSError) as e:
+            raise ServiceUnavailable(f"cannot queue the task: {e}") from e
+
+
+def get_services(request: Request) -> Services:
+    return request.app.state.services
+
+
+ServicesDep = Annotated[Services, Depends(get_services)]
+
+_api_key = APIKeyHeader(name=API_KEY_HEADER, auto_error=False,
+                        description="required when the server is configured with COVPATH_API_KEYS")
+
+
+async def require_api_key(request: Request, key: Annotated[str | None, Security(_api_key)] = None) -> None:
+    """Refuse the request unless it carries a configured API key (no-op when none are configured)."""
+    accepted = request.app.state.services.settings.api_keys
+    if not accepted:
+        return
+    if not key:
+        raise MissingApiKey(f"send a key in the {API_KEY_HEADER} header", API_KEY_HEADER)
+    if not any(hmac.compare_digest(key.encode(), k.encode()) for k in accepted):
+        raise InvalidApiKey("the key is not one of the configured keys", API_KEY_HEADER)

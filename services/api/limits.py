@@ -1,0 +1,55 @@
+"""Request body size limits (a pure ASGI middleware, so it costs nothing on bodiless requests).
+
+JSON bodies are limited to ``COVPATH_MAX_BODY_BYTES``, uploads (``POST /v1/cities``) to
+``COVPATH_MAX_UPLOAD_BYTES``. A declared ``Content-Length`` over the limit is refused before any byte is
+read; a body without one (chunked) is counted as it streams and refused when it passes the limit.
+"""
+
+from __future__ import annotations
+
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from services.api.errors import BodyTooLarge, problem
+
+
+class BodySizeLimit:
+    """Refuse request bodies over the limit with 413 problem+json."""
+
+    def __init__(self, app: ASGIApp, max_body: int, max_upload: int, upload_paths: tuple[str, ...]) -> None:
+        self.app = app
+        self.max_body = max_body
+        self.max_upload = max_upload
+        self.upload_paths = upload_paths
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["method"] in ("GET", "HEAD", "OPTIONS", "DELETE"):
+            await self.app(scope, receive, send)
+            return
+        upload = scope["path"].rstrip("/") in self.upload_paths
+        limit = self.max_upload if upload else self.max_body
+        what = "upload" if upload else "request body"
+        for name, value in scope["headers"]:
+            if name == b"content-length":
+                try:
+                    declared = int(value)
+                except ValueError:
+                    declared = 0
+                if declared > limit:
+                    resp = problem(413, BodyTooLarge.title, BodyTooLarge.code, field="body",
+                                   reason=f"the {what} has {declared} bytes; the limit is {limit}",
+                                   instance=scope["path"])
+                    await resp(scope, receive, send)
+                    return
+                break
+        seen = 0
+
+        async def counted() -> Message:
+            nonlocal seen
+            msg = await receive()
+            if msg["type"] == "http.request":
+                seen += len(msg.get("body", b""))
+                if seen > limit:
+                    raise BodyTooLarge(f"the {what} passed the limit of {limit} bytes", "body")
+            return msg
+
+        await self.app(scope, counted, send)

@@ -1,0 +1,86 @@
+"""The covpath HTTP API (FastAPI): ``create_app`` and the module-level ``app`` for uvicorn.
+
+Everything under ``/v1`` (cities, maps, paths, jobs) needs an API key when keys are configured;
+``/healthz``, ``/readyz``, ``/metrics`` and the docs (``/docs``, ``/redoc``, ``/openapi.json``) do not.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import Depends, FastAPI
+
+from services.api import errors
+from services.api.deps import Services, require_api_key
+from services.api.limits import BodySizeLimit
+from services.api.metrics import MetricsMiddleware
+from services.api.routes import cities, health, jobs, maps, paths
+from services.settings import Settings, get_settings
+
+DESCRIPTION = """
+3D cellular SINR coverage volumes over a city, and coverage-aware UAV paths through them.
+
+* **Cities**: the built-in `demo`, or upload a DSM GeoTIFF (optional DTM) or building footprints plus
+  base-station sites. Ids are content addresses.
+* **Maps**: build (a job, fanned out per tile over the workers), metadata, point queries, slice images.
+* **Paths**: plan one (answered at once when ready within a short wait, else a job), or a batch.
+  GeoJSON by default, QGroundControl `.plan` or KML on request.
+* **Jobs**: OGC API - Processes status (accepted, running, successful, failed, dismissed).
+
+Errors are RFC 9457 `application/problem+json` with `field` and `reason`.
+"""
+
+TAGS = [
+    {"name": "cities", "description": "Surface models and base-station sites"},
+    {"name": "maps", "description": "3D SINR coverage volumes"},
+    {"name": "paths", "description": "Coverage-aware UAV paths"},
+    {"name": "jobs", "description": "Asynchronous jobs (OGC API - Processes)"},
+    {"name": "operations", "description": "Health, readiness and metrics"},
+]
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """A configured app (``settings`` default: from the environment)."""
+    settings = settings or get_settings()
+    logging.getLogger("covpath").setLevel(settings.log_level)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        services = Services(settings)
+        app.state.services = services
+        await services.start()
+        try:
+            yield
+        finally:
+            await services.stop()
+
+    app = FastAPI(
+        title="covpath",
+        version="1.0.0",
+        summary="Cellular coverage-aware UAV path planning",
+        description=DESCRIPTION,
+        openapi_tags=TAGS,
+        lifespan=lifespan,
+    )
+    errors.install(app)
+    v1 = [Depends(require_api_key)]
+    app.include_router(cities.router, prefix="/v1/cities", tags=["cities"], dependencies=v1)
+    app.include_router(maps.router, prefix="/v1/maps", tags=["maps"], dependencies=v1)
+    app.include_router(paths.router, prefix="/v1/paths", tags=["paths"], dependencies=v1)
+    app.include_router(jobs.router, prefix="/v1/jobs", tags=["jobs"], dependencies=v1)
+    app.include_router(health.router, tags=["operations"])
+    app.add_middleware(BodySizeLimit, max_body=settings.max_body_bytes, max_upload=settings.max_upload_bytes,
+                       upload_paths=("/v1/cities",))
+    app.add_middleware(MetricsMiddleware)
+    return app
+
+
+def __getattr__(name: str) -> FastAPI:
+    # `uvicorn services.api.main:app` builds the app on first access, so importing this module (tests,
+    # the OpenAPI dump) does not read the environment.
+    if name == "app":
+        globals()["app"] = created = create_app()
+        return created
+    raise AttributeError(name)

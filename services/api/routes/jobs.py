@@ -1,0 +1,80 @@
+"""``/v1/jobs``: OGC API - Processes job status, results and dismissal."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter
+from fastapi.responses import JSONResponse, Response
+
+from covpath.errors import NotFound
+from services import keys
+from services.api.deps import ServicesDep
+from services.api.errors import NoSuchJob, ResultNotReady, problem_from_record
+from services.api.routes.paths import FormatQuery, path_response
+from services.api.schemas import PROBLEMS
+from services.api.views import status_info
+from services.jobs import JobRecord
+
+router = APIRouter()
+
+
+async def _job(svc: ServicesDep, job_id: str) -> JobRecord:
+    job = await svc.jobs.get(job_id)
+    if job is None:
+        raise NoSuchJob(f"no job {job_id!r} (it may have expired)", "jobId")
+    return job
+
+
+@router.get("", summary="The most recent jobs, newest first")
+async def list_jobs(svc: ServicesDep, limit: int = 100) -> dict[str, Any]:
+    jobs = await svc.jobs.list(max(1, min(limit, 1000)))
+    return {"jobs": [status_info(j) for j in jobs],
+            "links": [{"rel": "self", "href": "/v1/jobs", "type": "application/json"}]}
+
+
+@router.get("/{job_id}", summary="A job's status (OGC statusInfo)", responses=PROBLEMS)
+async def get_job(job_id: str, svc: ServicesDep) -> dict[str, Any]:
+    return status_info(await _job(svc, job_id))
+
+
+@router.get(
+    "/{job_id}/results",
+    summary="A job's result: the map, the path (in `format`) or the batch's FeatureCollection",
+    description="404 with type `.../result-not-ready` while the job is accepted or running.",
+    response_class=Response,
+    responses=PROBLEMS,
+)
+async def get_results(job_id: str, svc: ServicesDep, format: FormatQuery = "geojson") -> Response:
+    job = await _job(svc, job_id)
+    if job.status in ("accepted", "running"):
+        raise ResultNotReady(f"job {job_id} is {job.status.value} ({job.progress} %)", "jobId")
+    if job.status == "dismissed":
+        raise NoSuchJob(f"job {job_id} was dismissed", "jobId")
+    if job.status == "failed":
+        return problem_from_record(job.error or {"code": "internal-error"}, instance=f"/v1/jobs/{job_id}")
+    if job.process == "build-map":
+        return JSONResponse(await svc.map_info(job.map_id or ""))
+    if job.process == "plan-path":
+        ck = job.result_key or ""
+        h = await svc.redis.hmget(keys.path(ck), [format, f"{format}_error", "error"])
+        if all(v is None for v in h):
+            raise NotFound("the result has expired from the cache; request the path again", "jobId")
+        return path_response(h, format, ck, "hit")
+    body = await svc.redis.get(keys.result(job_id))
+    if body is None:
+        raise NotFound("the result has expired; submit the batch again", "jobId")
+    return Response(body, media_type="application/geo+json")
+
+
+@router.delete("/{job_id}", summary="Dismiss a job (a running build stops after its current tiles)",
+               responses=PROBLEMS)
+async def dismiss_job(job_id: str, svc: ServicesDep) -> dict[str, Any]:
+    job = await _job(svc, job_id)
+    await svc.jobs.dismiss(job_id)
+    if job.process == "build-map" and job.map_id:
+        # a later request for the same map starts a new build (which keeps the tiles already written)
+        cur = await svc.redis.get(keys.build(job.map_id))
+        if cur is not None and cur.decode() == job_id:
+            await svc.redis.delete(keys.build(job.map_id))
+    return status_info(await _job(svc, job_id))

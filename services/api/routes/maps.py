@@ -1,0 +1,174 @@
+"""``/v1/maps``: build a map (a job), its metadata, point queries and slice images."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query
+from fastapi.responses import JSONResponse, Response
+
+from covpath.antennas import AntennaModel
+from covpath.bands import resolve_bands
+from covpath.errors import InvalidInput, NotFound
+from covpath.planning import Position
+from covpath.volume import MapSpec
+from services import keys
+from services.api.deps import Services, ServicesDep
+from services.api.errors import ServiceUnavailable, problem_from_record
+from services.api.metrics import JOBS_CREATED
+from services.api.schemas import PROBLEMS, MapId, MapRequest
+from services.api.views import status_info
+
+router = APIRouter()
+
+
+def area_of(meta: Any, bbox: tuple[float, float, float, float]):  # noqa: ANN201 - covpath.city.Area
+    """The pixels whose centres lie in ``bbox`` (map CRS), checked to be inside the DSM."""
+    from covpath.city import Area
+
+    xmin, ymin, xmax, ymax = bbox
+    if not (xmax > xmin and ymax > ymin):
+        raise InvalidInput("must be [xmin, ymin, xmax, ymax] with xmax > xmin and ymax > ymin", "area")
+    c, f = meta.transform[2], meta.transform[5]
+    col0, col1 = math.ceil(xmin - c - 0.5), math.floor(xmax - c - 0.5) + 1
+    row0, row1 = math.ceil(f - ymax - 0.5), math.floor(f - ymin - 0.5) + 1
+    rows, cols = meta.shape
+    if col0 < 0 or row0 < 0 or col1 > cols or row1 > rows:
+        raise InvalidInput(
+            f"{list(bbox)} is not inside the city's extent [{c}, {f - rows}, {c + cols}, {f}]", "area"
+        )
+    if col1 - col0 < 8 or row1 - row0 < 8:
+        raise InvalidInput("must be at least 8 m x 8 m", "area")
+    return Area(row0=row0, row1=row1, col0=col0, col1=col1)
+
+
+@router.post(
+    "",
+    summary="Build a map (201 + job), or get it when it is already built (200)",
+    description=(
+        "The map id is a content address of the city, bands, antennas, area and grid: the same request "
+        "always names the same map. A new build answers **201** with `Location: /v1/jobs/{id}`; "
+        "concurrent identical requests get the same job (one build). When the map is complete the answer "
+        "is **200** with its metadata."
+    ),
+    status_code=201,
+    responses={**PROBLEMS, 200: {"description": "the map exists: its metadata"},
+               201: {"description": "a build job (OGC statusInfo)"}},
+)
+async def build_map(body: MapRequest, svc: ServicesDep) -> JSONResponse:
+    cid = await svc.city_id(body.city)
+    meta = await svc.city_meta(cid)
+    area = meta.area if body.area is None else area_of(meta, body.area)
+    spec = MapSpec(city_id=cid, bands=resolve_bands(body.bands), antenna=AntennaModel(kind=body.antenna),
+                   area=area, top_agl=body.top_agl, tile=body.tile)
+    map_id = spec.map_id
+    if await svc.map_state(map_id) == "complete":
+        info = await svc.map_info(map_id)
+        return JSONResponse(info, status_code=200, headers={"Content-Location": f"/v1/maps/{map_id}"})
+    job_id, created = await svc.jobs.claim(keys.build(map_id), "build-map", map_id=map_id,
+                                           dedupe_ttl_s=svc.settings.job_ttl_s)
+    if created:
+        JOBS_CREATED.labels("build-map").inc()
+        try:
+            await svc.send("covpath.build_map", [job_id, spec.model_dump(mode="json")])
+        except ServiceUnavailable as e:
+            await svc.jobs.fail(job_id, {"code": e.code, "reason": e.reason, "detail": str(e)})
+            await svc.redis.delete(keys.build(map_id))
+            raise
+    job = await svc.jobs.get(job_id)
+    if job is None:  # expired between the claim and now: practically never
+        raise ServiceUnavailable("the job record vanished; retry")
+    return JSONResponse(status_info(job), status_code=201, headers={"Location": f"/v1/jobs/{job_id}"})
+
+
+@router.get("", summary="List the complete maps")
+async def list_maps(svc: ServicesDep) -> dict[str, Any]:
+    ids = await svc.in_thread(svc.store.list_maps)
+    out = []
+    for mid in ids:
+        if await svc.map_state(mid) != "complete":
+            continue
+        info = await svc.map_info(mid)
+        out.append({"map_id": mid, "city_id": info["city_id"], "city": info["city"],
+                    "bands": [b["id"] for b in info["bands"]], "antenna": info["antenna"]["kind"],
+                    "links": [{"rel": "self", "href": f"/v1/maps/{mid}"}]})
+    return {"maps": out}
+
+
+@router.get("/{map_id}", summary="A map's metadata: bands, bounds, grid, per-height SINR and outage",
+            responses=PROBLEMS)
+async def get_map(map_id: MapId, svc: ServicesDep) -> dict[str, Any]:
+    return await svc.map_info(map_id)
+
+
+async def _band_of(svc: Services, map_id: str, band: str) -> dict[str, Any]:
+    info = await svc.map_info(map_id)
+    bands = [b["id"] for b in info["bands"]]
+    if band not in bands:
+        raise NotFound(f"map {map_id} has no band {band!r}; it has {bands}", "band")
+    return info
+
+
+async def _query(svc: Services, qk: str, task: str, args: list[Any]) -> Response:
+    """Answer a point/slice query from the cache, or from a worker within ``query_wait_s``."""
+    h = await svc.redis.hgetall(keys.query(qk))
+    if not h:
+        await svc.send(task, [qk, *args])
+
+        async def ready() -> bool:
+            return bool(await svc.redis.exists(keys.query(qk)))
+
+        if not await svc.waiter.wait(qk, svc.settings.query_wait_s, ready):
+            raise ServiceUnavailable(f"no worker answered within {svc.settings.query_wait_s:g} s")
+        h = await svc.redis.hgetall(keys.query(qk))
+    if b"error" in h:
+        return problem_from_record(json.loads(h[b"error"]))
+    return Response(h[b"body"], media_type=h[b"media"].decode(), headers={"Cache-Control": "max-age=86400"})
+
+
+@router.get(
+    "/{map_id}/point",
+    summary="SINR, serving cell and flight feasibility at one point",
+    description="Give `x`, `y` (the map's CRS) or `lon`, `lat` (WGS 84), and the height above ground `agl`.",
+    responses=PROBLEMS,
+)
+async def point(
+    map_id: MapId,
+    svc: ServicesDep,
+    band: Annotated[str, Query(max_length=32)],
+    x: float | None = None,
+    y: float | None = None,
+    lon: float | None = None,
+    lat: float | None = None,
+    agl: Annotated[float, Query(ge=0.0, le=500.0, description="m above ground")] = 30.0,
+) -> Response:
+    pos = Position.model_validate({"x": x, "y": y, "lon": lon, "lat": lat})
+    info = await _band_of(svc, map_id, band)
+    top = info["vertical"]["top_agl"]
+    if agl > top:
+        raise InvalidInput(f"{agl:g} m is above the map's top of {top:g} m above ground", "agl")
+    p = pos.model_dump(exclude_none=True)
+    return await _query(svc, keys.digest("point", map_id, band, p, agl), "covpath.query_point",
+                        [map_id, band, p, agl])
+
+
+@router.get(
+    "/{map_id}/slice.png",
+    summary="A horizontal slice of SINR at a height above ground, as PNG with a colour bar",
+    response_class=Response,
+    responses={**PROBLEMS, 200: {"content": {"image/png": {}}, "description": "the image"}},
+)
+async def slice_png(
+    map_id: MapId,
+    svc: ServicesDep,
+    band: Annotated[str, Query(max_length=32)],
+    agl: Annotated[float, Query(ge=0.0, le=500.0, description="m above ground")] = 30.0,
+) -> Response:
+    info = await _band_of(svc, map_id, band)
+    top = info["vertical"]["top_agl"]
+    if agl > top:
+        raise InvalidInput(f"{agl:g} m is above the map's top of {top:g} m above ground", "agl")
+    return await _query(svc, keys.digest("slice", map_id, band, agl), "covpath.render_slice",
+                        [map_id, band, agl])

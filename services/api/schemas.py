@@ -1,0 +1,91 @@
+"""Request bodies and the documented error responses of the API.
+
+Path requests are covpath's own :class:`~covpath.planning.PlanRequest` plus the map they are planned
+on: the API validates exactly what the workers will plan.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from covpath.bands import DEFAULT_BANDS
+from covpath.planning import PlanRequest
+from services.api.errors import PROBLEM_JSON
+
+MapId = Annotated[str, Field(pattern=r"^[0-9a-f]{16}$", description="a map's content-addressed id")]
+PathFormat = Literal["geojson", "plan", "kml"]
+
+MEDIA = {
+    "geojson": "application/geo+json",
+    "plan": "application/json",
+    "kml": "application/vnd.google-earth.kml+xml",
+}
+
+
+class Problem(BaseModel):
+    """RFC 9457 problem details, with covpath's ``code``, ``field`` and ``reason``."""
+
+    type: str = Field(examples=["urn:covpath:problem:outside-area"])
+    title: str
+    status: int
+    detail: str
+    instance: str | None = None
+    code: str = Field(description="stable machine-readable error code")
+    field: str | None = Field(None, description="dotted path of the offending input, e.g. start.agl")
+    reason: str = Field(description="what is wrong with it")
+
+
+def _problem(description: str) -> dict[str, Any]:
+    return {"model": Problem, "description": description, "content": {PROBLEM_JSON: {}}}
+
+
+PROBLEMS: dict[int | str, dict[str, Any]] = {
+    400: _problem("malformed request (e.g. not JSON)"),
+    401: _problem("missing API key"),
+    403: _problem("invalid API key"),
+    404: _problem("unknown city, map, band or job"),
+    409: _problem("the map is still being built"),
+    413: _problem("body or upload too large"),
+    422: _problem("invalid input: the field and the reason are named"),
+    503: _problem("Redis or the store is unavailable; retry"),
+}
+
+
+class MapRequest(BaseModel):
+    """What to build: a city, bands, antennas, an optional area and the volume's top."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    city: str = Field("demo", description="'demo' or the id of an uploaded city", max_length=64)
+    bands: list[str] = Field(default_factory=lambda: list(DEFAULT_BANDS), min_length=1, max_length=16,
+                             description=f"band ids; built in: {', '.join(DEFAULT_BANDS)}")
+    antenna: Literal["omni", "sector3"] = "omni"
+    area: tuple[float, float, float, float] | None = Field(
+        None, description="[xmin, ymin, xmax, ymax] in the city's CRS; default: the city's evaluation area"
+    )
+    top_agl: float = Field(120.0, gt=10.0, le=500.0, description="volume top above the highest ground, m")
+    tile: int = Field(64, ge=8, le=1024, description="tile edge (columns) of the build's fan-out and chunks")
+
+
+class PathRequest(PlanRequest):
+    """One path: a :class:`~covpath.planning.PlanRequest` and the map to plan it on."""
+
+    map: MapId
+
+    def plan_request(self) -> dict[str, Any]:
+        """The request as the worker plans it (JSON, without ``map``)."""
+        return self.model_dump(mode="json", exclude={"map"})
+
+    def key(self) -> str:
+        """The path cache key: :meth:`PlanRequest.cache_key` on the map (a hash of every field)."""
+        return self.cache_key(self.map)
+
+
+class BatchRequest(BaseModel):
+    """Many path requests at once (fleet software); the job's result is a FeatureCollection."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    requests: list[PathRequest] = Field(min_length=1)

@@ -1,0 +1,111 @@
+"""JSON documents the API returns: maps, cities, OGC job status.
+
+Built from the core's own metadata (``CoverageMap.info``, ``height_summary``, ``CityMeta``); only the
+bounding boxes are converted here (map CRS -> WGS 84 with pyproj), so the API stays free of numerics.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from services.jobs import JobRecord
+
+PROCESS_TITLES = {
+    "build-map": "Build a 3D SINR coverage map",
+    "plan-path": "Plan one coverage-aware UAV path",
+    "plan-batch": "Plan a batch of paths",
+}
+
+
+def _lonlat_bbox(bbox: list[float], epsg: int | None) -> list[float] | None:
+    if epsg is None:
+        return None
+    from pyproj import Transformer
+
+    tr = Transformer.from_crs(epsg, 4326, always_xy=True)
+    w, s, e, n = tr.transform_bounds(*bbox)
+    return [round(w, 7), round(s, 7), round(e, 7), round(n, 7)]
+
+
+def area_bbox(transform: list[float] | tuple, row0: int, row1: int, col0: int, col1: int) -> list[float]:
+    """``[xmin, ymin, xmax, ymax]`` (map CRS) of the pixels ``[row0, row1) x [col0, col1)``."""
+    c, f = float(transform[2]), float(transform[5])
+    return [c + col0, f - row1, c + col1, f - row0]
+
+
+def map_document(cmap: Any) -> dict[str, Any]:
+    """Metadata of a complete map: bands, bounds, grid, per-height mean SINR and outage share."""
+    info = cmap.info()
+    a = cmap.area
+    g = info["grid"]
+    bbox = area_bbox(g["transform"], a.row0, a.row1, a.col0, a.col1)
+    mid = f"/v1/maps/{info['map_id']}"
+    info["state"] = "complete"
+    info["bounds"] = {"crs_epsg": g["crs_epsg"], "bbox": bbox,
+                      "bbox_lonlat": _lonlat_bbox(bbox, g["crs_epsg"])}
+    info["vertical"] = {"z_min_amsl": g["z0"], "z_max_amsl": g["z0"] + g["nz"] - 1,
+                        "top_agl": cmap.spec.top_agl, "datum": "heights in the city's vertical datum (AMSL)"}
+    info["height_summary"] = {b: cmap.height_summary(b) for b in cmap.bands}
+    info["links"] = [
+        {"rel": "self", "href": mid, "type": "application/json"},
+        {"rel": "point", "href": f"{mid}/point?band={{band}}&x={{x}}&y={{y}}&agl={{agl}}",
+         "type": "application/json", "templated": True},
+        {"rel": "slice", "href": f"{mid}/slice.png?band={{band}}&agl={{agl}}", "type": "image/png",
+         "templated": True},
+        {"rel": "paths", "href": "/v1/paths", "type": "application/geo+json"},
+    ]
+    return info
+
+
+def city_document(city_id: str, meta: Any, builtin: bool = False) -> dict[str, Any]:
+    """A city's metadata (no rasters)."""
+    a = meta.area
+    rows, cols = meta.shape
+    bbox = area_bbox(meta.transform, 0, rows, 0, cols)
+    return {
+        "id": city_id,
+        "name": meta.name,
+        "builtin": builtin,
+        "crs_epsg": meta.crs_epsg,
+        "shape": list(meta.shape),
+        "transform": list(meta.transform),
+        "bounds": {"bbox": bbox, "bbox_lonlat": _lonlat_bbox(bbox, meta.crs_epsg)},
+        "area": {**a.model_dump(), "bbox": area_bbox(meta.transform, a.row0, a.row1, a.col0, a.col1)},
+        "ground_source": meta.ground_source,
+        "sites": [{"id": s.id, "x": s.x, "y": s.y, "height_agl": s.height_agl, "sectors": len(s.sectors)}
+                  for s in meta.sites],
+        "links": [{"rel": "self", "href": f"/v1/cities/{city_id}", "type": "application/json"},
+                  {"rel": "maps", "href": "/v1/maps", "type": "application/json"}],
+    }
+
+
+def status_info(job: JobRecord) -> dict[str, Any]:
+    """OGC API - Processes ``statusInfo`` of a job (plus ``mapID``, ``error`` and tile counts)."""
+    href = f"/v1/jobs/{job.id}"
+    links = [{"href": href, "rel": "self", "type": "application/json", "title": "this job"}]
+    if job.status == "successful":
+        links.append({"href": f"{href}/results", "rel": "http://www.opengis.net/def/rel/ogc/1.0/results",
+                      "type": "application/json", "title": "results"})
+    if job.map_id:
+        links.append({"href": f"/v1/maps/{job.map_id}", "rel": "related", "type": "application/json",
+                      "title": "the map"})
+    doc: dict[str, Any] = {
+        "jobID": job.id,
+        "processID": job.process,
+        "type": "process",
+        "status": job.status.value,
+        "message": job.message or PROCESS_TITLES.get(job.process, ""),
+        "progress": job.progress,
+        "created": job.created,
+        "started": job.started,
+        "finished": job.finished,
+        "updated": job.updated,
+        "links": links,
+    }
+    if job.map_id:
+        doc["mapID"] = job.map_id
+    if job.tiles_total is not None:
+        doc["tiles"] = {"total": job.tiles_total, "done": job.tiles_done or 0}
+    if job.error:
+        doc["error"] = job.error
+    return doc

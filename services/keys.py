@@ -1,0 +1,69 @@
+"""Names of everything covpath keeps in Redis (one place, so the API and the workers agree).
+
+Redis holds only what may be lost: the Celery queues, job records, the path and query caches, worker
+heartbeats and counters. Built maps live in the store. Every key here carries a TTL except the
+heartbeat set and the counters, so Redis can run with ``maxmemory-policy noeviction``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Any
+
+PREFIX = "covpath"
+
+DONE_CHANNEL = f"{PREFIX}:done"
+"""Pub/sub channel: the id of every job or query that reached a final state."""
+
+JOBS_INDEX = f"{PREFIX}:jobs"
+"""Sorted set of job ids by creation time (for listing)."""
+
+WORKERS = f"{PREFIX}:workers"
+"""Sorted set of worker host names by the time of their last heartbeat."""
+
+STATS = f"{PREFIX}:stats"
+"""Hash of counters the workers increment (map opens, volume loads, plans, tiles)."""
+
+JOB_PREFIX = f"{PREFIX}:job:"
+
+
+def job(job_id: str) -> str:
+    """Hash of one job record (see :mod:`services.jobs`)."""
+    return f"{JOB_PREFIX}{job_id}"
+
+
+def build(map_id: str) -> str:
+    """The id of the build job of ``map_id`` (one build per map at a time)."""
+    return f"{PREFIX}:build:{map_id}"
+
+
+def tiles_done(map_id: str) -> str:
+    """Set of the tiles of ``map_id`` that are written (``"ti,tj"``)."""
+    return f"{PREFIX}:tiles:{map_id}"
+
+
+def path(cache_key: str) -> str:
+    """Hash of one planned path: fields ``geojson``, ``plan``, ``kml`` (or ``error``)."""
+    return f"{PREFIX}:path:{cache_key}"
+
+
+def path_job(cache_key: str) -> str:
+    """The id of the job planning ``cache_key`` (identical concurrent requests share it)."""
+    return f"{PREFIX}:pathjob:{cache_key}"
+
+
+def result(job_id: str) -> str:
+    """The result document of a batch job."""
+    return f"{PREFIX}:result:{job_id}"
+
+
+def query(query_key: str) -> str:
+    """Hash of a point or slice query: fields ``body`` and ``media`` (or ``error``)."""
+    return f"{PREFIX}:query:{query_key}"
+
+
+def digest(*parts: Any) -> str:
+    """A stable 24-hex-digit hash of JSON-serialisable ``parts``."""
+    blob = json.dumps(parts, sort_keys=True, separators=(",", ":"), default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:24]

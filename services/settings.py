@@ -1,0 +1,115 @@
+"""Settings of the service (API, worker, launcher), from environment variables.
+
+One :class:`Settings` (pydantic-settings) for every process, so the API and the workers can never
+disagree about where Redis and the store are. Every variable is ``COVPATH_<FIELD>`` (upper case);
+``REDIS_URL`` is accepted as well as ``COVPATH_REDIS_URL`` and ``COVPATH_STORE`` is the variable the
+``covpath`` CLI reads too. Lists are JSON (``'["k1", "k2"]'``) or comma-separated.
+
+The table of all settings, with defaults, is in ``docs/service.md``; :func:`env_names` lists the
+variables (the deployment test checks docker-compose against it).
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from typing import Annotated, Any, Literal
+
+from pydantic import AliasChoices, Field, field_validator, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+MiB = 1024 * 1024
+
+
+class Settings(BaseSettings):
+    """Configuration of the covpath service; see ``docs/service.md`` for the table."""
+
+    model_config = SettingsConfigDict(env_prefix="COVPATH_", extra="ignore", frozen=True)
+
+    # -- where things are ------------------------------------------------------------------------
+    redis_url: str = Field(
+        default="redis://127.0.0.1:6379/0",
+        validation_alias=AliasChoices("COVPATH_REDIS_URL", "REDIS_URL"),
+        description="Redis: Celery broker and result backend, job states, path cache",
+    )
+    store: str = Field(default="data/store", description="store root: a local folder or an fsspec URL (s3://)")
+    store_options: dict[str, Any] = Field(
+        default_factory=dict, description="fsspec storage options as JSON, e.g. an S3 endpoint_url"
+    )
+
+    # -- HTTP --------------------------------------------------------------------------------------
+    host: str = Field(default="127.0.0.1", description="address uvicorn binds")
+    port: Annotated[int, Field(ge=1, le=65535)] = 8000
+    api_workers: Annotated[int, Field(ge=1, le=64, description="uvicorn worker processes")] = 1
+    api_keys: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="accepted X-API-Key values; empty: no key required"
+    )
+    max_body_bytes: Annotated[int, Field(ge=1024)] = 1 * MiB
+    max_upload_bytes: Annotated[int, Field(ge=1024)] = 64 * MiB
+    max_batch: Annotated[int, Field(ge=1, le=100_000, description="requests per batch")] = 1000
+    path_wait_s: Annotated[float, Field(ge=0.0, le=60.0, description="sync wait for a new path")] = 2.0
+    query_wait_s: Annotated[float, Field(gt=0.0, le=300.0, description="wait for a point/slice")] = 30.0
+
+    # -- Redis data ----------------------------------------------------------------------------------
+    cache_ttl_s: Annotated[int, Field(ge=1)] = 7 * 24 * 3600
+    job_ttl_s: Annotated[int, Field(ge=1)] = 7 * 24 * 3600
+
+    # -- worker --------------------------------------------------------------------------------------
+    worker_concurrency: Annotated[int, Field(ge=1, le=64, description="processes per worker")] = 1
+    worker_threads: Annotated[int, Field(ge=1, le=256, description="numba threads per process")] = 1
+    worker_queues: str = Field(default="plans,builds", description="queues a worker consumes")
+    worker_cache_bytes: Annotated[int, Field(ge=0, description="hot volumes kept per process")] = 4096 * MiB
+    visibility_timeout_s: Annotated[int, Field(ge=5)] = 3600
+    task_max_retries: Annotated[int, Field(ge=0, le=100)] = 8
+
+    # -- built-in demo city ----------------------------------------------------------------------
+    demo_size: Annotated[int, Field(ge=100, le=5000)] = 1500
+    demo_sites: Annotated[int, Field(ge=1, le=200)] = 19
+    demo_bands: str = Field(default="lte1800,nr3500,mmw28", description="bands `make run` builds")
+
+    log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
+
+    @field_validator("api_keys", mode="before")
+    @classmethod
+    def _split_keys(cls, v: Any) -> Any:
+        if isinstance(v, str):
+            v = v.strip()
+            if v.startswith("["):
+                return json.loads(v)
+            return [k.strip() for k in v.split(",") if k.strip()]
+        return v
+
+    @model_validator(mode="after")
+    def _fail_fast(self) -> Settings:
+        # Unsafe configurations are refused at start-up rather than discovered in production.
+        short = [k for k in self.api_keys if len(k) < 16]
+        if short:
+            raise ValueError("every API key must have at least 16 characters")
+        if self.host not in ("127.0.0.1", "localhost", "::1") and not self.api_keys:
+            import warnings
+
+            warnings.warn(f"the API listens on {self.host} without API keys", stacklevel=2)
+        return self
+
+    @property
+    def queues(self) -> list[str]:
+        return [q.strip() for q in self.worker_queues.split(",") if q.strip()]
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The settings of this process (read once)."""
+    return Settings()
+
+
+def env_names() -> set[str]:
+    """Every environment variable :class:`Settings` reads."""
+    names: set[str] = set()
+    prefix = Settings.model_config.get("env_prefix", "")
+    for name, f in Settings.model_fields.items():
+        alias = f.validation_alias
+        if isinstance(alias, AliasChoices):
+            names.update(str(a) for a in alias.choices)
+        else:
+            names.add(f"{prefix}{name}".upper())
+    return names

@@ -1,0 +1,407 @@
+"""Celery tasks: map builds (fanned out per tile), path plans, batch plans, point and slice queries.
+
+Each task parses its plain-JSON payload (ids, specs and positions, never arrays), calls the core and
+records the outcome: job tasks in the job record (:class:`services.jobs.SyncJobs`), results in the Redis
+keys of :mod:`services.keys`. The first argument of every task is the id it reports to (a job id, or a
+query key for point/slice queries), so a failure handler can always record the failure.
+
+A map build is ``build_map`` (create the map group and its horizon maps, enqueue one ``build_tile`` per
+tile not yet written), then ``build_tile`` x N (each writes its own chunks and counts itself in a Redis
+set; progress = written / total), and the tile that completes the set enqueues ``finalize_map``, which
+sets the map's ``complete`` flag. A dismissed job's remaining tiles do nothing. Tiles written by an
+earlier, dismissed or lost build of the same map are not redone.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import socket
+import threading
+import time
+from typing import Any
+
+import redis
+from celery import Task
+from celery.signals import worker_process_init, worker_ready, worker_shutdown
+
+from covpath.errors import CovpathError, MapNotReady
+from services import keys
+from services.jobs import SyncJobs
+from services.settings import get_settings
+from services.worker.app import app
+
+log = logging.getLogger("covpath.worker")
+
+IO_ERRORS: tuple[type[BaseException], ...] = (
+    OSError,
+    redis.exceptions.ConnectionError,
+    redis.exceptions.TimeoutError,
+)
+"""Transient faults (the store's file system or object storage, Redis): retried with backoff."""
+
+HEARTBEAT_S = 5.0
+
+
+# -- process resources (created lazily, after the fork of a prefork pool) ----------------------------
+class _Resources:
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self._redis: redis.Redis | None = None
+        self._store = None
+        self._hot = None
+        self._jobs: SyncJobs | None = None
+
+    @property
+    def redis(self) -> redis.Redis:
+        if self._redis is None:
+            self._redis = redis.Redis.from_url(get_settings().redis_url, socket_connect_timeout=2,
+                                               socket_timeout=10, health_check_interval=30)
+        return self._redis
+
+    @property
+    def jobs(self) -> SyncJobs:
+        if self._jobs is None:
+            self._jobs = SyncJobs(self.redis, get_settings().job_ttl_s)
+        return self._jobs
+
+    @property
+    def store(self):  # noqa: ANN201 - covpath.store.Store
+        if self._store is None:
+            from covpath.store import Store
+
+            s = get_settings()
+            self._store = Store(s.store, storage_options=s.store_options or None)
+        return self._store
+
+    @property
+    def hot(self):  # noqa: ANN201 - HotMaps
+        if self._hot is None:
+            from services.worker.hot import HotMaps
+
+            self._hot = HotMaps(self.store, get_settings().worker_cache_bytes, on_load=self.count_load)
+        return self._hot
+
+    def count_load(self, kind: str) -> None:
+        self.redis.hincrby(keys.STATS, f"{kind}_loads", 1)
+
+
+R = _Resources()
+
+
+def problem_of(exc: BaseException) -> dict[str, Any]:
+    """The JSON error a job or cache entry records (the API turns ``code`` into a status)."""
+    if isinstance(exc, CovpathError):
+        return {"code": exc.code, "field": exc.field, "reason": exc.reason, "detail": str(exc)}
+    return {"code": "internal-error", "field": None, "reason": f"{type(exc).__name__}: {exc}",
+            "detail": "the worker failed; see its log"}
+
+
+class CovpathTask(Task):
+    """Base task: late acks, retries with exponential backoff and jitter on I/O faults only.
+
+    ``reports`` says where a final failure is recorded: ``"job"`` (the first argument is a job id) or
+    ``"query"`` (a query key).
+    """
+
+    acks_late = True
+    reject_on_worker_lost = True
+    autoretry_for = IO_ERRORS
+    dont_autoretry_for = (CovpathError,)
+    retry_backoff = 1
+    retry_backoff_max = 60
+    retry_jitter = True
+    reports = "job"
+
+    max_retries = get_settings().task_max_retries
+
+    def on_failure(self, exc: BaseException, task_id: str, args: tuple, kwargs: dict, einfo: Any) -> None:
+        if not args:
+            return
+        try:
+            if self.reports == "job":
+                R.jobs.fail(str(args[0]), problem_of(exc))
+            else:
+                _store_query(str(args[0]), error=problem_of(exc))
+        except Exception:  # noqa: BLE001 - Redis itself may be what failed
+            log.exception("could not record the failure of %s", self.name)
+
+
+def _task(name: str, reports: str = "job", **kw: Any):  # noqa: ANN202
+    return app.task(name=name, base=CovpathTask, bind=True, reports=reports, **kw)
+
+
+# -- map builds ----------------------------------------------------------------------------------------
+@_task("covpath.build_map")
+def build_map(self: Task, job_id: str, spec: dict[str, Any]) -> str:
+    """Create the map of ``spec`` (horizon maps included) and enqueue its missing tiles."""
+    from covpath.volume import MapSpec
+
+    jobs = R.jobs
+    if not jobs.is_live(job_id):
+        return "skipped"
+    jobs.start(job_id, message="computing horizon maps")
+    try:
+        spec_ = MapSpec.model_validate(spec)
+        map_id = spec_.map_id
+        store = R.store
+        state = store.map_state(map_id)
+        if state == "complete":
+            jobs.succeed(job_id, result_key=map_id, message="the map was already built")
+            return map_id
+        if state == "missing":  # no chunk of an earlier attempt survives: forget its tiles
+            R.redis.delete(keys.tiles_done(map_id))
+        city = store.get_city(spec_.city_id)
+        store.create_map(city, spec_)
+        tiles = store.tiles(map_id)
+    except CovpathError as e:
+        jobs.fail(job_id, problem_of(e))
+        return "failed"
+    done = {m.decode() for m in R.redis.smembers(keys.tiles_done(map_id))}
+    todo = [t for t in tiles if f"{t[0]},{t[1]}" not in done]
+    jobs.start(job_id, tiles_total=len(tiles), tiles_done=len(tiles) - len(todo),
+               progress=int(99 * (len(tiles) - len(todo)) / len(tiles)), message="computing tiles")
+    if not todo:
+        finalize_map.delay(job_id, map_id)
+    for ti, tj in todo:
+        build_tile.delay(job_id, map_id, int(ti), int(tj), len(tiles))
+    return map_id
+
+
+@_task("covpath.build_tile")
+def build_tile(self: Task, job_id: str, map_id: str, ti: int, tj: int, total: int) -> str:
+    """Compute and write one tile of every band of ``map_id`` (idempotent)."""
+    if not R.jobs.is_live(job_id):
+        return "skipped"
+    try:
+        R.store.build_tile(map_id, (ti, tj))
+    except CovpathError as e:
+        R.jobs.fail(job_id, problem_of(e))
+        return "failed"
+    n = R.jobs.tile_done(job_id, map_id, (ti, tj), total)
+    R.redis.hincrby(keys.STATS, "tiles", 1)
+    if n >= total:
+        finalize_map.delay(job_id, map_id)
+    return f"{n}/{total}"
+
+
+@_task("covpath.finalize_map")
+def finalize_map(self: Task, job_id: str, map_id: str) -> str:
+    """Set the map's ``complete`` flag once every chunk is written; the job is then successful."""
+    store = R.store
+    if store.map_state(map_id) != "complete":
+        try:
+            store.finalize(map_id, {"tiles_s": _build_seconds(job_id)})
+        except MapNotReady as e:
+            # A duplicate count (a redelivered tile) can run finalize before the last chunk lands; the
+            # real last tile enqueues finalize again, so this one only records nothing.
+            if self.request.retries < 3:
+                raise self.retry(countdown=2.0, exc=e) from e
+            R.jobs.fail(job_id, problem_of(e))
+            return "failed"
+    R.jobs.succeed(job_id, result_key=map_id, message="map built")
+    R.redis.delete(keys.tiles_done(map_id))
+    return map_id
+
+
+def _build_seconds(job_id: str) -> float:
+    """Seconds since the job started (0 when unknown)."""
+    from datetime import UTC, datetime
+
+    started = R.redis.hget(keys.job(job_id), "started")
+    if not started:
+        return 0.0
+    t0 = datetime.strptime(started.decode(), "%Y-%m-%dT%H:%M:%S.%fZ").replace(tzinfo=UTC).timestamp()
+    return round(time.time() - t0, 3)
+
+
+# -- paths ---------------------------------------------------------------------------------------------
+def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str) -> tuple[bytes | None, dict | None]:
+    """Plan one path and cache its formats (or its error) under ``cache_key``.
+
+    Returns ``(geojson bytes, None)`` or ``(None, problem)``. Only :class:`CovpathError` is cached (it
+    is a property of the request); other exceptions propagate. A format the map cannot give (a .plan or
+    KML needs a CRS) is cached as ``<format>_error``.
+    """
+    from covpath.planning import PlanRequest, plan
+
+    s = get_settings()
+    fields: dict[str, bytes] = {}
+    try:
+        req = PlanRequest.model_validate(request)
+        cmap = R.hot.get(map_id, req.band)
+        path = plan(cmap, req)
+        gj = json.dumps(path.to_geojson(), separators=(",", ":")).encode()
+        fields["geojson"] = gj
+        for fmt, render in (("plan", lambda: json.dumps(path.to_qgc_plan(), indent=2)), ("kml", path.to_kml)):
+            try:
+                fields[fmt] = render().encode()
+            except CovpathError as e:
+                fields[f"{fmt}_error"] = json.dumps(problem_of(e)).encode()
+        err = None
+    except CovpathError as e:
+        err = problem_of(e)
+        fields, gj = {"error": json.dumps(err).encode()}, None
+    with R.redis.pipeline(transaction=True) as p:
+        p.hset(keys.path(cache_key), mapping=fields)
+        p.expire(keys.path(cache_key), s.cache_ttl_s)
+        p.hincrby(keys.STATS, "plans", 1)
+        p.execute()
+    return gj, err
+
+
+@_task("covpath.plan_path")
+def plan_path(self: Task, job_id: str, map_id: str, request: dict[str, Any], cache_key: str) -> str:
+    """Plan one path (``request``: a :class:`covpath.planning.PlanRequest` as JSON) on ``map_id``."""
+    jobs = R.jobs
+    if not jobs.is_live(job_id):
+        return "skipped"
+    jobs.start(job_id)
+    _gj, err = plan_and_cache(map_id, request, cache_key)
+    if err is None:
+        jobs.succeed(job_id, result_key=cache_key)
+        return "ok"
+    jobs.fail(job_id, err)
+    return "failed"
+
+
+@_task("covpath.plan_batch")
+def plan_batch(self: Task, job_id: str, items: list[dict[str, Any]]) -> str:
+    """Plan many paths; the result is a FeatureCollection (one Feature per item, in order).
+
+    ``items``: ``{"map": id, "request": PlanRequest JSON, "cache_key": key}``. Cached items are not
+    planned again; an item that fails is a Feature with ``geometry: null`` and ``properties.error``.
+    """
+    jobs = R.jobs
+    if not jobs.is_live(job_id):
+        return "skipped"
+    jobs.start(job_id, message=f"planning {len(items)} paths")
+    s = get_settings()
+    features: list[bytes] = []
+    n_ok = 0
+    step = max(1, len(items) // 20)
+    for k, item in enumerate(items):
+        cached = R.redis.hmget(keys.path(item["cache_key"]), ["geojson", "error"])
+        gj, err_b = cached[0], cached[1]
+        err = json.loads(err_b) if err_b else None
+        if gj is None and err is None:
+            gj, err = plan_and_cache(item["map"], item["request"], item["cache_key"])
+        if gj is not None:
+            n_ok += 1
+            features.append(gj)
+        else:
+            features.append(json.dumps({"type": "Feature", "geometry": None,
+                                        "properties": {"index": k, "error": err}}).encode())
+        if (k + 1) % step == 0 and not jobs.progress(job_id, int(100 * (k + 1) / len(items))):
+            return "skipped"  # dismissed (or expired) meanwhile
+    body = (b'{"type":"FeatureCollection","properties":{"planned":%d,"failed":%d},"features":[' % (
+        n_ok, len(items) - n_ok) + b",".join(features) + b"]}")
+    R.redis.set(keys.result(job_id), body, ex=s.job_ttl_s)
+    jobs.succeed(job_id, result_key=job_id, message=f"{n_ok} of {len(items)} paths planned")
+    return "ok"
+
+
+# -- point and slice queries ---------------------------------------------------------------------------
+def _store_query(query_key: str, body: bytes | None = None, media: str = "",
+                 error: dict | None = None) -> None:
+    s = get_settings()
+    fields = {"body": body, "media": media} if error is None else {"error": json.dumps(error)}
+    with R.redis.pipeline(transaction=True) as p:
+        p.hset(keys.query(query_key), mapping=fields)
+        p.expire(keys.query(query_key), s.cache_ttl_s)
+        p.publish(keys.DONE_CHANNEL, query_key)
+        p.execute()
+
+
+@_task("covpath.query_point", reports="query")
+def query_point(self: Task, query_key: str, map_id: str, band: str, position: dict[str, float],
+                agl: float) -> str:
+    """SINR, serving cell and flight feasibility at one voxel (``agl`` above the ground there)."""
+    import numpy as np
+
+    from covpath.planning import Position, locate
+
+    try:
+        cmap = R.hot.get(map_id, band)
+        col, row = locate(cmap, Position.model_validate(position), "position")
+        x, y = (float(v) for v in cmap.city.grid_to_xy(col, row))
+        ri, ci = int(round(row)), int(round(col))
+        ground = float(cmap.city.ground[ri, ci])
+        z = ground + float(agl)
+        sinr, serving = cmap.point(band, col, row, z)
+        _g, surface, floor, ceiling = cmap.column_limits(np.array([col]), np.array([row]))
+        cells = cmap.attrs.get("cells", [])
+        inside = not np.isfinite(sinr)
+        body = {
+            "map_id": map_id, "band": band, "x": x, "y": y, "agl": float(agl), "z_amsl": z,
+            "ground": ground, "surface": float(surface[0]),
+            "sinr_db": None if inside else round(sinr, 3),
+            "serving_cell": cells[serving] if 0 <= serving < len(cells) else None,
+            "outage": None if inside else bool(sinr <= -6.0),
+            "inside_obstacle": bool(inside),
+            "feasible": bool(float(floor[0]) <= z <= float(ceiling[0])),
+        }
+        _store_query(query_key, json.dumps(body).encode(), "application/json")
+    except CovpathError as e:
+        _store_query(query_key, error=problem_of(e))
+    return "ok"
+
+
+@_task("covpath.render_slice", reports="query")
+def render_slice(self: Task, query_key: str, map_id: str, band: str, agl: float) -> str:
+    """PNG of ``band``'s SINR at ``agl`` m above ground, with a colour bar."""
+    from services.worker.render import slice_png
+
+    try:
+        cmap = R.hot.get(map_id, band)
+        _store_query(query_key, slice_png(cmap, band, float(agl)), "image/png")
+    except CovpathError as e:
+        _store_query(query_key, error=problem_of(e))
+    return "ok"
+
+
+# -- process set-up and heartbeats ---------------------------------------------------------------------
+def _limit_threads() -> None:
+    """Numba threads per process for tiles and plans (``COVPATH_WORKER_THREADS``, default 1): N workers
+    then scale N-fold instead of competing for the same cores."""
+    import numba
+
+    n = min(get_settings().worker_threads, numba.config.NUMBA_NUM_THREADS)
+    numba.set_num_threads(n)
+
+
+@worker_process_init.connect
+def _child_init(**_: Any) -> None:
+    # Connections and file handles of the parent are not fork-safe. Threads are limited here, in the
+    # pool process, never in the parent: a parent that started OpenMP threads cannot fork safely.
+    R.reset()
+    _limit_threads()
+
+
+_beat_stop = threading.Event()
+
+
+@worker_ready.connect
+def _start_heartbeat(sender: Any = None, **_: Any) -> None:
+    name = getattr(sender, "hostname", None) or f"celery@{socket.gethostname()}:{os.getpid()}"
+    client = redis.Redis.from_url(get_settings().redis_url, socket_connect_timeout=2, socket_timeout=5)
+
+    def beat() -> None:
+        while not _beat_stop.is_set():
+            # Redis down: readiness shows it; beat again when it is back
+            with contextlib.suppress(redis.exceptions.RedisError):
+                client.zadd(keys.WORKERS, {name: time.time()})
+            _beat_stop.wait(HEARTBEAT_S)
+        with contextlib.suppress(redis.exceptions.RedisError):
+            client.zrem(keys.WORKERS, name)
+
+    threading.Thread(target=beat, name="covpath-heartbeat", daemon=True).start()
+
+
+@worker_shutdown.connect
+def _stop_heartbeat(**_: Any) -> None:
+    _beat_stop.set()

@@ -1,0 +1,102 @@
+"""The API in process (no uvicorn), with Redis unreachable: what must work without it, and what must
+answer 503 problem+json (never 500); limits, keys, the error table and the OpenAPI document."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterator
+
+import pytest
+from fastapi.testclient import TestClient
+
+from covpath import errors as ce
+from services.api.errors import CODE_STATUS, ERROR_STATUS, status_of
+from services.api.main import create_app
+from services.procs import free_port
+from services.settings import Settings, env_names
+
+KEY = "in-process-key-0123456789"
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    store = str(tmp_path_factory.mktemp("s"))
+    settings = Settings(redis_url=f"redis://127.0.0.1:{free_port()}/0", store=store, api_keys=[KEY],
+                        max_body_bytes=4096, max_upload_bytes=8192, demo_size=200, demo_sites=2)
+    with TestClient(create_app(settings), headers={"X-API-Key": KEY}) as c:
+        yield c
+
+
+def path_body() -> dict:
+    return {"map": "0123456789abcdef", "band": "lte1800", "start": {"x": 1, "y": 2}, "goal": {"x": 3, "y": 4}}
+
+
+def test_redis_down_is_503_not_500(client: TestClient) -> None:
+    for r in (client.post("/v1/paths", json=path_body()), client.get("/v1/jobs"), client.get("/v1/jobs/x"),
+              client.get("/readyz")):
+        assert r.status_code == 503, r.text
+        assert r.headers["content-type"] == "application/problem+json" and r.headers["retry-after"] == "1"
+    assert client.get("/healthz").json() == {"status": "ok"}
+    assert "covpath_redis_up 0.0" in client.get("/metrics").text
+
+
+def test_store_only_endpoints_work_without_redis(client: TestClient) -> None:
+    assert client.get("/v1/cities").status_code == 200
+    assert client.get("/v1/cities/demo").json()["name"] == "demo-200"
+    r = client.get("/v1/maps/0123456789abcdef")
+    assert r.status_code == 404 and r.json()["field"] == "map"
+
+
+def test_body_limit_and_keys(client: TestClient) -> None:
+    big = {**path_body(), "params": {"x": "y" * 5000}}
+    r = client.post("/v1/paths", json=big)
+    assert r.status_code == 413 and r.json()["code"] == "body-too-large"
+    r = client.post("/v1/cities", files={"sites": ("s.csv", b"0" * 10_000)})
+    assert r.status_code == 413
+    assert client.get("/v1/cities", headers={"X-API-Key": ""}).status_code == 401
+    assert client.get("/v1/cities", headers={"X-API-Key": "x" * 20}).status_code == 403
+
+
+def test_malformed_json_is_400(client: TestClient) -> None:
+    r = client.post("/v1/maps", content=b"{not json", headers={"Content-Type": "application/json"})
+    assert r.status_code == 400 and r.json()["field"] == "body"
+
+
+def test_openapi_documents_everything(client: TestClient) -> None:
+    spec = client.get("/openapi.json").json()
+    paths = spec["paths"]
+    for p in ("/v1/cities", "/v1/maps", "/v1/maps/{map_id}/point", "/v1/maps/{map_id}/slice.png",
+              "/v1/paths", "/v1/paths/batch", "/v1/jobs/{job_id}", "/v1/jobs/{job_id}/results",
+              "/healthz", "/readyz", "/metrics"):
+        assert p in paths, p
+    post = paths["/v1/paths"]["post"]
+    assert "application/problem+json" in post["responses"]["422"]["content"]
+    assert "201" in post["responses"] and "delete" in paths["/v1/jobs/{job_id}"]
+    assert spec["components"]["securitySchemes"]["APIKeyHeader"]["name"] == "X-API-Key"
+
+
+def test_one_error_table() -> None:
+    expected = {ce.InputTooLarge: 413, ce.OutsideArea: 422, ce.InfeasiblePosition: 422, ce.InvalidInput: 422,
+                ce.NoFeasiblePath: 422, ce.NotFound: 404, ce.MapNotReady: 409, ce.CovpathError: 400}
+    for cls, status in expected.items():
+        assert ERROR_STATUS[cls] == status and status_of(cls("x", "f")) == status
+        assert CODE_STATUS[cls.code][0] == status  # what a worker records maps through the same table
+    assert status_of(KeyError("x")) == 500
+
+
+def test_settings_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("REDIS_URL", "redis://example:6380/1")
+    monkeypatch.setenv("COVPATH_API_KEYS", "aaaaaaaaaaaaaaaa, bbbbbbbbbbbbbbbb")
+    monkeypatch.setenv("COVPATH_STORE_OPTIONS", '{"endpoint_url": "http://127.0.0.1:9000"}')
+    s = Settings()
+    assert s.redis_url == "redis://example:6380/1" and s.api_keys == ["aaaaaaaaaaaaaaaa", "bbbbbbbbbbbbbbbb"]
+    assert s.store_options == {"endpoint_url": "http://127.0.0.1:9000"}
+    monkeypatch.setenv("COVPATH_API_KEYS", "short")
+    with pytest.raises(ValueError, match="16 characters"):
+        Settings()
+    assert {"COVPATH_REDIS_URL", "REDIS_URL", "COVPATH_STORE", "COVPATH_PATH_WAIT_S"} <= env_names()
+    monkeypatch.delenv("COVPATH_API_KEYS")
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        Settings(host="0.0.0.0")
+    assert any("without API keys" in str(x.message) for x in w)

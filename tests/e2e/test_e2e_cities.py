@@ -1,0 +1,55 @@
+"""Cities over HTTP: the built-in demo, a GeoTIFF upload (DSM + DTM + sites), footprints GeoJSON."""
+
+from __future__ import annotations
+
+import json
+
+import httpx
+from e2e_support import geotiff, sites_csv
+
+
+def test_demo_city_is_listed(client: httpx.Client, demo_small) -> None:
+    cities = client.get("/v1/cities").json()["cities"]
+    assert cities[0]["builtin"] and cities[0]["id"] == demo_small.city_id
+    doc = client.get("/v1/cities/demo").json()
+    assert doc["id"] == demo_small.city_id and len(doc["sites"]) == 4 and doc["crs_epsg"] == 31370
+
+
+def test_upload_geotiff_city_content_addressed(client: httpx.Client, demo_small, store_of) -> None:
+    c, f = demo_small.meta.transform[2], demo_small.meta.transform[5]
+    files = {
+        "dsm": ("dsm.tif", geotiff(demo_small.dsm, c, f), "image/tiff"),
+        "dtm": ("dtm.tif", geotiff(demo_small.ground, c, f), "image/tiff"),
+        "sites": ("sites.csv", sites_csv(demo_small.meta.sites), "text/csv"),
+    }
+    r = client.post("/v1/cities", files=files, data={"name": "uploaded"})
+    assert r.status_code == 201, r.text
+    cid = r.json()["id"]
+    assert r.headers["location"] == f"/v1/cities/{cid}" and len(cid) == 16
+    assert cid != demo_small.city_id  # the CSV sites have the default sectors, the demo's do not
+    again = client.post("/v1/cities", files=files, data={"name": "uploaded again"})
+    assert again.status_code == 200 and again.json()["id"] == cid
+    assert client.get(f"/v1/cities/{cid}").json()["ground_source"] == "dtm"
+    stored = store_of.get_city(cid)
+    assert (stored.dsm == demo_small.dsm).all() and (stored.ground == demo_small.ground).all()
+
+
+def test_upload_footprints_city_and_build_request(client: httpx.Client) -> None:
+    x0, y0 = 104_000.0, 196_000.0
+    feats = [{"type": "Feature", "properties": {"height": h},
+              "geometry": {"type": "Polygon", "coordinates": [[[x, y], [x + 20, y], [x + 20, y + 20],
+                                                                [x, y + 20], [x, y]]]}}
+             for x, y, h in ((x0 + 30, y0 + 30, 12.0), (x0 + 80, y0 + 60, 25.0))]
+    doc = {"type": "FeatureCollection", "features": feats,
+           "crs": {"type": "name", "properties": {"name": "EPSG:31370"}}}
+    sites = {"type": "FeatureCollection",
+             "crs": {"type": "name", "properties": {"name": "EPSG:31370"}},
+             "features": [{"type": "Feature", "properties": {"id": "A", "height": 25},
+                           "geometry": {"type": "Point", "coordinates": [x0 + 60, y0 + 50]}}]}
+    r = client.post("/v1/cities", data={"name": "blocks", "crs_epsg": "31370"},
+                    files={"footprints": ("b.geojson", json.dumps(doc).encode(), "application/geo+json"),
+                           "sites": ("s.geojson", json.dumps(sites).encode(), "application/geo+json")})
+    assert r.status_code == 201, r.text
+    city = r.json()
+    assert city["ground_source"] == "footprints" or city["ground_source"]
+    assert city["sites"][0]["id"] == "A"

@@ -1,0 +1,211 @@
+"""The service end to end over HTTP: uvicorn, a real Redis server and a real Celery worker process.
+
+Build a small map, plan with every planner, repeat (cache hit, no worker round trip, no zarr), batch,
+formats, point query and slice PNG, job status and progress, dismissal.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+import xml.etree.ElementTree as ET
+
+import httpx
+import numpy as np
+import pytest
+from e2e_support import MAP_REQUEST, pair, redis_client, wait_job
+
+from covpath.planning import PlanRequest, plan
+from services import keys
+
+PLANNERS = ["straight", "agl22", "och", "caastar"]
+
+
+def stats(stack) -> dict[str, int]:  # noqa: ANN001
+    return {k.decode(): int(v) for k, v in redis_client(stack).hgetall(keys.STATS).items()}
+
+
+def test_build_reports_progress_and_repeat_is_200(client: httpx.Client, built: dict) -> None:
+    seen = built["_progress_seen"]
+    assert seen[-1] == 100 and seen == sorted(seen), seen
+    assert {b["id"] for b in built["bands"]} == {"lte1800", "mmw28"}
+    assert built["state"] == "complete" and len(built["bounds"]["bbox"]) == 4
+    assert built["bounds"]["bbox_lonlat"][0] == pytest.approx(3.71, abs=0.01)
+    assert built["grid"]["shape"] == [built["grid"]["nz"], 200, 200]
+    for band in ("lte1800", "mmw28"):
+        rows = built["height_summary"][band]
+        at30 = next(r for r in rows if r["agl"] == 30)
+        assert np.isfinite(at30["mean_sinr_db"]) and 0 <= at30["outage_share"] <= 1
+    r = client.post("/v1/maps", json=MAP_REQUEST)
+    assert r.status_code == 200 and r.json()["map_id"] == built["map_id"]
+    listed = client.get("/v1/maps").json()["maps"]
+    assert built["map_id"] in [m["map_id"] for m in listed]
+    job = client.get("/v1/jobs").json()["jobs"]
+    done = [j for j in job if j.get("mapID") == built["map_id"] and j["processID"] == "build-map"]
+    assert done and done[0]["status"] == "successful" and done[0]["finished"] >= done[0]["started"]
+    assert done[0]["tiles"] == {"total": 49, "done": 49}
+
+
+@pytest.mark.parametrize("planner", PLANNERS)
+def test_every_planner_and_cache_hit(client: httpx.Client, built: dict, stack, planner: str) -> None:
+    start, goal = pair(built, 0.12)
+    body = {"map": built["map_id"], "band": "lte1800", "planner": planner,
+            "start": {**start, "agl": 30}, "goal": goal}
+    r = client.post("/v1/paths", json=body)
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"].startswith("application/geo+json")
+    f = r.json()
+    assert f["type"] == "Feature" and f["geometry"]["type"] == "LineString"
+    coords = f["geometry"]["coordinates"]
+    p = f["properties"]
+    assert len(coords[0]) == 3 and len(coords) == len(p["agl"]) == len(p["amsl"]) == len(p["sinr_db"])
+    assert p["vertical_reference"] == "AMSL" and "agl" in p["vertical_reference_note"]
+    assert p["planner"] == planner and p["agl"][0] == pytest.approx(30, abs=0.6)
+    assert {"mean_sinr_db", "outage_probability", "length_m", "handovers"} <= set(p["metrics"])
+    before = stats(stack)
+    r2 = client.post("/v1/paths", json=body)
+    assert r2.status_code == 200 and r2.headers["x-covpath-cache"] == "hit"
+    assert r2.content == r.content
+    assert stats(stack).get("plans") == before.get("plans")  # no worker round trip
+
+
+def test_repeat_plan_on_hot_map_touches_no_zarr(client: httpx.Client, built: dict, stack) -> None:
+    start, goal = pair(built, 0.2)
+    base = {"map": built["map_id"], "band": "lte1800", "planner": "caastar", "start": start, "goal": goal}
+    assert client.post("/v1/paths", json=base).status_code == 200
+    before = stats(stack)
+    other = {**base, "goal": {"x": goal["x"] - 7.0, "y": goal["y"] - 3.0}}
+    r = client.post("/v1/paths", json=other)
+    assert r.status_code == 200 and r.headers["x-covpath-cache"] == "miss"
+    after = stats(stack)
+    assert after["plans"] == before["plans"] + 1
+    assert after["map_loads"] == before["map_loads"] and after["volume_loads"] == before["volume_loads"]
+
+
+def test_path_matches_the_core(client: httpx.Client, built: dict, store_of) -> None:
+    start, goal = pair(built, 0.15)
+    body = {"map": built["map_id"], "band": "mmw28", "planner": "och", "start": start, "goal": goal}
+    f = client.post("/v1/paths", json=body).json()
+    req = PlanRequest.model_validate({k: v for k, v in body.items() if k != "map"})
+    path = plan(store_of.open_map(built["map_id"]), req)
+    assert f["properties"]["metrics"] == json.loads(json.dumps(path.metrics))
+    assert f["geometry"]["coordinates"] == path.to_geojson()["geometry"]["coordinates"]
+
+
+def test_formats_plan_and_kml(client: httpx.Client, built: dict) -> None:
+    start, goal = pair(built, 0.1)
+    body = {"map": built["map_id"], "band": "lte1800", "planner": "caastar", "start": start, "goal": goal}
+    r = client.post("/v1/paths?format=plan", json=body)
+    assert r.status_code == 200 and r.headers["content-type"].startswith("application/json")
+    assert "attachment" in r.headers["content-disposition"]
+    qgc = r.json()
+    assert qgc["fileType"] == "Plan" and qgc["groundStation"] == "QGroundControl"
+    items = qgc["mission"]["items"]
+    assert len(items) >= 2 and all(i["command"] == 16 and i["type"] == "SimpleItem" for i in items)
+    r = client.post("/v1/paths?format=kml", json=body)
+    assert r.status_code == 200 and "kml" in r.headers["content-type"]
+    root = ET.fromstring(r.content)
+    ns = {"k": "http://www.opengis.net/kml/2.2"}
+    coords = root.find(".//k:LineString/k:coordinates", ns).text.split()
+    assert len(coords) == len(items)
+    assert root.find(".//k:altitudeMode", ns).text == "absolute"
+
+
+def test_async_path_job(client: httpx.Client, built: dict) -> None:
+    start, goal = pair(built, 0.3)
+    body = {"map": built["map_id"], "band": "mmw28", "planner": "caastar", "start": start, "goal": goal}
+    r = client.post("/v1/paths", json=body, headers={"Prefer": "respond-async"})
+    assert r.status_code == 201 and r.headers["location"].startswith("/v1/jobs/")
+    assert r.json()["status"] in ("accepted", "running", "successful")
+    job = wait_job(client, r.headers["location"])
+    assert job["status"] == "successful" and job["progress"] == 100
+    assert any(link["rel"].endswith("/results") for link in job["links"])
+    res = client.get(r.headers["location"] + "/results")
+    assert res.status_code == 200 and res.json()["type"] == "Feature"
+    assert client.get(r.headers["location"] + "/results?format=kml").text.startswith("<?xml")
+
+
+def test_batch(client: httpx.Client, built: dict) -> None:
+    reqs = []
+    for k, f in enumerate((0.1, 0.15, 0.2, 0.25)):
+        start, goal = pair(built, f)
+        reqs.append({"map": built["map_id"], "band": "lte1800", "planner": PLANNERS[k], "start": start,
+                     "goal": goal})
+    reqs.append({**reqs[0], "goal": {**reqs[0]["goal"], "agl": 200}})
+    r = client.post("/v1/paths/batch", json={"requests": reqs})
+    assert r.status_code == 201, r.text
+    job = wait_job(client, r.headers["location"])
+    assert job["status"] == "successful" and job["processID"] == "plan-batch"
+    fc = client.get(r.headers["location"] + "/results").json()
+    assert fc["type"] == "FeatureCollection" and len(fc["features"]) == 5
+    assert [f["properties"].get("planner") for f in fc["features"][:4]] == PLANNERS
+    bad = fc["features"][4]
+    assert bad["geometry"] is None and bad["properties"]["error"]["field"] == "goal.agl"
+    assert fc["properties"] == {"planned": 4, "failed": 1}
+
+
+def test_point_query_xy_and_lonlat(client: httpx.Client, built: dict, store_of) -> None:
+    x0, y0, x1, y1 = built["bounds"]["bbox"]
+    x, y = x0 + 61.5, y0 + 77.5
+    r = client.get(f"/v1/maps/{built['map_id']}/point", params={"band": "lte1800", "x": x, "y": y, "agl": 40})
+    assert r.status_code == 200, r.text
+    p = r.json()
+    cmap = store_of.open_map(built["map_id"])
+    col, row = cmap.city.xy_to_grid(x, y)
+    ground = float(cmap.city.ground[int(round(float(row))), int(round(float(col)))])
+    sinr, _serv = cmap.point("lte1800", float(col), float(row), ground + 40)
+    assert p["sinr_db"] == pytest.approx(sinr, abs=1e-3) and p["z_amsl"] == pytest.approx(ground + 40)
+    assert p["serving_cell"] in built["cells"] and isinstance(p["feasible"], bool)
+    from pyproj import Transformer
+
+    lon, lat = Transformer.from_crs(31370, 4326, always_xy=True).transform(x, y)
+    r2 = client.get(f"/v1/maps/{built['map_id']}/point",
+                    params={"band": "lte1800", "lon": lon, "lat": lat, "agl": 40})
+    assert r2.status_code == 200 and r2.json()["sinr_db"] == pytest.approx(p["sinr_db"])
+
+
+def test_slice_png(client: httpx.Client, built: dict) -> None:
+    r = client.get(f"/v1/maps/{built['map_id']}/slice.png", params={"band": "mmw28", "agl": 30})
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    from PIL import Image
+
+    img = Image.open(io.BytesIO(r.content))
+    assert img.format == "PNG" and img.size[0] > 400 and img.size[1] > 300
+
+
+def test_unfinished_job_results_then_dismiss(client: httpx.Client, built: dict, stack) -> None:
+    body = {**MAP_REQUEST, "bands": ["nr3500", "mmw28", "lte1800"], "tile": 8}  # 625 tiles: takes a while
+    r = client.post("/v1/maps", json=body)
+    assert r.status_code == 201
+    loc = r.headers["location"]
+    res = client.get(loc + "/results")
+    assert res.status_code == 404 and res.headers["content-type"] == "application/problem+json"
+    assert res.json()["type"].endswith("/result-not-ready")
+    deadline = time.monotonic() + 60
+    while client.get(loc).json()["progress"] < 1 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    d = client.delete(loc)
+    assert d.status_code == 200 and d.json()["status"] == "dismissed"
+    time.sleep(0.5)
+    tiles = stats(stack)["tiles"]
+    time.sleep(1.0)
+    assert stats(stack)["tiles"] - tiles <= 2  # the remaining tiles do nothing
+    assert client.get(loc).json()["status"] == "dismissed"
+    assert client.get(loc + "/results").json()["type"].endswith("/no-such-job")
+    again = client.post("/v1/maps", json=body)
+    assert again.status_code == 201 and again.headers["location"] != loc
+    client.delete(again.headers["location"])
+
+
+def test_health_ready_metrics_docs(client: httpx.Client, stack) -> None:
+    bare = httpx.Client(base_url=stack.base_url)
+    assert bare.get("/healthz").json() == {"status": "ok"}
+    ready = bare.get("/readyz").json()
+    assert ready["status"] == "ready" and ready["checks"]["workers"] >= 1
+    m = bare.get("/metrics").text
+    assert "covpath_http_requests_total" in m and "covpath_workers_alive 1.0" in m
+    assert 'covpath_path_cache_total{result="hit"}' in m
+    spec = bare.get("/openapi.json").json()
+    assert "/v1/paths" in spec["paths"] and "APIKeyHeader" in json.dumps(spec["components"])
+    assert bare.get("/docs").status_code == 200

@@ -1,0 +1,125 @@
+"""Worker tasks in process against a real Redis server and a real store (Celery in eager mode), the
+reliability configuration, and the bounded LRU of hot volumes."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import redis
+
+from covpath.bands import resolve_bands
+from covpath.demo import demo_city
+from covpath.errors import CovpathError
+from covpath.store import Store
+from covpath.volume import MapSpec
+from services import keys, procs
+from services.settings import get_settings
+
+
+@pytest.fixture(scope="module")
+def worker_env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
+    root = tmp_path_factory.mktemp("worker")
+    port = procs.free_port()
+    server = procs.start_redis(port, root / "redis")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("COVPATH_REDIS_URL", f"redis://127.0.0.1:{port}/0")
+    mp.setenv("COVPATH_STORE", str(root / "store"))
+    get_settings.cache_clear()
+    from services.worker import tasks
+    from services.worker.app import app
+
+    tasks.R.reset()
+    app.conf.task_always_eager = True
+    try:
+        yield {"redis": redis.Redis(port=port), "store": Store(str(root / "store")), "tasks": tasks}
+    finally:
+        app.conf.task_always_eager = False
+        tasks.R.reset()
+        mp.undo()
+        get_settings.cache_clear()
+        server.stop()
+
+
+def new_job(r: redis.Redis, process: str = "build-map") -> str:
+    from services.jobs import new_job_id, now_iso
+
+    jid = new_job_id()
+    r.hset(keys.job(jid), mapping={"id": jid, "process": process, "status": "accepted", "progress": 0,
+                                   "created": now_iso(), "updated": now_iso()})
+    return jid
+
+
+def test_reliability_configuration() -> None:
+    from services.worker import tasks
+    from services.worker.app import app
+
+    c = app.conf
+    assert c.task_acks_late and c.task_reject_on_worker_lost and c.worker_prefetch_multiplier == 1
+    vt = c.broker_transport_options["visibility_timeout"]
+    assert vt >= 600 and c.broker_transport_options["unacked_restore_interval"] < vt
+    for t in (tasks.build_map, tasks.build_tile, tasks.finalize_map, tasks.plan_path, tasks.plan_batch):
+        assert t.acks_late and t.reject_on_worker_lost
+        assert OSError in t.autoretry_for and redis.exceptions.ConnectionError in t.autoretry_for
+        assert CovpathError in t.dont_autoretry_for and not issubclass(CovpathError, t.autoretry_for)
+        assert t.retry_backoff and t.retry_jitter and t.retry_backoff_max == 60
+    assert c.task_routes["covpath.build_tile"]["queue"] == "builds" and c.task_default_queue == "plans"
+    assert c.task_serializer == "json" and c.accept_content == ["json"]
+
+
+def test_build_map_task_fans_out_and_finalizes(worker_env: dict) -> None:
+    r, store, tasks = worker_env["redis"], worker_env["store"], worker_env["tasks"]
+    city = demo_city(200, n_sites=2, seed=3)
+    store.put_city(city)
+    spec = MapSpec(city_id=city.city_id, bands=resolve_bands(["lte1800"]), area=city.meta.area, tile=32)
+    payload = [new_job(r), spec.model_dump(mode="json")]
+    assert json.loads(json.dumps(payload)) == payload  # plain JSON: ids and specs, no arrays
+    tasks.build_map.delay(*payload)
+    job = {k.decode(): v.decode() for k, v in r.hgetall(keys.job(payload[0])).items()}
+    assert job["status"] == "successful" and job["progress"] == "100" and job["tiles_done"] == "25"
+    assert store.map_state(spec.map_id) == "complete"
+    assert not r.exists(keys.tiles_done(spec.map_id))
+
+
+def test_invalid_input_fails_the_job_without_retry(worker_env: dict) -> None:
+    r, tasks = worker_env["redis"], worker_env["tasks"]
+    spec = MapSpec(city_id="0123456789abcdef", bands=resolve_bands(["lte1800"]),
+                   area={"row0": 0, "row1": 10, "col0": 0, "col1": 10})
+    jid = new_job(r)
+    result = tasks.build_map.apply([jid, spec.model_dump(mode="json")])
+    assert result.get() == "failed" and result.state == "SUCCESS"  # recorded, not raised: no retry
+    err = json.loads(r.hget(keys.job(jid), "error"))
+    assert err["code"] == "not-found" and err["field"] == "city"
+    assert r.hget(keys.job(jid), "status") == b"failed"
+
+
+def test_dismissed_job_does_nothing(worker_env: dict) -> None:
+    r, tasks = worker_env["redis"], worker_env["tasks"]
+    jid = new_job(r)
+    r.hset(keys.job(jid), "status", "dismissed")
+    assert tasks.build_tile.apply([jid, "0123456789abcdef", 0, 0, 1]).get() == "skipped"
+
+
+def test_hot_maps_lru(tmp_path: Path) -> None:
+    from services.worker.hot import HotMaps
+
+    store = Store(str(tmp_path))
+    ids = []
+    for seed in (1, 2):
+        city = demo_city(160, n_sites=2, seed=seed)
+        store.put_city(city)
+        spec = MapSpec(city_id=city.city_id, bands=resolve_bands(["mmw28"]), area=city.meta.area, tile=64)
+        ids.append(store.build_map(city, spec))
+    loads: list[str] = []
+    one = store.open_map(ids[0])
+    one.volume("mmw28")
+    hot = HotMaps(store, max_bytes=int(one.nbytes * 1.5), on_load=loads.append)
+    hot.get(ids[0], "mmw28")
+    hot.get(ids[0], "mmw28")
+    assert loads == ["map", "volume"]  # the repeat touches no zarr
+    hot.get(ids[1], "mmw28")
+    assert ids[0] not in hot and ids[1] in hot and hot.nbytes <= hot.max_bytes
+    hot.get(ids[1], "mmw28")
+    assert loads == ["map", "volume", "map", "volume"]
