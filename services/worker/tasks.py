@@ -354,7 +354,7 @@ def query_point(self: Task, query_key: str, map_id: str, band: str, position: di
 @_task("covpath.render_slice", reports="query")
 def render_slice(self: Task, query_key: str, map_id: str, band: str, agl: float) -> str:
     """PNG of ``band``'s SINR at ``agl`` m above ground, with a colour bar."""
-    from services.worker.render import slice_png
+    from covpath.plots import slice_png
 
     try:
         cmap = R.hot.get(map_id, band)
