@@ -1,14 +1,62 @@
 """Numba kernels. Private: use :mod:`covpath.los` and :mod:`covpath.volume`, which state the models.
 
-Speed notes (why the code looks as it does):
-- LLVM does not vectorise calls to libm's ``exp``/``log`` here (no SVML), so the SINR kernel uses
-  branch-free float32 arithmetic that it does vectorise: ``ln(d^2)`` is split as
-  ``ln(max(a, b)) + ln1p(min(a, b) / max(a, b))`` with ``a = d2D^2`` (one log per column and site) and
-  ``b = dz^2`` (one log per site and height), and ``ln1p`` on [0, 1] is an odd atanh series (relative
-  error < 2e-7); ``10^(x/10)`` is ``2^n * p(f)`` with ``2^n`` written into the float's exponent bits
-  (relative error < 9e-5, i.e. < 0.0004 dB). Both are measured against float64 in the tests.
-- ``error_model='numpy'``: Python's zero-division checks would stop LLVM from vectorising divisions.
-- Loops over heights are innermost and contiguous; sums of powers are float64.
+SINR kernel (:func:`sinr_tile`): how it is fast, and what it approximates
+-----------------------------------------------------------------------------
+Layout. A tile is processed row by row (``prange`` over rows, one row per task). For one row, one
+height level ``z_k`` and one site, every inner loop runs over the row's columns (the tile width, 128 by
+default): the quantities that vary along it (horizontal distance, horizon height, ground) are
+contiguous, the per-(site, level) ones are scalars, and the output ``(band, level, row, :)`` is a
+contiguous store, already in the layout :func:`covpath.volume.compute_tile` returns (no transpose).
+Accumulators (best power, sum of the others, serving cell) are float32/int32 rows of one level; the
+loops over a level's columns are short, branch-free, 8-wide AVX2/AVX-512VL code (checked in the
+disassembly). What kept the previous kernel at ~40 ns per site-voxel was its structure, not its maths:
+array views created inside the hot loops (NRT reference-count atomics), per-column scratch set-up,
+short loops over ~100 heights with scalar remainders, float64/float32 mixing and int64 promotion in
+the bit tricks.
+
+Maths, all float32 and branch-free:
+- Powers are handled as ``q = log2(P / mW)``; path loss is linear in ``L2 = log2(d3D^2)``, so e.g. the
+  UMa-AV LoS power is ``q = c - 1.1 L2`` and the received power ``2^q``.
+- ``log2`` (:func:`_log2f`): exponent bits plus an atanh series on ``[sqrt(1/2), sqrt(2))``, absolute
+  error < 2e-6; ``2^q`` (:func:`_exp2f`): a degree-4 minimax polynomial on the fraction, the integer
+  part written into the float's exponent bits, relative error < 3e-6. ``atan2`` (sector3 angles,
+  :func:`_atan2_deg`): octant reduction and a degree-15 odd polynomial, error < 1e-5 deg.
+- The sum of the non-serving powers is accumulated directly (``other += min(p, best)``,
+  ``best = max(p, best)``) from positive terms, so float32 loses nothing to ``total - best``.
+- Bands share work: a band whose received power from every cell is one constant multiple ``c`` of an
+  earlier band's (same model and exponents, tx powers differing by one constant, the same cells on) is
+  not computed: ``SINR_b = best / (other + N_b / c)`` from the earlier band's sums. Both default
+  ``uma`` bands are such a pair (path loss differs by ``20 log10(fc)``), except in the TR 38.901
+  breakpoint region: at levels where some voxel of the row may be beyond the breakpoint distance of the
+  lower carrier (a conservative bound from the row's largest distance and highest ground), each band
+  is computed on its own.
+- sector3: the gain is separable, ``10^(A/10) = max(10^(A_H/10) 10^(A_V/10), 10^(-A_m/10))``
+  (``G_max`` folded into the band's constant): ``10^(A_H/10)`` is computed once per row and cell,
+  ``10^(A_V/10)`` once per site, level and tilt; the cells of a site are reduced to their largest gain,
+  the sum of the others and the index of the largest, so each site costs one ``2^q`` per voxel and band
+  however many sectors it has.
+- ``fastmath`` (reassociation, reciprocal estimates with one Newton step) and
+  ``error_model='numpy'`` (no zero-division checks in vector loops).
+
+Measured error against :func:`covpath.volume.sinr_reference` (float64), every column and level of
+whole 128 x 128 tiles of the demo city: max |dSINR| 4e-5 dB (omni) and 7e-5 dB (sector3), the bar being
+0.05 dB; NaN exactly inside the surface; serving cell identical except at near-ties of two cells
+(agreement >= 0.99999). Speed on the 2-core test machine, full demo (1e6 columns x 125 levels, 19 sites,
+3 bands, all tiles through :func:`covpath.volume.compute_tile`): ``omni`` 3.9 s wall on 2 threads
+(6 s of one core single-threaded, ~2.5 ns per site-voxel for both band groups together), ``sector3``
+5.8 s wall (9 core-seconds); the previous kernel took ~80 us per column and core with ``omni``.
+
+Horizon maps (:func:`horizon_maps`)
+-----------------------------------
+:func:`horizon_raymarch` is the reference of DESIGN 2.2: 1 m samples along the exact ray to every
+target cell, the nearest cell's DSM height, the target's own cell excluded. :func:`horizon_maps`
+shares the marching between targets with a binary tree of rays per site (:func:`_horizon_one`): every
+tree ray stays within ~``HORIZON_EPS`` m sideways of the exact rays it stands for, so its samples mostly
+land in the same cells. Measured agreement with the reference on (site, above-surface voxel) LoS states:
+99.94-99.98 % on ``demo_city(260..500, 3..8 sites, seeds 1-13)``, 99.976 % for 3 sites of the full demo
+over its 1000 x 1000 area (bar 99.5 %; the previous ring recurrence, XDraw-style interpolation between
+the two cells of the previous ring, gave 99.15-99.76 %). Cost about 50 ms per site on one core for the
+full demo (19 sites: 0.6-0.8 s wall on 2 threads); sites are processed in parallel.
 """
 
 from __future__ import annotations
@@ -18,90 +66,293 @@ import math
 import numba as nb
 import numpy as np
 
-_LOG2_10_OVER_10 = np.float32(math.log2(10.0) / 10.0)
-_LOG10_E = np.float32(1.0 / math.log(10.0))
 _C_LIGHT = 299_792_458.0
+_KAPPA = math.log2(10.0) / 10.0  # dBm -> log2(mW)
+_FM = {"cache": True, "fastmath": True, "error_model": "numpy"}
+f32 = np.float32
 
 
 # --------------------------------------------------------------------------------------------------
 # horizon maps
 # --------------------------------------------------------------------------------------------------
-@nb.njit(cache=True, fastmath=False)
-def _horizon_one(dsm: np.ndarray, sc: float, sr: float, zs: float, t: np.ndarray) -> None:
-    """Max elevation slope ``T(p) = max(S(p), slope(p))`` for every cell, written into ``t``.
+HORIZON_EPS = 0.3
+"""Sideways spacing (m) of the horizon ray tree at the far end of each level (see :func:`_horizon_one`)."""
+_HZ_D0 = 8  # level 0 of the ray tree covers the samples 1 .. 8 m from the site
+_NO_HORIZON = -1e30  # horizon height where no sample lies between site and target: LoS at any height
 
-    ``S(p)`` (the slope the segment site -> p must clear, p excluded) is interpolated from the two cells
-    of the previous ring that the ray from the site's cell crosses (the "XDraw"/R3-interpolation
-    recurrence): O(1) per cell, processed ring by ring outward. ``t`` receives ``S``; the caller turns
-    it into horizon heights.
+
+@nb.njit(cache=True)
+def _box_exit(sc, sr, ux, uy, x0, x1, y0, y1):
+    """Distance at which the ray from (sc, sr) along (ux, uy) leaves the box, -1 when it misses it."""
+    tn = -1e300
+    tf = 1e300
+    if ux != 0.0:
+        a = (x0 - sc) / ux
+        b = (x1 - sc) / ux
+        tn = max(tn, min(a, b))
+        tf = min(tf, max(a, b))
+    elif sc < x0 or sc > x1:
+        return -1.0
+    if uy != 0.0:
+        a = (y0 - sr) / uy
+        b = (y1 - sr) / uy
+        tn = max(tn, min(a, b))
+        tf = min(tf, max(a, b))
+    elif sr < y0 or sr > y1:
+        return -1.0
+    if tf < max(tn, 0.0):
+        return -1.0
+    return tf
+
+
+@nb.njit(cache=True, fastmath=True)
+def _atan2_rad(y, x):
+    """atan2(y, x) in radians, float64, abs error < 2e-7 (octant reduction, odd polynomial)."""
+    ax = abs(x)
+    ay = abs(y)
+    mx = max(max(ax, ay), 1e-300)
+    t = min(ax, ay) / mx
+    t2 = t * t
+    c = 0.02186327036224847 + t2 * -0.004054622012211587
+    c = -0.055912997804575704 + t2 * c
+    c = 0.09642268749220478 + t2 * c
+    c = -0.1390867004965161 + t2 * c
+    c = 0.19946577630735438 + t2 * c
+    c = -0.3332986242210253 + t2 * c
+    c = 0.999999336307506 + t2 * c
+    a = t * c
+    a = math.pi / 2 - a if ay > ax else a
+    a = math.pi - a if x < 0.0 else a
+    return -a if y < 0.0 else a
+
+
+@nb.njit(cache=True)
+def _sector_far(sc, sr, th, half, x0, x1, y0, y1, cang, cdist):
+    """Largest distance from the site to a box point within the angular sector th +- half (-1: none).
+
+    ``cang``, ``cdist``: angles (0 .. 2 pi) and distances of the box corners from the site."""
+    far = max(_box_exit(sc, sr, math.cos(th - half), math.sin(th - half), x0, x1, y0, y1),
+              _box_exit(sc, sr, math.cos(th + half), math.sin(th + half), x0, x1, y0, y1))
+    for q in range(4):
+        dth = cang[q] - th
+        if dth > math.pi:
+            dth -= 2.0 * math.pi
+        elif dth < -math.pi:
+            dth += 2.0 * math.pi
+        if abs(dth) <= half:
+            far = max(far, cdist[q])
+    return far
+
+
+@nb.njit(cache=True)
+def _exact_slope(dsm, sc, sr, zs, c, r, d, i0, i1):
+    """Max slope over the reference's samples i0..i1 (1 m apart) on the ray to cell (r, c)."""
+    rows, cols = dsm.shape
+    best = _NO_HORIZON
+    for i in range(i0, i1 + 1):
+        u = i / d
+        qc = int(round(sc + u * (c - sc)))
+        qr = int(round(sr + u * (r - sr)))
+        if qc >= 0 and qr >= 0 and qc < cols and qr < rows:
+            best = max(best, (dsm[qr, qc] - zs) / i)
+    return best
+
+
+@nb.njit(cache=True)
+def _last_outside(sc, sr, c, r, d):
+    """Index of the last 1 m sample on the ray to cell (r, c) that is not in that cell (0: none)."""
+    for i in range(int(d), 0, -1):
+        u = i / d
+        if u >= 1.0:
+            continue
+        if int(round(sc + u * (c - sc))) != c or int(round(sr + u * (r - sr))) != r:
+            return i
+    return 0
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _horizon_one(
+    dsm: np.ndarray, sc: float, sr: float, zs: float, r0: int, r1: int, c0: int, c1: int, eps: float,
+    out: np.ndarray,
+) -> int:
+    """Horizon heights of one site (grid col ``sc``, row ``sr``, antenna altitude ``zs``) into ``out``.
+
+    The reference (:func:`horizon_raymarch`) samples the DSM every 1 m along the exact ray to each target
+    cell. Here targets share rays: a binary tree of rays from the site, level ``l`` holding
+    ``n0 2^l`` rays at equal angles that cover the samples ``8 * 2^(l-1) < i <= 8 * 2^l`` (level 0:
+    ``1..8``), each ray starting from the running max slope of its parent. At every distance a tree ray
+    lies within about ``eps`` m (sideways) of the exact ray of any target in its angular bin, so its 1 m
+    samples mostly fall in the same cells as the reference's. A target reads the running max of its
+    nearest ray at the level of its last sample outside its own cell, which is computed exactly (the
+    reference's samples ``i < D - 0.5 D / max(|dx|, |dy|)``); rays are marched only as far as some
+    target in their angular sector (the area's box) needs. Cost: about ``1.4 / eps`` samples per target
+    cell plus O(1) per target, independent of the distances. Returns the number of targets that fell back
+    to exact marching (none by construction; a guard).
     """
     rows, cols = dsm.shape
-    r0 = min(max(int(round(sr)), 0), rows - 1)
-    c0 = min(max(int(round(sc)), 0), cols - 1)
-    neg = -1e30
-    # tt holds T (own cell included) for propagation; t gets S (own cell excluded)
-    tt = np.empty((rows, cols), dtype=np.float32)
-    t[r0, c0] = neg
-    tt[r0, c0] = neg
-    rmax = max(r0, rows - 1 - r0, c0, cols - 1 - c0)
-    for ring in range(1, rmax + 1):
-        # x-dominant cells: columns c0 +- ring, rows within +-ring
-        for side in (-1, 1):
-            c = c0 + side * ring
-            if c < 0 or c >= cols:
+    d0 = _HZ_D0
+    if eps <= 0.0:
+        eps = HORIZON_EPS
+    x0, x1, y0, y1 = c0 - 1.5, c1 - 1 + 1.5, r0 - 1.5, r1 - 1 + 1.5
+    rmax = 0.0
+    for cx, cy in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
+        rmax = max(rmax, math.hypot(cx - sc, cy - sr))
+    nlev = 1
+    while d0 * 2 ** (nlev - 1) < rmax + 2.0:
+        nlev += 1
+    n0 = 4 * int(math.ceil(2.0 * math.pi * d0 / eps / 4.0))
+    # rays: level l has n0 2^l rays at angles 2 pi k / n_l and covers samples lo_l < i <= hi_l
+    nray = np.empty(nlev, np.int64)
+    lo = np.empty(nlev, np.int64)
+    hi = np.empty(nlev, np.int64)
+    base = np.empty(nlev + 1, np.int64)
+    base[0] = 0
+    for lv in range(nlev):
+        nray[lv] = n0 * 2**lv
+        lo[lv] = 0 if lv == 0 else d0 * 2 ** (lv - 1)
+        hi[lv] = d0 * 2**lv
+        base[lv + 1] = base[lv] + nray[lv]
+    need = np.zeros(base[nlev], np.int64)  # last sample index each ray must reach
+    cang = np.empty(4)
+    cdist = np.empty(4)
+    for q, (cx, cy) in enumerate(((x0, y0), (x0, y1), (x1, y0), (x1, y1))):
+        a = math.atan2(cy - sr, cx - sc)
+        cang[q] = a + 2.0 * math.pi if a < 0.0 else a
+        cdist[q] = math.hypot(cx - sc, cy - sr)
+    for lv in range(nlev - 1, -1, -1):
+        n = nray[lv]
+        half = 0.51 * 2.0 * math.pi / n
+        for k in range(n):
+            far = _sector_far(sc, sr, 2.0 * math.pi * k / n, half, x0, x1, y0, y1, cang, cdist)
+            nd = 0
+            if far > lo[lv]:
+                nd = min(int(math.ceil(far)) + 1, hi[lv])
+            if lv + 1 < nlev:
+                kc = base[lv + 1] + 2 * k
+                if need[kc] > 0 or need[kc + 1] > 0:
+                    nd = hi[lv]
+            need[base[lv] + k] = nd
+    # each target reads the running max of its nearest ray (at the level of its last sample) at that
+    # sample: bucket the targets by ray, then march ray by ray into a small buffer and serve its targets
+    w = c1 - c0
+    nt = (r1 - r0) * w
+    of = out.reshape(nt)
+    tg = np.empty(nt, np.int32)
+    ti = np.empty(nt, np.int32)
+    td = np.empty(nt, np.float32)
+    cnt = np.zeros(base[nlev] + 1, np.int64)
+    nfb = 0
+    tw = n0 / (2.0 * math.pi)
+    for r in range(r0, r1):
+        dy = r - sr
+        t0 = (r - r0) * w
+        # vector loop: distance, last sample outside the target's cell, level and nearest ray
+        for c in range(c0, c1):
+            dx = c - sc
+            d = math.sqrt(dx * dx + dy * dy)
+            # the reference's samples i < d - 0.5 d / max(|dx|, |dy|) lie outside the target's cell
+            x = d - 0.5 * d / max(max(abs(dx), abs(dy)), 1e-300)
+            cx = math.ceil(x)
+            it = np.int64(cx) - 1
+            edge = (cx - x < 1e-9) | (x - math.floor(x) < 1e-9)  # a sample on a cell edge: redo exactly
+            it = -1 if edge else it
+            lv = max(np.int64((np.float32(max(it - 1, 1)).view(np.int32) >> 23) - 127) - 2, 0)
+            n = n0 << lv
+            kf = math.floor(_atan2_rad(dy, dx) * (tw * (1 << lv)) + 0.5)
+            k = np.int64(kf)
+            k = k + n if k < 0 else (k - n if k >= n else k)
+            td[t0 + c - c0] = d
+            ti[t0 + c - c0] = it
+            tg[t0 + c - c0] = n0 * ((1 << lv) - 1) + k
+        for c in range(c0, c1):
+            t = t0 + c - c0
+            it = ti[t]
+            d = td[t]
+            if it < 0 and d > 0.0:  # on a cell edge
+                it = _last_outside(sc, sr, c, r, d)
+                ti[t] = it
+                if it > 0:
+                    lv = 0
+                    while it > hi[lv]:
+                        lv += 1
+                    n = nray[lv]
+                    k = int(math.floor(_atan2_rad(dy, c - sc) * (n / (2.0 * math.pi)) + 0.5))
+                    k = k + n if k < 0 else (k - n if k >= n else k)
+                    tg[t] = base[lv] + k
+            if it <= 0 or d == 0.0:
+                of[t] = _NO_HORIZON
+                tg[t] = -1
                 continue
-            cp = c - side
-            for dr in range(-ring, ring + 1):
-                r = r0 + dr
-                if r < 0 or r >= rows:
-                    continue
-                pos = dr * (ring - 1) / ring
-                fl = math.floor(pos)
-                fr = pos - fl
-                ra = r0 + int(fl)
-                rb = ra + 1 if fr > 0.0 else ra
-                s_prev = (1.0 - fr) * tt[ra, cp] + fr * tt[rb, cp]
-                d = math.sqrt((c - sc) ** 2 + (r - sr) ** 2)
-                own = (dsm[r, c] - zs) / max(d, 1e-6)
-                t[r, c] = s_prev
-                tt[r, c] = max(s_prev, own)
-        # y-dominant cells: rows r0 +- ring, columns strictly inside (corners done above)
-        for side in (-1, 1):
-            r = r0 + side * ring
-            if r < 0 or r >= rows:
+            g = tg[t]
+            if it > need[g]:
+                nfb += 1
+                v = _exact_slope(dsm, sc, sr, zs, c, r, d, 1, it)
+                of[t] = zs + d * v if v > _NO_HORIZON else _NO_HORIZON
+                tg[t] = -1
                 continue
-            rp = r - side
-            for dc in range(-ring + 1, ring):
-                c = c0 + dc
-                if c < 0 or c >= cols:
-                    continue
-                pos = dc * (ring - 1) / ring
-                fl = math.floor(pos)
-                fr = pos - fl
-                ca = c0 + int(fl)
-                cb = ca + 1 if fr > 0.0 else ca
-                s_prev = (1.0 - fr) * tt[rp, ca] + fr * tt[rp, cb]
-                d = math.sqrt((c - sc) ** 2 + (r - sr) ** 2)
-                own = (dsm[r, c] - zs) / max(d, 1e-6)
-                t[r, c] = s_prev
-                tt[r, c] = max(s_prev, own)
+            cnt[g + 1] += 1
+    for g in range(base[nlev]):
+        cnt[g + 1] += cnt[g]
+    order = np.empty(cnt[base[nlev]], np.int32)
+    fill = cnt[:-1].copy()
+    for t in range(nt):
+        g = tg[t]
+        if g >= 0:
+            order[fill[g]] = t
+            fill[g] += 1
+    endv = np.full(base[nlev], _NO_HORIZON)  # running max of each ray at the end of its range
+    buf = np.empty(hi[nlev - 1] + 1, np.float64)
+    inv = np.empty(hi[nlev - 1] + 1, np.float64)
+    for i in range(1, hi[nlev - 1] + 1):
+        inv[i] = 1.0 / i
+    for lv in range(nlev):
+        n = nray[lv]
+        l0 = lo[lv]
+        for k in range(n):
+            g = base[lv] + k
+            i1 = need[g]
+            if i1 <= l0:
+                continue
+            th = 2.0 * math.pi * k / n
+            ux = math.cos(th)
+            uy = math.sin(th)
+            # samples up to ie are inside the DSM (the ray leaves it once and for all)
+            te = _box_exit(sc, sr, ux, uy, -0.5, cols - 0.5, -0.5, rows - 0.5)
+            ie = min(int(te) + 1, i1)
+            while ie > l0:
+                qc = int(round(sc + ie * ux))
+                qr = int(round(sr + ie * uy))
+                if qc >= 0 and qr >= 0 and qc < cols and qr < rows:
+                    break
+                ie -= 1
+            m = _NO_HORIZON if lv == 0 else endv[base[lv - 1] + k // 2]
+            for i in range(l0 + 1, ie + 1):
+                qc = int(round(sc + i * ux))
+                qr = int(round(sr + i * uy))
+                m = max(m, (dsm[qr, qc] - zs) * inv[i])
+                buf[i - l0] = m
+            for i in range(max(ie, l0) + 1, i1 + 1):
+                buf[i - l0] = m
+            endv[g] = m
+            for p in range(cnt[g], cnt[g + 1]):
+                t = order[p]
+                v = buf[ti[t] - l0]
+                of[t] = zs + td[t] * v if v > _NO_HORIZON else _NO_HORIZON
+    return nfb
 
 
 @nb.njit(cache=True, parallel=True)
 def horizon_maps(
-    dsm: np.ndarray, sites: np.ndarray, r0: int, r1: int, c0: int, c1: int
+    dsm: np.ndarray, sites: np.ndarray, r0: int, r1: int, c0: int, c1: int, eps: float = HORIZON_EPS
 ) -> np.ndarray:
-    """Horizon heights ``H[s, r - r0, c - c0]`` (float32) for every site ``(col, row, z)``."""
+    """Horizon heights ``H[s, r - r0, c - c0]`` (float32) for every site ``(col, row, z)``.
+
+    ``H = zs + D * max_i (dsm(sample_i) - zs) / i`` over the 1 m samples of the ray to the cell
+    (:func:`_horizon_one`); ``-1e30`` where there is none (the site's own cell and its neighbours)."""
     n = sites.shape[0]
     out = np.empty((n, r1 - r0, c1 - c0), dtype=np.float32)
     for k in nb.prange(n):
-        sc, sr, zs = sites[k, 0], sites[k, 1], sites[k, 2]
-        t = np.empty(dsm.shape, dtype=np.float32)
-        _horizon_one(dsm, sc, sr, zs, t)
-        for r in range(r0, r1):
-            for c in range(c0, c1):
-                d = math.sqrt((c - sc) ** 2 + (r - sr) ** 2)
-                out[k, r - r0, c - c0] = zs + d * t[r, c]
+        _horizon_one(dsm, sites[k, 0], sites[k, 1], sites[k, 2], r0, r1, c0, c1, eps, out[k])
     return out
 
 
@@ -111,8 +362,12 @@ def horizon_raymarch(
 ) -> np.ndarray:
     """Reference: horizon heights by marching every ray in steps of ``step`` m (nearest-cell DSM).
 
-    Samples whose nearest cell is the target cell itself are skipped (the voxel's own column is the
-    surface it stands on, not an obstacle between it and the antenna)."""
+    Sample ``i`` is the point at horizontal distance ``i * step`` from the site on the way to the target
+    cell's centre (``0 < i * step < D``), read from the DSM cell nearest to it; samples whose nearest cell
+    is the target cell itself are skipped (the voxel's own column is the surface it stands on, not an
+    obstacle between it and the antenna), as are samples off the DSM. ``H = zs + D * max_i (dsm_i - zs) /
+    (i * step)``, and ``-1e30`` (LoS at any height) where no sample remains: the site's own cell, where
+    ``D = 0``, and its neighbours."""
     n = sites.shape[0]
     out = np.empty((n, r1 - r0, c1 - c0), dtype=np.float32)
     rows, cols = dsm.shape
@@ -121,7 +376,7 @@ def horizon_raymarch(
         for r in nb.prange(r0, r1):
             for c in range(c0, c1):
                 d = math.sqrt((c - sc) ** 2 + (r - sr) ** 2)
-                best = -1e30
+                best = _NO_HORIZON
                 m = int(d / step)
                 for i in range(1, m + 1):
                     u = i * step / d
@@ -135,231 +390,123 @@ def horizon_raymarch(
                         continue
                     s = (dsm[qr, qc] - zs) / (i * step)
                     best = max(best, s)
-                out[k, r - r0, c - c0] = zs + d * best
+                out[k, r - r0, c - c0] = zs + d * best if best > _NO_HORIZON else _NO_HORIZON
     return out
 
 
 # --------------------------------------------------------------------------------------------------
 # SINR tiles
 # --------------------------------------------------------------------------------------------------
-@nb.njit(cache=True, fastmath=True, inline="always", error_model="numpy")
-def _ln1p01(r):  # ln(1 + r) for r in [0, 1]
-    s = r / (np.float32(2.0) + r)
+@nb.njit(**_FM)
+def _log2f(x):
+    """log2 of a positive normal float32: exponent bits, atanh series on [sqrt(1/2), sqrt(2)); err < 2e-6."""
+    b = np.float32(x).view(np.int32)
+    t = np.int32(b - np.int32(0x3F3504F3))
+    e = np.int32(t >> np.int32(23))
+    m = np.int32(b - np.int32(t & np.int32(-8388608))).view(np.float32)
+    s = (m - f32(1.0)) / (m + f32(1.0))
     s2 = s * s
-    c = np.float32(1.0 / 9.0) + s2 * np.float32(1.0 / 11.0)
-    c = np.float32(1.0 / 7.0) + s2 * c
-    c = np.float32(0.2) + s2 * c
-    c = np.float32(1.0 / 3.0) + s2 * c
-    return (np.float32(2.0) * s) * (np.float32(1.0) + s2 * c)
+    c = f32(2.0 / 3.0) + s2 * f32(2.0 / 5.0)
+    c = f32(2.0) + s2 * c
+    return f32(e) + (s * c) * f32(1.0 / math.log(2.0))
 
 
-@nb.njit(cache=True, fastmath=True, inline="always", error_model="numpy")
-def _exp2(x):  # 2 ** x for x in [-126, 30], relative error < 9e-5
-    v = min(max(x, np.float32(-126.0)), np.float32(30.0))
-    fl = math.floor(v)
+@nb.njit(**_FM)
+def _exp2f(y):
+    """2**y for float32 y (clamped to [-126, 126]), relative error < 3e-6."""
+    v = min(max(y, f32(-126.0)), f32(126.0))
+    fl = np.floor(v)
     f = v - fl
-    c = np.float32(0.009618129) + f * np.float32(0.001333355)
-    c = np.float32(0.05550411) + f * c
-    c = np.float32(0.2402265) + f * c
-    c = np.float32(0.6931472) + f * c
-    p = np.float32(1.0) + f * c
+    c = f32(0.0522424315484416) + f * f32(0.013426700812048553)
+    c = f32(0.2412802389258351) + f * c
+    c = f32(0.6930448366588907) + f * c
+    p = f32(1.0) + f * c
     return p * np.int32((np.int32(fl) + np.int32(127)) << np.int32(23)).view(np.float32)
 
 
-_FAST = {"cache": True, "fastmath": True, "error_model": "numpy", "inline": "always"}
+@nb.njit(**_FM)
+def _atan2_deg(y, x):
+    """atan2(y, x) in degrees for float32, abs error < 1e-5 deg."""
+    ax = abs(x)
+    ay = abs(y)
+    mx = max(max(ax, ay), f32(1e-30))
+    t = min(ax, ay) / mx
+    t2 = t * t
+    c = f32(0.02186327036224847) + t2 * f32(-0.004054622012211587)
+    c = f32(-0.055912997804575704) + t2 * c
+    c = f32(0.09642268749220478) + t2 * c
+    c = f32(-0.1390867004965161) + t2 * c
+    c = f32(0.19946577630735438) + t2 * c
+    c = f32(-0.3332986242210253) + t2 * c
+    c = f32(0.999999336307506) + t2 * c
+    a = t * c
+    a = f32(math.pi / 2) - a if ay > ax else a
+    a = f32(math.pi) - a if x < f32(0.0) else a
+    a = -a if y < f32(0.0) else a
+    return a * f32(180.0 / math.pi)
 
 
-@nb.njit(**_FAST)
-def _log10_d3(z, k0, zs, d2sq, ld2, lzs, hs, l10, los):  # log10(d3D) (>= 0) and LoS per height
-    for k in range(k0, z.shape[0]):
-        dz = zs - z[k]
-        bq = dz * dz
-        big = max(max(d2sq, bq), np.float32(1e-12))
-        small = min(d2sq, bq)
-        lzk = lzs[k]
-        lb = ld2 if d2sq >= bq else lzk
-        ln = lb + _ln1p01(small / big)
-        l10[k] = max(ln * np.float32(0.5 / math.log(10.0)), np.float32(0.0))
-        los[k] = z[k] >= hs
+# q = log2(received power / mW) before antenna gain; L2 = log2(d3D^2) (>= 0), Lc the same with d2D >= 10 m;
+# cl, cn, g3: the band's constants (tx power included) of the LoS, NLoS and 38.901 NLoS formulas
+@nb.njit(**_FM)
+def _q_close(l2, los, cl, cn, sl, sn):
+    """Close-in model: ``PL = FSPL(1 m) + 10 n log10(d3D)``, i.e. ``q = c - (n / 2) L2``."""
+    return (cl - sl * l2) if los else (cn - sn * l2)
 
 
-@nb.njit(**_FAST)
-def _uma_av_power(l10, lhn, los, k0, k1, a_los, a_nlos, base, buf):  # 2^(log2 P) for h > 22.5 m
-    for k in range(k0, k1):
-        pll = a_los + np.float32(22.0) * l10[k]
-        pln = a_nlos + (np.float32(46.0) - np.float32(7.0) * lhn[k]) * l10[k]
-        pl = pll if los[k] else max(pll, pln)
-        buf[k] = (base - pl) * _LOG2_10_OVER_10
+@nb.njit(**_FM)
+def _q_air(l2, sln, los, cl, cn):
+    """TR 36.777 UMa-AV (h > 22.5 m); ``sln`` = (46 - 7 log10 min(h, 100)) / 20, the NLoS slope."""
+    ql = cl - f32(1.1) * l2
+    return ql if los else min(ql, cn - sln * l2)
 
 
-@nb.njit(**_FAST)
-def _close_in_power(l10, los, k0, k1, n_los10, n_nlos10, base, buf):
-    for k in range(k0, k1):
-        pl = (n_los10 if los[k] else n_nlos10) * l10[k]
-        buf[k] = (base - pl) * _LOG2_10_OVER_10
+@nb.njit(**_FM)
+def _q_ground(l2, lc, sln, h, hterm, los, cl, cn, g3):
+    """UMa-AV above 22.5 m, else TR 38.901 UMa without its breakpoint (``hterm`` = 0.6 kappa (h - 1.5))."""
+    ql = cl - f32(1.1) * l2
+    qav = ql if los else min(ql, cn - sln * l2)
+    q1 = cl - f32(1.1) * lc
+    qg = q1 if los else min(q1, g3 - f32(1.954) * lc + hterm)
+    return qav if h > f32(22.5) else qg
 
 
-@nb.njit(**_FAST)
-def _add_sector_gain(theta, k0, k1, tilt, th3, sla, ah, a_m, buf):
-    for k in range(k0, k1):
-        avk = -min(np.float32(12.0) * ((theta[k] - tilt) / th3) ** 2, sla)
-        gain = -min(-(ah + avk), a_m)
-        buf[k] += gain * _LOG2_10_OVER_10
+@nb.njit(**_FM)
+def _q_exact(l2, lc, sln, h, hterm, los, cl, cn, g3, d2c, cbp, hbs):
+    """As :func:`_q_ground`, plus the 38.901 LoS breakpoint ``d'BP = cbp (h - 1)``, ``cbp = 4 h'BS fc/c``."""
+    ql = cl - f32(1.1) * l2
+    qav = ql if los else min(ql, cn - sln * l2)
+    hh = max(h, f32(1.5))
+    dbp = cbp * (hh - f32(1.0))
+    q1 = cl - f32(1.1) * lc
+    q2 = cl - f32(2.0) * lc + f32(0.9) * _log2f(dbp * dbp + (hbs - hh) * (hbs - hh))
+    qll = q1 if d2c <= dbp else q2
+    qg = qll if los else min(qll, g3 - f32(1.954) * lc + hterm)
+    return qav if h > f32(22.5) else qg
 
 
-@nb.njit(**_FAST)
-def _exp2_accumulate(buf, k0, k1, tot, best, arg, kc):
-    for k in range(k0, k1):
-        buf[k] = _exp2(buf[k])
-    kc16 = np.int16(kc)
-    for k in range(k0, k1):  # branch-free: the comparison is unpredictable, selects vectorise
-        p = np.float64(buf[k])
-        bk = best[k]
-        tot[k] += p
-        up = p > bk
-        best[k] = p if up else bk
-        arg[k] = kc16 if up else arg[k]
+@nb.njit(**_FM)
+def _acc(pw, rest, bj, oj, aj, kc):
+    """Add a candidate ``pw`` (cell ``kc``) and ``rest`` (power that cannot serve) to best/other/argmax.
 
-
-@nb.njit(**_FAST)
-def _log10(x):  # float32 log10 for positive normal x: exponent bits + ln1p series, abs error < 1e-6
-    bits = np.float32(x).view(np.int32)
-    e = np.float32((bits >> np.int32(23)) - np.int32(127))
-    m = np.int32((bits & np.int32(0x007FFFFF)) | np.int32(0x3F800000)).view(np.float32)
-    return np.float32(math.log10(2.0)) * (e + _ln1p01(m - np.float32(1.0)) * np.float32(1.0 / math.log(2.0)))
-
-
-@nb.njit(**_FAST)
-def _uma_ground_power(l10, hh, los, k0, k1, z, zs, d2d, hbs, fc, lfc, base, buf):
-    """TR 38.901 UMa for h <= 22.5 m (below the flight floor in practice): d2D >= 10 m, breakpoint."""
-    f32 = np.float32
-    cbp = f32(4.0 * (hbs - 1.0) * fc * 1e9 / _C_LIGHT)
-    d2c = f32(max(d2d, 10.0))
-    near = d2d < 10.0
-    a1 = f32(28.0 + lfc)
-    a3 = f32(13.54 + lfc)
-    hb = f32(hbs)
-    for k in range(k0, k1):
-        h = max(hh[k], f32(1.5))
-        dz = zs - z[k]
-        ld3 = _log10(max(d2c * d2c + dz * dz, f32(1.0))) * f32(0.5) if near else l10[k]
-        dbp = cbp * (h - f32(1.0))
-        pl1 = a1 + f32(22.0) * ld3
-        pl2 = a1 + f32(40.0) * ld3 - f32(9.0) * _log10(dbp * dbp + (hb - h) * (hb - h))
-        pll = pl1 if d2c <= dbp else pl2
-        pln = a3 + f32(39.08) * ld3 - f32(0.6) * (h - f32(1.5))
-        pl = pll if los[k] else max(pll, pln)
-        buf[k] = (base - pl) * _LOG2_10_OVER_10
-
-
-@nb.njit(**_FAST)
-def _sinr_db(best, tot, noise, k0, k1, out):  # 10 log10(best / (tot - best + N))
-    for k in range(k0, k1):
-        out[k] = np.float32(10.0) * _log10(best[k] / (tot[k] - best[k] + noise))
-
-
-@nb.njit(cache=True, fastmath=True, error_model="numpy")
-def _column(
-    r, c, g, top, z, sites, site_hbs, horizon_c, lz, cell_site, cell_az, cell_tilt, sectored,
-    phi3, a_m, th3, sla, band_model, band_fc, band_par, cell_eirp, noise_mw,
-    l10, lhn, hh, av, los, buf, tot, best, arg, out_s, out_v,
-):
-    """One column (all heights, all bands); scratch arrays are the caller's."""
-    f32 = np.float32
-    nb_ = band_fc.shape[0]
-    nz = z.shape[0]
-    ns = sites.shape[0]
-    nk = cell_site.shape[0]
-    k0 = nz
-    for k in range(nz):
-        if z[k] >= top:
-            k0 = k
-            break
-    for b in range(nb_):
-        for k in range(nz):
-            tot[b, k] = 0.0
-            best[b, k] = -1.0
-            arg[b, k] = -1
-    if k0 == nz:
-        for b in range(nb_):
-            for k in range(nz):
-                out_s[b, k] = np.nan
-                out_v[b, k] = -1
-        return
-    k_air = nz  # first height index with h > 22.5 m (UMa-AV regime)
-    for k in range(k0, nz):
-        h = z[k] - g
-        hh[k] = h
-        lhn[k] = _log10(min(max(h, f32(1.0)), f32(100.0)))
-        if h > 22.5 and k_air == nz:
-            k_air = k
-    for s in range(ns):
-        dxs = c - sites[s, 0]
-        dys = r - sites[s, 1]
-        d2sq = f32(dxs * dxs + dys * dys)
-        ld2 = f32(math.log(max(d2sq, f32(1e-12))))
-        hs = horizon_c[s]
-        zs = f32(sites[s, 2])
-        d2d = math.sqrt(d2sq)
-        _log10_d3(z, k0, zs, d2sq, ld2, lz[s], hs, l10, los)
-        if sectored:  # av holds theta (deg below horizontal) until turned into A_V per cell
-            for k in range(k0, nz):
-                av[k] = math.degrees(math.atan2(zs - z[k], d2d))
-        for kc in range(nk):
-            if cell_site[kc] != s:
-                continue
-            ah = f32(0.0)
-            if sectored:
-                bearing = math.degrees(math.atan2(dxs, -dys))  # clockwise from north (row up)
-                phi = (bearing - cell_az[kc] + 540.0) % 360.0 - 180.0
-                ah = -min(12.0 * (phi / phi3) ** 2, a_m)
-            for b in range(nb_):
-                eirp = cell_eirp[b, kc]
-                if eirp < -1e3:
-                    continue
-                fc = band_fc[b]
-                gmax = band_par[b, 2] if sectored else f32(0.0)
-                if band_model[b] == 1:
-                    fspl = 20.0 * math.log10(4.0 * math.pi * fc * 1e9 / _C_LIGHT)
-                    nl = band_par[b, 0] * 10.0
-                    nn = band_par[b, 1] * 10.0
-                    base = f32(eirp + gmax - fspl)
-                    _close_in_power(l10, los, k0, nz, f32(nl), f32(nn), base, buf)
-                else:
-                    lfc = 20.0 * math.log10(fc)
-                    a_los = f32(28.0 + lfc)
-                    a_nlos = f32(-17.5 + 20.0 * math.log10(40.0 * math.pi * fc / 3.0))
-                    base = f32(eirp + gmax)
-                    _uma_av_power(l10, lhn, los, max(k0, k_air), nz, a_los, a_nlos, base, buf)
-                    if k_air > k0:
-                        _uma_ground_power(
-                            l10, hh, los, k0, k_air, z, zs, d2d, site_hbs[s], fc, lfc, base, buf
-                        )
-                if sectored:
-                    _add_sector_gain(av, k0, nz, f32(cell_tilt[kc]), th3, sla, f32(ah), a_m, buf)
-                _exp2_accumulate(buf, k0, nz, tot[b], best[b], arg[b], kc)
-    for b in range(nb_):
-        os_ = out_s[b]
-        ov = out_v[b]
-        _sinr_db(best[b], tot[b], noise_mw[b], k0, nz, os_)
-        for k in range(k0):
-            os_[k] = np.nan
-            ov[k] = -1
-        for k in range(k0, nz):
-            ov[k] = arg[b, k]
+    ``other += min(pw, best) + rest; best = max(pw, best)``: the sum of the non-serving powers is built
+    from positive terms only (no ``total - best`` cancellation, so float32 suffices); strict ``>`` keeps
+    the first of equal cells, as numpy's argmax does."""
+    return max(pw, bj), oj + (min(pw, bj) + rest), kc if pw > bj else aj
 
 
 @nb.njit(cache=True, fastmath=True, parallel=True, error_model="numpy")
 def sinr_tile(
     dsm: np.ndarray,
     ground: np.ndarray,
-    horizon_t: np.ndarray,
+    hor: np.ndarray,
     rows: np.ndarray,
     cols: np.ndarray,
     z: np.ndarray,
     sites: np.ndarray,
     site_hbs: np.ndarray,
-    cell_site: np.ndarray,
+    cell_ptr: np.ndarray,
+    cell_idx: np.ndarray,
     cell_az: np.ndarray,
     cell_tilt: np.ndarray,
     sectored: bool,
@@ -367,48 +514,315 @@ def sinr_tile(
     band_model: np.ndarray,
     band_fc: np.ndarray,
     band_par: np.ndarray,
-    cell_eirp: np.ndarray,
+    site_eirp: np.ndarray,
     noise_mw: np.ndarray,
+    band_rep: np.ndarray,
+    noise_eff: np.ndarray,
     out_sinr: np.ndarray,
     out_serv: np.ndarray,
 ) -> None:
-    """SINR (dB) and serving cell of every voxel of a tile, for every band.
+    """SINR (dB) and serving cell of every voxel of a tile, for every band (see the module docstring).
 
-    dsm, ground: (R, C) rasters of the tile's columns (indexed by ``rows``/``cols`` local to them);
-    horizon_t: (len(rows), len(cols), S); rows/cols: grid coordinates of the tile's pixel centres;
-    z: (nz,) voxel altitudes; sites: (S, 3) col, row, antenna altitude; site_hbs: antenna height AGL;
-    cell_*: per cell (K); ant: phi3dB, A_m, theta3dB, SLA_V (deg / dB);
-    band_model: 0 uma, 1 close_in; band_par: (B, 4) n_los, n_nlos, g_max, unused;
-    cell_eirp: (B, K) tx power dBm (-inf: cell off in that band); noise_mw: (B,).
-    out_sinr: (ty, tx, B, nz) float32 (NaN inside the surface); out_serv: (ty, tx, B, nz) int16 (-1):
-    column-contiguous, since strided stores 16 KiB apart (a multiple of 4 KiB) thrash the L1 sets.
+    dsm, ground: (ty, tx) float32 rasters of the tile's columns; hor: (S, ty, tx) float32 horizon
+    heights; rows/cols: grid coordinates of the tile's pixel centres; z: (nz,) float32 voxel altitudes;
+    sites: (S, 3) col, row, antenna altitude; site_hbs: (S,) antenna height AGL;
+    cell_ptr (S + 1) / cell_idx: the cells of site ``s`` are ``cell_idx[cell_ptr[s]:cell_ptr[s + 1]]``
+    in increasing order; cell_az, cell_tilt: (K,) deg; ant: phi3dB, A_m, theta3dB, SLA_V;
+    band_model: (B,) 0 uma, 1 close_in; band_fc: GHz; band_par: (B, 4) n_los, n_nlos, g_max, unused;
+    site_eirp: (B, S) tx power dBm per cell of the site (< -1e3: off); noise_mw: (B,);
+    band_rep, noise_eff: from :func:`shared_bands`.
+    out_sinr: (B, nz, ty, tx) float32, NaN inside the surface; out_serv: same shape, int16, -1 there.
     """
     nb_ = band_fc.shape[0]
     nz = z.shape[0]
     ns = sites.shape[0]
+    nk = cell_az.shape[0]
     ty = rows.shape[0]
     tx = cols.shape[0]
-    f32 = np.float32
+    kap = f32(_KAPPA)
     phi3, a_m, th3, sla = f32(ant[0]), f32(ant[1]), f32(ant[2]), f32(ant[3])
+    g_floor = f32(2.0 ** (-_KAPPA * ant[1]))  # linear 10^(-A_m / 10)
+    c_los = np.empty(nb_, np.float64)  # uma: -kappa (28 + 20 log10 fc); close_in: -kappa fspl
+    c_nlos = np.empty(nb_, np.float64)
+    c_g3 = np.empty(nb_, np.float64)  # uma below 22.5 m, NLoS: -kappa (13.54 + 20 log10 fc)
+    s_los = np.empty(nb_, np.float32)  # close_in slopes of -q in L2
+    s_nlos = np.empty(nb_, np.float32)
+    is_rep = np.empty(nb_, np.bool_)
+    splittable = np.empty(nb_, np.bool_)  # shares a representative's powers above the breakpoint region
+    fc_split = np.inf  # lowest carrier among bands in shared uma groups: the smallest breakpoint distance
+    for b in range(nb_):
+        fc = band_fc[b]
+        lfc = 20.0 * math.log10(fc)
+        fspl = 20.0 * math.log10(4.0 * math.pi * fc * 1e9 / _C_LIGHT)
+        is_rep[b] = band_rep[b] == b
+        splittable[b] = (not is_rep[b]) and band_model[b] == 0
+        if band_model[b] == 1:
+            c_los[b] = -_KAPPA * fspl
+            c_nlos[b] = -_KAPPA * fspl
+        else:
+            c_los[b] = -_KAPPA * (28.0 + lfc)
+            c_nlos[b] = -_KAPPA * (-17.5 + 20.0 * math.log10(40.0 * math.pi * fc / 3.0))
+        c_g3[b] = -_KAPPA * (13.54 + lfc)
+        s_los[b] = band_par[b, 0] / 2.0
+        s_nlos[b] = band_par[b, 1] / 2.0
+        if splittable[b]:
+            fc_split = min(fc_split, fc, band_fc[band_rep[b]])
+    any_split = fc_split < np.inf
     for i in nb.prange(ty):
-        lz = np.empty((ns, nz), dtype=np.float32)  # ln(dz^2) per site and height
-        for s in range(ns):
-            for k in range(nz):
-                dz = sites[s, 2] - z[k]
-                lz[s, k] = math.log(max(dz * dz, 1e-12))
-        l10 = np.empty(nz, dtype=np.float32)  # log10(d3D)
-        lhn = np.empty(nz, dtype=np.float32)  # log10(min(h, 100)) for UMa-AV NLoS
-        hh = np.empty(nz, dtype=np.float32)  # UAV height AGL
-        av = np.empty(nz, dtype=np.float32)  # vertical antenna attenuation A_V (dB, <= 0)
-        los = np.empty(nz, dtype=np.bool_)
-        buf = np.empty(nz, dtype=np.float32)
-        tot = np.empty((nb_, nz), dtype=np.float64)
-        best = np.empty((nb_, nz), dtype=np.float64)
-        arg = np.empty((nb_, nz), dtype=np.int16)
+        d2sq = np.empty((ns, tx), np.float32)
+        d2 = np.empty((ns, tx), np.float32)
+        d2c_max = np.empty(ns, np.float64)
+        near = np.empty(ns, np.bool_)
+        hlin = np.empty((nk, tx), np.float32)  # linear horizontal gain 10^(A_H / 10) per cell
+        g = np.empty(tx, np.float32)
+        top = np.empty(tx, np.float32)
+        hcol = np.empty(tx, np.float32)
+        hterm = np.empty(tx, np.float32)
+        sln = np.empty(tx, np.float32)
+        l2 = np.empty(tx, np.float32)
+        lc = np.empty(tx, np.float32)
+        th = np.empty(tx, np.float32)
+        vl = np.empty(tx, np.float32)
+        gmx = np.empty(tx, np.float32)  # per site: largest linear cell gain, sum of the others, its cell
+        grs = np.empty(tx, np.float32)
+        gam = np.empty(tx, np.int32)
+        best = np.empty((nb_, tx), np.float32)
+        oth = np.empty((nb_, tx), np.float32)
+        arg = np.empty((nb_, tx), np.int32)
+        active = np.empty(nb_, np.bool_)
+        ri = rows[i]
+        tmin = np.inf
+        gmax = -np.inf
         for j in range(tx):
-            _column(
-                rows[i], cols[j], ground[i, j], dsm[i, j], z, sites, site_hbs, horizon_t[i, j], lz,
-                cell_site, cell_az, cell_tilt, sectored, phi3, a_m, th3, sla, band_model, band_fc,
-                band_par, cell_eirp, noise_mw, l10, lhn, hh, av, los, buf, tot, best, arg,
-                out_sinr[i, j], out_serv[i, j],
-            )
+            g[j] = ground[i, j]
+            top[j] = dsm[i, j]
+            tmin = min(tmin, top[j])
+            gmax = max(gmax, g[j])
+        for s in range(ns):
+            mx = 0.0
+            mn = np.inf
+            for j in range(tx):
+                dx = f32(cols[j] - sites[s, 0])
+                dy = f32(ri - sites[s, 1])
+                v = dx * dx + dy * dy
+                d2sq[s, j] = v
+                d2[s, j] = math.sqrt(v)
+                mx = max(mx, d2[s, j])
+                mn = min(mn, v)
+            d2c_max[s] = max(mx, 10.0)
+            near[s] = mn < 100.0
+            if sectored:
+                for p in range(cell_ptr[s], cell_ptr[s + 1]):
+                    kc = cell_idx[p]
+                    az = f32(cell_az[kc])
+                    for j in range(tx):
+                        dx = f32(cols[j] - sites[s, 0])
+                        dy = f32(ri - sites[s, 1])
+                        bear = _atan2_deg(dx, -dy)
+                        # numpy's atan2(+0, -0) = 180 deg: the reference's bearing at the site's own column
+                        bear = f32(180.0) if (dx == f32(0.0)) & (dy == f32(0.0)) else bear
+                        phi = bear - az
+                        phi = phi - f32(360.0) * np.floor((phi + f32(180.0)) * f32(1.0 / 360.0))
+                        hlin[kc, j] = _exp2f(-min(f32(12.0) * (phi / phi3) ** 2, a_m) * kap)
+        kmin = nz
+        for k in range(nz):
+            if z[k] >= tmin:
+                kmin = k
+                break
+        for k in range(kmin):
+            for b in range(nb_):
+                for j in range(tx):
+                    out_sinr[b, k, i, j] = np.nan
+                    out_serv[b, k, i, j] = -1
+        for k in range(kmin, nz):
+            zk = z[k]
+            ground_level = False
+            for j in range(tx):
+                h = zk - g[j]
+                hcol[j] = h
+                hn = min(max(h, f32(1.0)), f32(100.0))
+                sln[j] = (f32(46.0) - f32(7.0 * math.log10(2.0)) * _log2f(hn)) * f32(0.05)
+                hterm[j] = f32(0.6 * _KAPPA) * (max(h, f32(1.5)) - f32(1.5))
+                ground_level |= (h <= f32(22.5)) & (zk >= top[j])
+            # bands sharing a representative's powers get their own only where some voxel of the row may
+            # be beyond the 38.901 breakpoint of the lowest carrier (conservative test on row bounds)
+            split_level = False
+            if ground_level and any_split:
+                hlow = max(zk - gmax, 1.5) - 1.0
+                for s in range(ns):
+                    cbp = 4.0 * (site_hbs[s] - 1.0) * fc_split * 1e9 / _C_LIGHT
+                    if d2c_max[s] > cbp * hlow - 1e-3:
+                        split_level = True
+            for b in range(nb_):
+                active[b] = is_rep[b] or (split_level and splittable[b])
+                if active[b]:
+                    for j in range(tx):
+                        best[b, j] = 0.0
+                        oth[b, j] = 0.0
+                        arg[b, j] = -1
+            for s in range(ns):
+                zs = f32(sites[s, 2])
+                dz = zs - zk
+                dz2 = dz * dz
+                hbs = f32(site_hbs[s])
+                for j in range(tx):
+                    l2[j] = max(_log2f(d2sq[s, j] + dz2), f32(0.0))
+                nr = ground_level and near[s]  # some column within 10 m: 38.901's d2D clamp matters
+                if nr:
+                    for j in range(tx):
+                        lc[j] = max(_log2f(max(d2sq[s, j], f32(100.0)) + dz2), f32(0.0))
+                if sectored:
+                    # cell gains: 10^(A/10) = max(10^(A_H/10) 10^(A_V/10), 10^(-A_m/10)) (G_max in the band)
+                    for j in range(tx):
+                        th[j] = _atan2_deg(dz, d2[s, j])
+                    tprev = np.nan
+                    for p in range(cell_ptr[s], cell_ptr[s + 1]):
+                        kc = cell_idx[p]
+                        kc32 = np.int32(kc)
+                        tilt = f32(cell_tilt[kc])
+                        if tilt != tprev:
+                            for j in range(tx):
+                                vl[j] = _exp2f(-min(f32(12.0) * ((th[j] - tilt) / th3) ** 2, sla) * kap)
+                            tprev = tilt
+                        if p == cell_ptr[s]:
+                            for j in range(tx):
+                                gmx[j] = max(hlin[kc, j] * vl[j], g_floor)
+                                grs[j] = 0.0
+                                gam[j] = kc32
+                        else:
+                            for j in range(tx):
+                                gmx[j], grs[j], gam[j] = _acc(
+                                    max(hlin[kc, j] * vl[j], g_floor), f32(0.0), gmx[j], grs[j], gam[j], kc32
+                                )
+                for b in range(nb_):
+                    if not active[b]:
+                        continue
+                    e = site_eirp[b, s]
+                    if e < -1e3:
+                        continue
+                    mode = 0 if band_model[b] == 1 else (1 if not ground_level else (3 if split_level else 2))
+                    sl = s_los[b]
+                    sn = s_nlos[b]
+                    cbp = f32(4.0 * (site_hbs[s] - 1.0) * band_fc[b] * 1e9 / _C_LIGHT)
+                    ce = _KAPPA * (e + (band_par[b, 2] if sectored else 0.0))
+                    cl = f32(c_los[b] + ce)
+                    cn = f32(c_nlos[b] + ce)
+                    g3 = f32(c_g3[b] + ce)
+                    # one loop per (path-loss regime, antenna model): no branch inside the vector loops
+                    if not sectored:
+                        kc = np.int32(cell_idx[cell_ptr[s]])
+                        if mode == 0:
+                            for j in range(tx):
+                                pw = _exp2f(_q_close(l2[j], zk >= hor[s, i, j], cl, cn, sl, sn))
+                                best[b, j], oth[b, j], arg[b, j] = _acc(
+                                    pw, f32(0.0), best[b, j], oth[b, j], arg[b, j], kc
+                                )
+                        elif mode == 1:
+                            for j in range(tx):
+                                pw = _exp2f(_q_air(l2[j], sln[j], zk >= hor[s, i, j], cl, cn))
+                                best[b, j], oth[b, j], arg[b, j] = _acc(
+                                    pw, f32(0.0), best[b, j], oth[b, j], arg[b, j], kc
+                                )
+                        elif mode == 2:
+                            for j in range(tx):
+                                lcj = lc[j] if nr else l2[j]
+                                los = zk >= hor[s, i, j]
+                                pw = _exp2f(_q_ground(l2[j], lcj, sln[j], hcol[j], hterm[j], los, cl, cn, g3))
+                                best[b, j], oth[b, j], arg[b, j] = _acc(
+                                    pw, f32(0.0), best[b, j], oth[b, j], arg[b, j], kc
+                                )
+                        else:
+                            for j in range(tx):
+                                lcj = lc[j] if nr else l2[j]
+                                los = zk >= hor[s, i, j]
+                                d2c = max(d2[s, j], f32(10.0))
+                                q = _q_exact(
+                                    l2[j], lcj, sln[j], hcol[j], hterm[j], los, cl, cn, g3, d2c, cbp, hbs
+                                )
+                                pw = _exp2f(q)
+                                best[b, j], oth[b, j], arg[b, j] = _acc(
+                                    pw, f32(0.0), best[b, j], oth[b, j], arg[b, j], kc
+                                )
+                    elif mode == 0:
+                        for j in range(tx):
+                            pw = _exp2f(_q_close(l2[j], zk >= hor[s, i, j], cl, cn, sl, sn))
+                            best[b, j], oth[b, j], arg[b, j] = _acc(
+                                pw * gmx[j], pw * grs[j], best[b, j], oth[b, j], arg[b, j], gam[j]
+                            )
+                    elif mode == 1:
+                        for j in range(tx):
+                            pw = _exp2f(_q_air(l2[j], sln[j], zk >= hor[s, i, j], cl, cn))
+                            best[b, j], oth[b, j], arg[b, j] = _acc(
+                                pw * gmx[j], pw * grs[j], best[b, j], oth[b, j], arg[b, j], gam[j]
+                            )
+                    elif mode == 2:
+                        for j in range(tx):
+                            lcj = lc[j] if nr else l2[j]
+                            los = zk >= hor[s, i, j]
+                            pw = _exp2f(_q_ground(l2[j], lcj, sln[j], hcol[j], hterm[j], los, cl, cn, g3))
+                            best[b, j], oth[b, j], arg[b, j] = _acc(
+                                pw * gmx[j], pw * grs[j], best[b, j], oth[b, j], arg[b, j], gam[j]
+                            )
+                    else:
+                        for j in range(tx):
+                            lcj = lc[j] if nr else l2[j]
+                            los = zk >= hor[s, i, j]
+                            d2c = max(d2[s, j], f32(10.0))
+                            q = _q_exact(
+                                l2[j], lcj, sln[j], hcol[j], hterm[j], los, cl, cn, g3, d2c, cbp, hbs
+                            )
+                            pw = _exp2f(q)
+                            best[b, j], oth[b, j], arg[b, j] = _acc(
+                                pw * gmx[j], pw * grs[j], best[b, j], oth[b, j], arg[b, j], gam[j]
+                            )
+            for b in range(nb_):
+                src = b if active[b] else band_rep[b]
+                nse = f32(noise_mw[b] if active[b] else noise_eff[b])
+                for j in range(tx):
+                    ratio = best[src, j] / (oth[src, j] + nse)
+                    v = f32(10.0 * math.log10(2.0)) * _log2f(ratio)
+                    v = v if ratio > f32(0.0) else -np.inf
+                    out_sinr[b, k, i, j] = v if zk >= top[j] else np.nan
+                    out_serv[b, k, i, j] = np.int16(arg[src, j]) if zk >= top[j] else np.int16(-1)
+
+
+def shared_bands(
+    model: list[str],
+    fc_ghz: np.ndarray,
+    n_exp: np.ndarray,
+    g_max: np.ndarray,
+    tx_dbm: np.ndarray,
+    noise_mw: np.ndarray,
+    sectored: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which bands :func:`sinr_tile` may derive from an earlier band's sums, and with which noise.
+
+    Band ``b`` shares band ``r < b``'s powers when every cell's received power in ``b`` is the one in ``r``
+    times a constant ``c``: same model (and exponents ``n_exp[b] == n_exp[r]``, shape (B, 2), for
+    ``close_in``), the same cells on, and tx powers ``tx_dbm`` (B, K; -inf: off) differing by one
+    constant. Then ``c = 10^((dP + dG_max - 20 log10(fc_b / fc_r)) / 10)`` (the path losses of both
+    models differ by ``20 log10(fc)``; for ``uma`` except beyond the 38.901 breakpoint, which the kernel
+    handles) and ``SINR_b = best_r / (other_r + N_b / c)``. Returns ``rep`` (B,) int64 (``rep[b] == b``:
+    computed) and ``noise_eff`` (B,) (``N_b / c``; ``N_b`` where ``rep[b] == b``).
+    """
+    nb_ = len(model)
+    rep = np.arange(nb_, dtype=np.int64)
+    neff = np.array(noise_mw, dtype=np.float64)
+    for b in range(nb_):
+        for r in range(b):
+            if rep[r] != r or model[r] != model[b]:
+                continue
+            if model[b] != "uma" and not np.array_equal(n_exp[b], n_exp[r]):
+                continue
+            on_b, on_r = np.isfinite(tx_dbm[b]), np.isfinite(tx_dbm[r])
+            if not np.array_equal(on_b, on_r) or not on_b.any():
+                continue
+            diff = tx_dbm[b][on_b] - tx_dbm[r][on_r]
+            if np.ptp(diff) > 1e-9:
+                continue
+            dg = float(g_max[b] - g_max[r]) if sectored else 0.0
+            off = float(diff[0]) + dg - 20.0 * math.log10(fc_ghz[b] / fc_ghz[r])
+            rep[b] = r
+            neff[b] = noise_mw[b] / 10.0 ** (off / 10.0)
+            break
+    return rep, neff

@@ -33,7 +33,7 @@ from covpath.bands import BandConfig
 from covpath.city import Area, City, Frozen
 from covpath.propagation import path_loss_db
 
-MODEL_VERSION = "1"
+MODEL_VERSION = "2"
 """Bumped whenever a change alters computed values; part of every map id."""
 
 
@@ -176,38 +176,54 @@ def compute_tile(
     sites, hbs = _site_arrays(city)
     bands = spec.bands
     ant = spec.antenna
+    sectored = ant.kind == "sector3"
     nb, nz = len(bands), grid.nz
-    out_sinr = np.empty((r1 - r0, c1 - c0, nb, nz), np.float32)
-    out_serv = np.empty((r1 - r0, c1 - c0, nb, nz), np.int16)
-    eirp = cell_tx_power(city, cells, bands)
-    eirp = np.where(np.isfinite(eirp), eirp, -1e9)
+    order = np.argsort(cells.site, kind="stable").astype(np.int64)  # cells of each site, contiguous
+    cell_ptr = np.searchsorted(cells.site[order], np.arange(len(sites) + 1)).astype(np.int64)
+    tx_dbm = cell_tx_power(city, cells, bands)  # per site and band (overrides are per site)
+    site_tx = np.full((nb, len(sites)), -1e9)
+    for k, s in enumerate(cells.site):
+        site_tx[:, s] = np.where(np.isfinite(tx_dbm[:, k]), tx_dbm[:, k], -1e9)
+    if not np.array_equal(np.where(np.isfinite(tx_dbm), tx_dbm, -1e9), site_tx[:, cells.site]):
+        raise ValueError("the SINR kernel needs one tx power per site and band for all its cells")
+    noise = np.array([noise_mw(b) for b in bands], np.float64)
+    rep, noise_eff = _kernels.shared_bands(
+        [b.model for b in bands],
+        np.array([b.fc_ghz for b in bands]),
+        np.array([[b.n_los, b.n_nlos] for b in bands]),
+        np.array([b.g_max_dbi for b in bands]),
+        tx_dbm,
+        noise,
+        sectored,
+    )
+    out_sinr = np.empty((nb, nz, r1 - r0, c1 - c0), np.float32)
+    out_serv = np.empty((nb, nz, r1 - r0, c1 - c0), np.int16)
     _kernels.sinr_tile(
         dsm,
         ground,
-        np.ascontiguousarray(np.asarray(horizon, dtype=np.float32).transpose(1, 2, 0)),
+        np.ascontiguousarray(horizon, dtype=np.float32),
         rows,
         cols,
         grid.z,
         sites,
         hbs,
-        cells.site,
+        cell_ptr,
+        order,
         cells.azimuth,
         cells.tilt,
-        ant.kind == "sector3",
+        sectored,
         np.array([ant.phi3db_deg, ant.a_m_db, ant.theta3db_deg, ant.sla_v_db], np.float64),
         np.array([0 if b.model == "uma" else 1 for b in bands], np.int64),
         np.array([b.fc_ghz for b in bands], np.float64),
         np.array([[b.n_los, b.n_nlos, b.g_max_dbi, 0.0] for b in bands], np.float64),
-        eirp,
-        np.array([noise_mw(b) for b in bands], np.float64),
+        site_tx,
+        noise,
+        rep,
+        noise_eff,
         out_sinr,
         out_serv,
     )
-    # (ty, tx, B, nz) -> (B, nz, ty, tx)
-    return (
-        np.ascontiguousarray(out_sinr.transpose(2, 3, 0, 1)),
-        np.ascontiguousarray(out_serv.transpose(2, 3, 0, 1)),
-    )
+    return out_sinr, out_serv
 
 
 def sinr_reference(
