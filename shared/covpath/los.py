@@ -9,12 +9,15 @@ per site it is one 2D map, the *horizon height*
 where ``p(d)`` is the point at horizontal distance ``d`` from the site on the way to ``(x, y)``.
 Horizon maps do not depend on the band: they are computed once per city and area.
 
-:func:`horizon_heights` evaluates the max-slope recurrence ring by ring outward from the site's cell:
-each cell takes the slope its ray must clear by linear interpolation between the two cells of the
-previous ring that the ray crosses, then adds its own surface slope for the cells behind it (the
-XDraw / "R3-interpolated" scheme of viewshed analysis). It costs O(1) per cell. It is an
-approximation of :func:`horizon_heights_raymarch` (exact 1 m ray marching over the nearest-cell
-DSM); the tests and ``bench/build_map.py`` measure their agreement on voxels (bar: >= 99.5 %).
+:func:`horizon_heights` evaluates it with a binary tree of rays per site (the ray count doubles each
+time the distance doubles, so every tree ray stays within ~0.3 m sideways of the exact rays it stands
+for): a target reads the running maximum slope of its nearest tree ray up to its last sample outside
+the target's own cell, then finishes exactly. About 4-5 DSM samples per target, whatever the distance.
+Where no sample lies between the site and the target (the site's own cell and its 8 neighbours) the
+horizon is ``-1e30``: LoS at any height. It approximates :func:`horizon_heights_raymarch` (exact 1 m
+ray marching over the nearest-cell DSM, the target's own cell excluded); measured agreement of the
+(site, above-surface voxel) LoS states: 99.94-99.98 % on small random cities and 99.976 % on three
+sites of the full demo (bar 99.5 %). The tests and ``bench/build_map.py`` measure it.
 """
 
 from __future__ import annotations

@@ -53,3 +53,24 @@ def test_agreement_with_ray_marching(seed: int) -> None:
     z = np.arange(np.floor(city.ground.min()), city.ground.max() + 121, dtype=np.float32)
     share = los_agreement(fast, exact, city.dsm[a.row0 : a.row1, a.col0 : a.col1], z)
     assert share >= 0.995, f"LoS agreement {share:.4%} below the 99.5 % bar"
+
+
+def test_site_cell_and_neighbours_see_everything() -> None:
+    city = demo_city(200, n_sites=2, seed=6)
+    full = Area(row0=0, row1=200, col0=0, col1=200)
+    fast = horizon_heights(city, full)
+    ref = horizon_heights_raymarch(city, full)
+    for k, (c, r, _z) in enumerate(city.site_grid()):
+        ri, ci = int(round(r)), int(round(c))
+        assert (fast[k, ri - 1 : ri + 2, ci - 1 : ci + 2] <= -1e29).all()
+        assert (ref[k, ri - 1 : ri + 2, ci - 1 : ci + 2] <= -1e29).all()
+
+
+def test_agreement_fractional_sites_whole_dsm() -> None:
+    base = demo_city(240, n_sites=3, seed=9)
+    sites = tuple(s.model_copy(update={"x": s.x + 0.37, "y": s.y - 0.21}) for s in base.meta.sites)
+    full = Area(row0=0, row1=240, col0=0, col1=240)
+    city = City(base.meta.model_copy(update={"sites": sites, "area": full}), base.dsm, base.ground)
+    z = np.arange(np.floor(city.ground.min()), city.ground.max() + 121, dtype=np.float32)
+    share = los_agreement(horizon_heights(city), horizon_heights_raymarch(city), city.dsm, z)
+    assert share >= 0.995

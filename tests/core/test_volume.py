@@ -105,3 +105,88 @@ def test_map_id_is_content_addressed(city: City) -> None:
         city_id=city.city_id, bands=(BANDS[0].model_copy(update={"tx_power_dbm": 43.0}),), area=a.area
     )
     assert c.map_id != a.map_id
+
+
+def test_partial_tiles_of_odd_size_match_float64(city: City) -> None:
+    # a tile width that is not a multiple of the vector width, and the partial last tiles
+    spec = MapSpec(city_id=city.city_id, bands=BANDS, area=city.meta.area, tile=37)
+    grid = VolumeGrid.for_city(city, spec)
+    hor = horizon_heights(city)
+    for tile in (grid.tiles()[0], grid.tiles()[-1]):
+        r0, r1, c0, c1 = grid.tile_bounds(tile)
+        sinr, serv = compute_tile(city, spec, grid, hor[:, r0:r1, c0:c1], tile)
+        assert sinr.dtype == np.float32 and serv.dtype == np.int16 and sinr.flags.c_contiguous
+        rr, cc = np.meshgrid(np.arange(r0, r1), np.arange(c0, c1), indexing="ij")
+        ref, _ = sinr_reference(city, spec, grid, hor, rr.ravel(), cc.ravel())
+        got = sinr[:, :, rr.ravel() - r0, cc.ravel() - c0]
+        assert np.array_equal(np.isnan(ref), np.isnan(got))
+        ok = np.isfinite(ref)
+        assert np.abs(ref[ok] - got[ok]).max() <= 1e-3
+
+
+def test_band_sharing_rules(city: City) -> None:
+    from covpath import _kernels
+
+    bands = list(BANDS)
+
+    def rep_of(bs: list, c: City = city) -> list[int]:
+        spec = MapSpec(city_id=c.city_id, bands=tuple(bs), area=c.meta.area, tile=32)
+        grid = VolumeGrid.for_city(c, spec)
+        tile = grid.tiles()[1]
+        r0, r1, c0, c1 = grid.tile_bounds(tile)
+        hor = horizon_heights(c)
+        sinr, _ = compute_tile(c, spec, grid, hor[:, r0:r1, c0:c1], tile)
+        rr, cc = np.arange(r0, r1), np.arange(c0, c1)[: r1 - r0]
+        ref, _ = sinr_reference(c, spec, grid, hor, rr, cc)
+        got = sinr[:, :, rr - r0, cc - c0]
+        ok = np.isfinite(ref)
+        assert np.abs(ref[ok] - got[ok]).max() <= 1e-3
+        rep, _ = _kernels.shared_bands(
+            [b.model for b in bs],
+            np.array([b.fc_ghz for b in bs]),
+            np.array([[b.n_los, b.n_nlos] for b in bs]),
+            np.array([b.g_max_dbi for b in bs]),
+            np.array([b.tx_power_dbm for b in bs]),
+            np.array([noise_mw(b) for b in bs]),
+            False,
+        )
+        return list(rep)
+
+    # nr3500 is lte1800 times a constant: derived from its sums; mmw28 has its own exponents
+    assert rep_of(bands) == [0, 0, 2]
+    # another close-in band with other exponents is not shared either
+    other = bands[2].model_copy(update={"id": "mmw39", "fc_ghz": 39.0, "n_nlos": 3.0})
+    assert rep_of([*bands, other]) == [0, 0, 2, 3]
+
+
+def test_breakpoint_region_near_the_ground() -> None:
+    # a low antenna far away puts voxels near the ground beyond the 38.901 breakpoint, where the two
+    # uma bands stop being constant multiples of each other: the kernel computes them separately there
+    n = 400
+    yy, xx = np.mgrid[0:n, 0:n]
+    ground = (2.0 * np.sin(xx / 90.0) + 1.5 * np.cos(yy / 70.0)).astype(np.float32)
+    dsm = ground.copy()
+    dsm[200:215, 120:170] += 15.0
+    meta = CityMeta(
+        name="bp",
+        shape=(n, n),
+        area=Area(row0=0, row1=n, col0=0, col1=n),
+        sites=(
+            Site(id="a", x=10.5, y=-200.5, height_agl=3.0),
+            Site(id="b", x=380.5, y=-30.5, height_agl=25.0),
+        ),
+    )
+    c = City(meta, dsm, ground)
+    spec = MapSpec(city_id=c.city_id, bands=BANDS, area=meta.area, tile=64)
+    grid = VolumeGrid.for_city(c, spec)
+    hor = horizon_heights(c)
+    tile = (3, 5)
+    r0, r1, c0, c1 = grid.tile_bounds(tile)
+    sinr, _ = compute_tile(c, spec, grid, hor[:, r0:r1, c0:c1], tile)
+    rr, cc = np.meshgrid(np.arange(r0, r1, 3), np.arange(c0, c1, 3), indexing="ij")
+    ref, _ = sinr_reference(c, spec, grid, hor, rr.ravel(), cc.ravel())
+    got = sinr[:, :, rr.ravel() - r0, cc.ravel() - c0]
+    low = (grid.z[:, None] - c.ground[rr.ravel(), cc.ravel()][None]) < 6.0
+    err = np.abs(ref - got)
+    assert np.nanmax(err) <= 1e-3
+    assert np.nanmax(err[:, low]) <= 1e-3
