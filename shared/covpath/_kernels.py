@@ -826,3 +826,24 @@ def shared_bands(
             neff[b] = noise_mw[b] / 10.0 ** (off / 10.0)
             break
     return rep, neff
+
+
+@nb.njit(cache=True)  # not parallel: it runs in the build's writer thread beside sinr_tile
+def tile_stats(sinr: np.ndarray, offsets: np.ndarray, thr: float) -> np.ndarray:
+    """Per height above ground: (sum of SINR dB, voxel count, outage count) of one band's tile.
+
+    ``sinr``: (nz, ty, tx), NaN inside the surface; level ``k`` of column ``(i, j)`` lies
+    ``k + offsets[i, j]`` metres above its ground (bins outside ``[0, nz)`` are dropped)."""
+    nz, ty, tx = sinr.shape
+    part = np.zeros((ty, nz, 3))
+    for i in range(ty):
+        for k in range(nz):
+            for j in range(tx):
+                v = sinr[k, i, j]
+                h = k + offsets[i, j]
+                if v == v and 0 <= h < nz:
+                    part[i, h, 0] += v
+                    part[i, h, 1] += 1.0
+                    if v <= thr:
+                        part[i, h, 2] += 1.0
+    return part.sum(axis=0)

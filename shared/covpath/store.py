@@ -35,6 +35,7 @@ import zarr
 from zarr.codecs import BloscCodec
 from zarr.core.sync import sync
 
+from covpath import _kernels
 from covpath.city import City, CityMeta
 from covpath.errors import InvalidInput, MapNotReady, NotFound, OutsideArea
 from covpath.los import horizon_heights
@@ -230,24 +231,11 @@ class Store:
         a = spec.area
         ground = city.ground[a.row0 + r0 : a.row0 + r1, a.col0 + c0 : a.col0 + c1]
         # level k of a column is round(z0 + k - ground) = k + round(z0 - ground) m above its ground
-        offsets = np.rint(grid.z0 - ground).astype(np.int64).ravel()
-        groups = [(int(o), offsets == o) for o in np.unique(offsets)]
+        offsets = np.ascontiguousarray(np.rint(grid.z0 - ground).astype(np.int64))
         tix = tiles.index(tile)
         writes = []
         for b, band in enumerate(spec.bands):
-            s = sinr[b].reshape(grid.nz, -1)
-            ok = np.isfinite(s)
-            vals = np.where(ok, s, np.float32(0.0))
-            outage = s <= OUTAGE_DB
-            st = np.zeros((grid.nz, 3))
-            for o, cols in groups:
-                k = np.arange(grid.nz) + o
-                keep = (k >= 0) & (k < grid.nz)
-                part = np.stack(
-                    [vals[:, cols].sum(axis=1, dtype=np.float64), ok[:, cols].sum(axis=1),
-                     outage[:, cols].sum(axis=1)], axis=1
-                )
-                st[k[keep]] += part[keep]
+            st = _kernels.tile_stats(sinr[b], offsets, OUTAGE_DB)
             sel = (slice(None), slice(r0, r1), slice(c0, c1))
             writes.append((arrays[(band.id, "sinr")], sel, sinr[b].astype(np.float16)))
             writes.append((arrays[(band.id, "serving")], sel, serv[b]))
