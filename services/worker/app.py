@@ -50,6 +50,9 @@ def make_app() -> Celery:
         # 100 s), so they come back soon after the visibility timeout, not minutes later
         "unacked_restore_interval": max(1, min(10, s.visibility_timeout_s // 4)),
         "unacked_restore_throttle": 1,
+        # the sweep holds a Redis mutex; a worker killed while holding it would block every sweep for
+        # kombu's default 300 s, so it expires within one visibility timeout
+        "unacked_mutex_expire": max(5, min(300, s.visibility_timeout_s)),
         "socket_connect_timeout": 2,
         "socket_timeout": 10,
         "retry_on_timeout": True,
