@@ -655,6 +655,8 @@ def test_estimate_ground_on_the_demo_city() -> None:
 
     city = demo_city()
     err = np.abs(estimate_ground(city.dsm) - city.ground)
-    assert float(np.median(err)) < 0.1
-    assert float(np.percentile(err, 95)) < 0.5
-    assert float(np.percentile(err, 99)) < 1.5
+    # measured: median 0.000 m, 95th percentile 0.016 m, 99th 0.064 m, max 0.22 m
+    assert float(np.median(err)) < 0.05
+    assert float(np.percentile(err, 95)) < 0.1
+    assert float(np.percentile(err, 99)) < 0.3
+    assert float(err.max()) < 0.5
