@@ -166,12 +166,13 @@ def main() -> int:
     from covpath.city import Area
 
     full = Area(row0=0, row1=city.dsm.shape[0], col0=0, col1=city.dsm.shape[1])
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     horizon_heights(city, full)
-    t_hor_full = time.perf_counter() - t0
+    t_hor_full, cpu_hor_full = time.perf_counter() - t0, time.process_time() - c0
+    per_site = t_hor_full / len(city.meta.sites)
     say("| step | seconds | target |")
     say("|---|---|---|")
-    say(f"| horizon maps, 19 sites, 1500 x 1500 | {t_hor_full:.2f} | <= 1 |")
+    say(f"| horizon maps, 19 sites, 1500 x 1500 (wall; CPU {cpu_hor_full:.2f} s) | {t_hor_full:.2f} | <= 1 |")
     say(f"| horizon maps, 19 sites, 1000 x 1000 area | {t_hor_area:.2f} | |")
 
     with tempfile.TemporaryDirectory() as d:
@@ -192,7 +193,9 @@ def main() -> int:
     say("")
     say("LoS classification vs exact 1 m ray marching (share of above-surface voxels, 1000 x 1000 area):")
     say("")
-    say("| site | covpath horizon | gdal_viewshed -om GROUND | covpath time (1 site) | gdal time (1 site) |")
+    say(f"covpath time per site in the 19-site run above: {per_site:.3f} s (1500 x 1500).")
+    say("")
+    say("| site | covpath horizon | gdal_viewshed -om GROUND | covpath, 1 site alone | gdal, 1 site |")
     say("|---|---|---|---|---|")
     z = np.arange(np.floor(city.ground.min()), city.ground.max() + 121, dtype=np.float32)
     dsm_a = city.dsm[a.row0 : a.row1, a.col0 : a.col1]
