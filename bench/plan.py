@@ -15,7 +15,13 @@ variant; target <= 30 s for the 4 planners), whose report goes to ``docs/eval/<m
 Builds the demo map into ``data/store`` first when it is missing (as ``covpath build-map --city demo``).
 Prints and writes to ``bench/RESULTS.md`` (section "Planning").
 
-Run: ``.venv/bin/python bench/plan.py [--profiles 100] [--pairs 3000] [--no-eval]``.
+``caa3d`` (beyond the paper; ``--caa3d-only`` runs just this part and replaces only its subsection
+"### caa3d" of the section): median and p99 time of the whole :func:`~covpath.planning.plan` per 1 km
+line (corridor 300 m, default parameters), the search alone, the peak memory it adds (peak RSS growth
+over the plans, the volumes already loaded), and a timed evaluation of ``straight`` + ``caa3d`` on
+``--caa3d-pairs`` pairs, extrapolated to 3000 pairs.
+
+Run: ``.venv/bin/python bench/plan.py [--profiles 100] [--pairs 3000] [--no-eval] [--caa3d-only]``.
 """
 
 from __future__ import annotations
@@ -107,6 +113,9 @@ def main() -> int:
     ap.add_argument("--profiles", type=int, default=100, help="1 km profiles per band")
     ap.add_argument("--pairs", type=int, default=3000)
     ap.add_argument("--no-eval", action="store_true")
+    ap.add_argument("--caa3d-only", action="store_true", help="only the caa3d subsection")
+    ap.add_argument("--caa3d-lines", type=int, default=10, help="1 km lines per band for caa3d")
+    ap.add_argument("--caa3d-pairs", type=int, default=30, help="evaluation pairs for the caa3d timing")
     args = ap.parse_args()
     lines: list[str] = []
 
@@ -130,6 +139,11 @@ def main() -> int:
     say(f"Machine: {machine()}. Demo map `{cmap.map_id}` ({cmap.area.shape[1]} x {cmap.area.shape[0]} x "
         f"{cmap.nz} voxels, 3 bands); volumes loaded into memory in {t_load:.1f} s (not counted below).")
     say()
+    if args.caa3d_only:
+        c_lines: list[str] = []
+        bench_caa3d(cmap, one_km_segments(cmap, args.caa3d_lines, seed=1), args.caa3d_pairs, c_lines)
+        write_caa3d_subsection("\n".join(c_lines))
+        return 0
     segs = one_km_segments(cmap, args.profiles, seed=1)
     profs = []
     t_prof: list[float] = []
@@ -226,8 +240,90 @@ def main() -> int:
         readme = (out / "README.md").read_text()
         body = readme.split("## Figures")[0].split("\n## ", 1)[1]
         say("### " + body.replace("\n## ", "\n### ").strip())
+    say()
+    bench_caa3d(cmap, segs[: args.caa3d_lines], args.caa3d_pairs, lines)
     write_section("\n".join(lines))
     return 0
+
+
+CAA3D = "### caa3d (beyond the paper)"
+
+
+def bench_caa3d(cmap, segs: list[Segment], n_pairs: int, lines: list[str]) -> None:  # noqa: ANN001
+    """The caa3d lines (see the module docstring), appended to ``lines`` and printed."""
+    import resource
+
+    from covpath.evaluation import Variant
+    from covpath.planners import Caa3dParams, StraightParams
+    from covpath.planners.caa3d import search
+    from covpath.planning import plan_profile, plan_space
+
+    def say(s: str = "") -> None:
+        print(s, flush=True)
+        lines.append(s)
+
+    reqs = []
+    for band in cmap.bands:
+        for s, g in segs:
+            sx, sy = cmap.city.grid_to_xy(*s)
+            gx, gy = cmap.city.grid_to_xy(*g)
+            reqs.append(PlanRequest(band=band, planner="caa3d", start={"x": float(sx), "y": float(sy)},
+                                    goal={"x": float(gx), "y": float(gy)}))
+    plan(cmap, reqs[0])  # warm: numba cache, the level rasters
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    tp, ts, exp, ratio = [], [], [], []
+    for req in reqs:
+        t = time.perf_counter()
+        p = plan(cmap, req)
+        tp.append(time.perf_counter() - t)
+        exp.append(p.expanded)
+        ratio.append(p.metrics["length_normalised"])
+        prof, ks, kg = plan_profile(cmap, req)
+        space = plan_space(cmap, req.band, prof, req.constraints, 300.0)
+        t = time.perf_counter()
+        search(space, ks, kg, Caa3dParams())
+        ts.append(time.perf_counter() - t)
+    rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    pmed, pp99 = stats(tp)
+    smed, sp99 = stats(ts)
+    say(CAA3D)
+    say()
+    say(f"`caa3d` (default parameters: w = 1, threshold -3 dB, linear, corridor 300 m) on {len(reqs)} "
+        f"1 km lines ({len(segs)} per band), in process, warm; ms:")
+    say()
+    say("| what | median | p99 | target (median) | mean expanded voxels | mean length / straight |")
+    say("|---|---|---|---|---|---|")
+    say(f"| `plan()` (corridor + search + outputs) | {pmed:.0f} | {pp99:.0f} | <= 200 | {np.mean(exp):.0f} "
+        f"| {np.mean(ratio):.3f} |")
+    say(f"| search alone | {smed:.0f} | {sp99:.0f} | - | - | - |")
+    say()
+    say(f"Peak memory added by the plans (peak RSS growth, volumes already loaded): {rss1 - rss0:.0f} MiB "
+        f"(peak RSS {rss1:.0f} MiB).")
+    var = (Variant("straight", "straight", StraightParams(), "Straight"),
+           Variant("caa3d", "caa3d", Caa3dParams(), "caa3d"))
+    ev = evaluate(cmap, n_pairs, seed=0, variants=var)
+    t = ev.timings
+    say(f"Evaluation with `caa3d` (+ straight), {n_pairs} pairs x 3 bands, {t['workers']} threads: "
+        f"{t['total_s']:.1f} s total ({t['plan_s']:.1f} s planning), i.e. about "
+        f"{t['plan_s'] * 3000 / n_pairs / 60:.0f} min for 3000 pairs (target < 5 min).")
+
+
+def write_caa3d_subsection(body: str) -> None:
+    """Replace (or add) only the caa3d subsection of the Planning section."""
+    text = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"
+    if SECTION not in text:
+        write_section(body)
+        return
+    head, rest = text.split(SECTION, 1)
+    nxt = rest.find("\n## ")
+    sec, tail = (rest[:nxt], rest[nxt:]) if nxt >= 0 else (rest, "")
+    if CAA3D in sec:
+        a, b = sec.split(CAA3D, 1)
+        k = b.find("\n### ")
+        sec = a + body + "\n" + (b[k:] if k >= 0 else "")
+    else:
+        sec = sec.rstrip() + "\n\n" + body + "\n"
+    RESULTS.write_text(head + SECTION + sec + tail)
 
 
 def write_section(body: str) -> None:

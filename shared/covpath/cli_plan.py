@@ -16,7 +16,7 @@ from typing import Any
 from covpath.cli import command, open_store
 from covpath.errors import InvalidInput
 
-_PLANNER_CHOICES = ("straight", "agl22", "och", "caastar")
+_PLANNER_CHOICES = ("straight", "agl22", "och", "caastar", "caastar_safe", "caa3d")
 
 
 def open_map_ref(store, ref: str):  # noqa: ANN001, ANN201 - Store -> CoverageMap
@@ -132,6 +132,11 @@ def _cfg_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, help="planning threads (default: the CPU count)")
     p.add_argument("--no-backward", action="store_true", help="skip the allow_backward CAA* variant")
     p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--planners",
+                   help="comma-separated extra variants beyond the paper's: caastar_safe, caa3d")
+    p.add_argument("--pareto", action="store_true",
+                   help="sweep w of caa3d and caastar_safe (figures, tables to --out, default docs/pareto)")
+    p.add_argument("--weights", help="comma-separated w of the --pareto sweep (default 0,0.05,0.2,1)")
 
 
 @command("evaluate", _cfg_evaluate)
@@ -139,11 +144,25 @@ def _evaluate(args: argparse.Namespace) -> int:
     """Run the paper's evaluation: every planner x band on seeded pairs; write tables and figures."""
     from tqdm import tqdm
 
-    from covpath.evaluation import VARIANTS, evaluate, write_report
+    from covpath.evaluation import (
+        PARETO_WEIGHTS,
+        VARIANTS,
+        evaluate,
+        pareto_variants,
+        variant_by_name,
+        write_pareto,
+        write_report,
+    )
 
     cmap = open_map_ref(open_store(args), args.map)
     bands = tuple(b.strip() for b in args.bands.split(",") if b.strip()) if args.bands else None
     variants = tuple(v for v in VARIANTS if not (args.no_backward and v.name == "caastar_backward"))
+    if args.planners:
+        variants += tuple(variant_by_name(n.strip()) for n in args.planners.split(",") if n.strip())
+    if args.pareto:
+        weights = (tuple(float(w) for w in args.weights.split(",") if w.strip()) if args.weights
+                   else PARETO_WEIGHTS)
+        variants = pareto_variants(weights)
     bar = tqdm(total=args.pairs, unit="pair", desc="evaluating", disable=not sys.stderr.isatty())
 
     def progress(done: int, total: int) -> None:
@@ -153,6 +172,12 @@ def _evaluate(args: argparse.Namespace) -> int:
     ev = evaluate(cmap, args.pairs, args.seed, bands=bands, variants=variants, workers=args.workers,
                   progress=progress)
     bar.close()
+    if args.pareto:
+        out = Path(args.out or "docs/pareto")
+        files = write_pareto(ev, out)
+        print((out / "sweep.md").read_text())
+        print(f"wrote {len(files)} files to {out}")
+        return 0
     out = Path(args.out or f"docs/eval/{cmap.map_id}")
     files = write_report(ev, out, figures=not args.no_figures)
     print((out / "README.md").read_text().split("## Figures")[0])

@@ -42,11 +42,15 @@ from covpath.metrics import OUTAGE_DB
 from covpath.planners import (
     PLANNERS,
     Agl22Params,
+    Caa3dParams,
     CaaStarParams,
+    CaaStarSafeParams,
     OchParams,
     StraightParams,
+    VolumePath,
 )
-from covpath.planners._kernels import path_summary
+from covpath.planners._kernels import outage_runs, path_summary
+from covpath.planners.caa3d import Space, corridor
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile, sample_segment
 from covpath.store import CoverageMap
 
@@ -69,6 +73,36 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("och", "och", OchParams(), "OCH"),
 )
 """The evaluated variants, in the paper's table order (the backward CAA* beside CAA*)."""
+
+OPTIONAL_VARIANTS: tuple[Variant, ...] = (
+    Variant("caastar_safe", "caastar_safe", CaaStarSafeParams(), "CAA* safe (non-negative cost)"),
+    Variant("caa3d", "caa3d", Caa3dParams(), "CAA 3D"),
+)
+"""Beyond the paper, not in the default run (``covpath evaluate --planners ...``, ``--pareto``)."""
+
+
+def variant_by_name(name: str) -> Variant:
+    """A variant of :data:`VARIANTS` or :data:`OPTIONAL_VARIANTS` by name."""
+    for v in (*VARIANTS, *OPTIONAL_VARIANTS):
+        if v.name == name:
+            return v
+    raise InvalidInput(f"unknown planner variant {name!r}", "planners")
+
+
+def _volume_summary(
+    path: VolumePath, hist: np.ndarray
+) -> tuple[float, int, float, int, np.ndarray]:
+    """:func:`path_summary` of a 3D path (its nodes carry their own SINR and serving cell)."""
+    s = path.sinr.astype(np.float64)
+    seg = path.segment_lengths()
+    share = np.zeros(s.shape[0])
+    share[:-1] += 0.5 * seg
+    share[1:] += 0.5 * seg
+    _, rl = outage_runs(s, share, OUTAGE_DB)
+    b = np.clip(np.floor((s - HIST_LO_DB) / HIST_BIN_DB).astype(np.int64), 0, hist.shape[0] - 1)
+    np.add.at(hist, b, 1)
+    return (float(s.sum()), int((s <= OUTAGE_DB).sum()), float(seg.sum()),
+            int(np.count_nonzero(np.diff(path.serving))), rl)
 
 PAPER_BANDS: dict[str, str] = {"lte1800": "4G", "nr3500": "5G 3.5 GHz", "mmw28": "5G 28 GHz"}
 """The paper's column for each of covpath's default bands."""
@@ -302,6 +336,15 @@ def evaluate(
     fns = [PLANNERS[v.planner] for v in variants]
     a = cmap.area
     z = cmap.z
+    widths = sorted({float(v.params.corridor_width_m) for v in variants if getattr(PLANNERS[v.planner],
+                                                                                    "needs_space", False)})
+    if widths:
+        from covpath.planning import level_rasters
+
+        g_r, lo_r, hi_r = level_rasters(cmap, constraints)
+
+        def levels(r: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            return g_r[r, c], lo_r[r, c], hi_r[r, c]
 
     def work(chunk: range) -> np.ndarray:
         hist = np.zeros((nv, nb, nbins), np.int64)
@@ -311,6 +354,7 @@ def evaluate(
             ri = np.rint(pg.rows).astype(np.int64) - a.row0
             ci = np.rint(pg.cols).astype(np.int64) - a.col0
             ks, kg = int(pg.lo[0]), int(pg.lo[-1])
+            cors = {wd: corridor((a.row0, a.col0), a.shape, levels, (c0, r0), (c1, r1), wd) for wd in widths}
             for bi, (svol, vvol) in enumerate(vols):
                 prof = Profile(
                     cols=pg.cols, rows=pg.rows, step=pg.step, z=z,
@@ -318,11 +362,18 @@ def evaluate(
                     ground=pg.ground, surface=pg.surface, floor=pg.floor, ceiling=pg.ceiling,
                 )
                 for vi, (var, fn) in enumerate(zip(variants, fns, strict=True)):
-                    path = fn(prof, ks, kg, var.params)
-                    tot, n_out, ln, ho, rl = path_summary(
-                        prof.sinr, prof.serving, path.sample, path.level, pg.step, OUTAGE_DB,
-                        hist[vi, bi], HIST_LO_DB, HIST_BIN_DB,
-                    )
+                    if getattr(fn, "needs_space", False):
+                        space = Space(cors[float(var.params.corridor_width_m)], svol, vvol)
+                        path = fn(prof, ks, kg, var.params, space=space)
+                    else:
+                        path = fn(prof, ks, kg, var.params)
+                    if isinstance(path, VolumePath):
+                        tot, n_out, ln, ho, rl = _volume_summary(path, hist[vi, bi])
+                    else:
+                        tot, n_out, ln, ho, rl = path_summary(
+                            prof.sinr, prof.serving, path.sample, path.level, pg.step, OUTAGE_DB,
+                            hist[vi, bi], HIST_LO_DB, HIST_BIN_DB,
+                        )
                     nodes[vi, bi, p] = path.n_nodes
                     outage[vi, bi, p] = n_out
                     sinr_sum[vi, bi, p] = tot
@@ -522,3 +573,75 @@ def _figures(ev: Evaluation, out: Path) -> dict[str, Path]:
     files["length_normalised.png"] = out / "length_normalised.png"
     return files
 
+
+
+# -- Pareto sweep ----------------------------------------------------------------------------------------
+PARETO_WEIGHTS: tuple[float, ...] = (0.0, 0.05, 0.2, 1.0)
+"""The default weights ``w`` of the Pareto sweep."""
+
+
+def pareto_variants(weights: tuple[float, ...] = PARETO_WEIGHTS, planners: tuple[str, ...] = ("caa3d",
+                    "caastar_safe")) -> tuple[Variant, ...]:
+    """The paper's variants (without the backward CAA*) and ``planner x w`` for every swept weight."""
+    out = [v for v in VARIANTS if v.name != "caastar_backward"]
+    for p in planners:
+        model = Caa3dParams if p == "caa3d" else CaaStarSafeParams
+        out += [Variant(f"{p}_w{w:g}", p, model(w=w), f"{p} w={w:g}") for w in weights]
+    return tuple(out)
+
+
+def write_pareto(ev: Evaluation, out: str | Path, goal_reference: str = "caastar") -> dict[str, Path]:
+    """Figures ``pareto_<band>.png`` and ``README.md`` (tables per band; for ``caa3d``, the settings that
+    reach the goal: outage probability and mean outage length no worse than ``goal_reference`` at a
+    normalised length at most its) of a Pareto sweep (:func:`pareto_variants`)."""
+    from covpath import plots
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tabs = {m: ev.table(m) for m in ("mean_sinr_db", "outage_probability", "mean_outage_length_m",
+                                     "length_normalised", "handovers_per_km")}
+    files: dict[str, Path] = {}
+    md = [f"# Pareto sweep on map `{ev.map_id}`\n",
+          f"{ev.n_pairs} seeded pairs (seed {ev.seed}, the evaluation's first pairs), bands "
+          f"{', '.join(ev.bands)}; wall time {ev.timings.get('total_s', 0.0):.0f} s "
+          f"({ev.timings.get('workers')} threads).\n"]
+    for band in ev.bands:
+        curves: dict[str, list[tuple[float, float, float, float]]] = {}
+        points: dict[str, tuple[float, float]] = {}
+        sinr: dict[str, float] = {}
+        for v in ev.variants:
+            ln, ms, op = (tabs[m][v.name][band] for m in ("length_normalised", "mean_sinr_db",
+                                                         "outage_probability"))
+            if hasattr(v.params, "w"):
+                curves.setdefault(v.planner, []).append((float(v.params.w), ln, ms, op))
+            else:
+                points[v.label] = (ln, op)
+                sinr[v.label] = ms
+        name = f"pareto_{band}.png"
+        plots.pareto_figure(curves, points, sinr, f"Pareto front, {band} ({ev.n_pairs} pairs)", out / name)
+        files[name] = out / name
+        md.append(f"## {band}\n\n![{name}]({name})\n")
+        md.append("| variant | mean SINR (dB) | outage (%) | mean outage length (m) | normalised length | "
+                  "handovers / km | goal |\n|---|---|---|---|---|---|---|")
+        ref = goal_reference
+        r_op, r_ol, r_ln = (tabs[m][ref][band] for m in ("outage_probability", "mean_outage_length_m",
+                                                         "length_normalised"))
+        for v in ev.variants:
+            op, ol, ln = (tabs[m][v.name][band] for m in ("outage_probability", "mean_outage_length_m",
+                                                          "length_normalised"))
+            goal = ""
+            if v.planner == "caa3d":
+                ok = op <= r_op and (ol or 0.0) <= (r_ol or 0.0) and ln <= r_ln
+                goal = "yes" if ok else "no"
+            md.append(f"| {v.name} | {tabs['mean_sinr_db'][v.name][band]:.2f} | {100 * op:.2f} | "
+                      f"{'-' if ol is None else f'{ol:.1f}'} | {ln:.3f} | "
+                      f"{tabs['handovers_per_km'][v.name][band]:.2f} | {goal} |")
+        md.append("")
+    (out / "summary.json").write_text(json.dumps({
+        "map_id": ev.map_id, "pairs": ev.n_pairs, "seed": ev.seed, "timings": ev.timings,
+        "variants": [{"name": v.name, "planner": v.planner, "params": v.params.model_dump()}
+                     for v in ev.variants], "tables": tabs}, indent=2))
+    files["summary.json"] = out / "summary.json"
+    (out / "sweep.md").write_text("\n".join(md) + "\n")
+    files["sweep.md"] = out / "sweep.md"
+    return files

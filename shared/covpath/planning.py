@@ -35,14 +35,23 @@ from pydantic_core import PydanticCustomError
 from covpath.city import Frozen
 from covpath.errors import InfeasiblePosition, InvalidInput, NoFeasiblePath, NotFound, OutsideArea
 from covpath.metrics import path_metrics
-from covpath.planners import PLANNER_PARAMS, PLANNERS, ProfilePath, check_passable, feasible_band, straight
+from covpath.planners import (
+    PLANNER_PARAMS,
+    PLANNERS,
+    ProfilePath,
+    VolumePath,
+    check_passable,
+    feasible_band,
+    straight,
+)
+from covpath.planners.caa3d import Space, area_levels, corridor
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile
 from covpath.store import CoverageMap
 
 PLAN_VERSION = "1"
 """Bumped whenever a change alters planned paths; part of every cache key."""
 
-PlannerName = Literal["straight", "agl22", "och", "caastar"]
+PlannerName = Literal["straight", "agl22", "och", "caastar", "caastar_safe", "caa3d"]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 __all__ = [
@@ -57,6 +66,7 @@ __all__ = [
     "locate",
     "plan",
     "plan_profile",
+    "plan_space",
     "to_lonlat",
 ]
 
@@ -271,7 +281,9 @@ class PlannedPath:
     Per-node arrays (``m`` nodes, start first): ``x``, ``y`` (map CRS), ``lon``, ``lat`` (WGS84; ``None``
     for a map without CRS), ``amsl`` (altitude in the map's vertical datum, m), ``agl`` (above the
     ground below the node, m), ``sinr_db``, ``serving`` (cell index; ids in ``cells``), ``sample`` and
-    ``level`` (the node in the profile). ``metrics``: see :func:`covpath.metrics.path_metrics`.
+    ``level`` (the node in the profile; for a 3D path (``caa3d``) ``sample`` is the profile sample
+    nearest the node's projection on the line, and ``grid`` holds the nodes' grid ``(col, row, level)``).
+    ``metrics``: see :func:`covpath.metrics.path_metrics`.
     """
 
     map_id: str
@@ -291,6 +303,7 @@ class PlannedPath:
     crs_epsg: int | None = None
     home_ground_amsl: float = 0.0
     expanded: int = 0
+    grid: np.ndarray | None = None
     timings: dict[str, float] = field(default_factory=dict)
     """``profile_ms``, ``planner_ms``, ``total_ms`` of :func:`plan`."""
 
@@ -330,7 +343,10 @@ class PlannedPath:
         m = self.n_nodes
         if m <= 2:
             return np.arange(m)
-        d = np.stack([np.diff(self.sample), np.diff(self.level)], axis=1)
+        if self.grid is not None:
+            d = np.round(np.diff(self.grid, axis=0), 6)
+        else:
+            d = np.stack([np.diff(self.sample), np.diff(self.level)], axis=1)
         turn = np.flatnonzero(np.any(d[1:] != d[:-1], axis=1)) + 1
         return np.concatenate([[0], turn, [m - 1]])
 
@@ -457,16 +473,14 @@ def build_path(
     cmap: CoverageMap,
     req: PlanRequest,
     profile: Profile,
-    path: ProfilePath,
+    path: ProfilePath | VolumePath,
     reference_length_m: float | None,
 ) -> PlannedPath:
-    """Attach coordinates, per-node data and metrics to a profile path."""
-    si, lv = path.sample, path.level
-    x, y = (np.asarray(v, dtype=np.float64) for v in cmap.city.grid_to_xy(profile.cols[si], profile.rows[si]))
+    """Attach coordinates, per-node data and metrics to a profile path or a 3D path."""
+    cols, rows, lv, ground, sinr, serving = path.nodes(profile)
+    x, y = (np.asarray(v, dtype=np.float64) for v in cmap.city.grid_to_xy(cols, rows))
     amsl = profile.z[lv].astype(np.float64)
-    agl = amsl - profile.ground[si].astype(np.float64)
-    sinr = profile.sinr[si, lv].astype(np.float32)
-    serving = profile.serving[si, lv].astype(np.int16)
+    agl = amsl - np.asarray(ground, dtype=np.float64)
     epsg = cmap.city.meta.crs_epsg
     ll = to_lonlat(epsg, x, y)
     metrics = path_metrics(sinr, serving, path.segment_lengths(profile.step), reference_length_m)
@@ -481,13 +495,14 @@ def build_path(
         agl=agl,
         sinr_db=sinr,
         serving=serving,
-        sample=si,
+        sample=path.sample,
         level=lv,
         cells=_cells(cmap),
         metrics=metrics,
         crs_epsg=epsg,
         home_ground_amsl=float(profile.ground[0]),
         expanded=path.expanded,
+        grid=np.stack([cols, rows, lv.astype(np.float64)], axis=1) if isinstance(path, VolumePath) else None,
     )
 
 
@@ -502,6 +517,41 @@ def plan_profile(cmap: CoverageMap, req: PlanRequest) -> tuple[Profile, int, int
     ks = endpoint_level(prof, 0, req.start, "start", req.constraints)
     kg = endpoint_level(prof, prof.n - 1, req.goal, "goal", req.constraints)
     return prof, ks, kg
+
+
+_LEVELS: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def level_rasters(
+    cmap: CoverageMap, constraints: FlightConstraints = DEFAULT_CONSTRAINTS
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(ground, lo, hi)`` of every area pixel (:func:`~covpath.planners.caa3d.area_levels`), cached per
+    map and constraints (about 5 MB for a 1 km^2 area)."""
+    key = (cmap.map_id, constraints.model_dump_json())
+    got = _LEVELS.get(key)
+    if got is None:
+        a = cmap.area
+        got = area_levels(lambda c, r: cmap.column_limits(c, r, constraints), cmap.z, (a.row0, a.col0),
+                          a.shape)
+        if len(_LEVELS) > 8:
+            _LEVELS.clear()
+        _LEVELS[key] = got
+    return got
+
+
+def plan_space(
+    cmap: CoverageMap, band: str, profile: Profile, constraints: FlightConstraints, width: float
+) -> Space:
+    """The 3D search space of a ``caa3d`` plan: the corridor of ``width`` m around the profile's line."""
+    a = cmap.area
+    ground, lo, hi = level_rasters(cmap, constraints)
+    cor = corridor(
+        (a.row0, a.col0), a.shape, lambda r, c: (ground[r, c], lo[r, c], hi[r, c]),
+        (float(profile.cols[0]), float(profile.rows[0])), (float(profile.cols[-1]), float(profile.rows[-1])),
+        width,
+    )
+    sinr, serving = cmap.volume(band)
+    return Space(cor, sinr, serving)
 
 
 def plan(cmap: CoverageMap, req: PlanRequest) -> PlannedPath:
@@ -520,8 +570,15 @@ def plan(cmap: CoverageMap, req: PlanRequest) -> PlannedPath:
     prof, ks, kg = plan_profile(cmap, req)
     lo, hi = feasible_band(prof)
     check_passable(prof, lo, hi)
-    t1 = time.perf_counter()
-    path = PLANNERS[req.planner](prof, ks, kg, req.planner_params)
+    fn = PLANNERS[req.planner]
+    params = req.planner_params
+    if getattr(fn, "needs_space", False):
+        space = plan_space(cmap, req.band, prof, req.constraints, float(params.corridor_width_m))
+        t1 = time.perf_counter()
+        path = fn(prof, ks, kg, params, space=space)
+    else:
+        t1 = time.perf_counter()
+        path = fn(prof, ks, kg, params)
     t2 = time.perf_counter()
     if req.planner == "straight":
         ref: float | None = path.length(prof.step)

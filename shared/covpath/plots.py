@@ -231,3 +231,43 @@ def slice_png(cmap: CoverageMap, band: str, agl: float) -> bytes:
     fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
     return buf.getvalue()
+
+
+def pareto_figure(
+    curves: dict[str, list[tuple[float, float, float, float]]],
+    points: dict[str, tuple[float, float]],
+    point_sinr: dict[str, float],
+    title: str,
+    out: str | Path,
+) -> Path:
+    """Two panels against normalised path length: mean SINR and outage probability (%).
+
+    ``curves[planner]``: ``(w, length_normalised, mean_sinr_db, outage_probability)`` per swept weight
+    (a line with the weights labelled); ``points[planner]``: ``(length_normalised, outage_probability)``
+    of the paper's planners (markers), with their mean SINR in ``point_sinr``.
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.2))
+    for k, (name, pts) in enumerate(curves.items()):
+        pts = sorted(pts)
+        ln = [p[1] for p in pts]
+        for ax, vals in ((axes[0], [p[2] for p in pts]), (axes[1], [100 * p[3] for p in pts])):
+            ax.plot(ln, vals, "-o", ms=3, color=_colour(name, k), label=name)
+            for p, x, y in zip(pts, ln, vals, strict=True):
+                ax.annotate(f"w={p[0]:g}", (x, y), fontsize=6, textcoords="offset points", xytext=(3, 3))
+    for k, (name, (ln, op)) in enumerate(points.items()):
+        c = _colour(name, k + len(curves))
+        axes[0].plot([ln], [point_sinr[name]], "s", color=c, label=name)
+        axes[1].plot([ln], [100 * op], "s", color=c, label=name)
+    axes[0].set_ylabel("mean SINR (dB)")
+    axes[1].set_ylabel("outage probability (%)")
+    for ax in axes:
+        ax.set_xlabel("normalised path length (mean / mean straight)")
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out

@@ -68,7 +68,8 @@ def test_docstring_examples(name: str) -> None:
 
 
 def test_registry() -> None:
-    assert set(PLANNERS) == set(PLANNER_PARAMS) == {"straight", "agl22", "och", "caastar"}
+    assert set(PLANNERS) == set(PLANNER_PARAMS) == {"straight", "agl22", "och", "caastar", "caastar_safe",
+                                                    "caa3d"}
     assert CaaStarParams() == CaaStarParams(sinr_threshold_db=-3.0, c_norm=1.5, allow_backward=False)
 
 

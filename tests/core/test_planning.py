@@ -352,4 +352,6 @@ def test_random_cities_every_path_feasible_connected_and_where_asked(seed: int, 
                 dz = np.abs(np.diff(p.amsl))
                 step = np.hypot(goal["x"] - start["x"], goal["y"] - start["y"]) / max(
                     int(p.sample.max()), 1)
-                assert np.all(dh <= step + 1e-6) and np.all(dz <= 1.0 + 1e-6) and np.all(dh + dz > 0)
+                # caa3d leaves the profile: 26-neighbours on the 1 m grid (the ends at the exact points)
+                hmax = np.sqrt(2.0) + 1.0 if name == "caa3d" else step
+                assert np.all(dh <= hmax + 1e-6) and np.all(dz <= 1.0 + 1e-6) and np.all(dh + dz > 0)

@@ -37,6 +37,51 @@ class ProfilePath:
         """Path length in metres."""
         return float(self.segment_lengths(step).sum())
 
+    def nodes(self, profile: Profile) -> tuple[np.ndarray, ...]:
+        """Per node: grid ``cols``, ``rows``, ``level``, ``ground``, ``sinr`` (float32), ``serving``
+        (int16)."""
+        si, lv = self.sample, self.level
+        return (profile.cols[si], profile.rows[si], lv, profile.ground[si],
+                profile.sinr[si, lv].astype(np.float32), profile.serving[si, lv].astype(np.int16))
+
+
+@dataclass(frozen=True)
+class VolumePath:
+    """A path through the 3D volume (the ``caa3d`` planners): node ``m`` is at grid ``(col[m], row[m])``
+    (pixel centres, except the first and last node, which are the exact start and goal), level
+    ``level[m]``; consecutive nodes are 26-neighbours. It carries its own per-node ``sinr``, ``serving``
+    and ``ground``; ``sample`` is the profile sample nearest to each node's projection on the line.
+    ``cost`` is the minimised path cost (m).
+    """
+
+    col: np.ndarray
+    row: np.ndarray
+    level: np.ndarray
+    sinr: np.ndarray
+    serving: np.ndarray
+    ground: np.ndarray
+    sample: np.ndarray
+    expanded: int = 0
+    cost: float = 0.0
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.col.shape[0])
+
+    def segment_lengths(self, step: float = 1.0) -> np.ndarray:
+        """(m - 1,) metres between consecutive nodes (grid units are metres; ``step`` is unused)."""
+        d = np.stack([np.diff(self.col), np.diff(self.row), np.diff(self.level).astype(np.float64)])
+        return np.sqrt((d * d).sum(axis=0))
+
+    def length(self, step: float = 1.0) -> float:
+        """Path length in metres."""
+        return float(self.segment_lengths().sum())
+
+    def nodes(self, profile: Profile | None = None) -> tuple[np.ndarray, ...]:
+        """As :meth:`ProfilePath.nodes`."""
+        return (self.col, self.row, self.level, self.ground, self.sinr.astype(np.float32),
+                self.serving.astype(np.int16))
+
 
 def feasible_band(profile: Profile) -> tuple[np.ndarray, np.ndarray]:
     """Per sample, the lowest and highest feasible level ``(lo, hi)`` (int64; ``lo > hi`` when none).

@@ -412,3 +412,204 @@ def guard_surface(dsm: np.ndarray, rows: np.ndarray, cols: np.ndarray, guard: fl
                         best = v
         out[p] = best
     return out
+
+
+HALF_LUT = np.arange(65536, dtype=np.uint16).view(np.float16).astype(np.float32)
+"""float32 value of every float16 bit pattern (numba has no float16 arithmetic)."""
+
+
+@nb.njit(cache=True, inline="always")
+def _penalty(s: float, threshold: float, shape: int) -> float:
+    # 0 linear max(0, thr - s); 1 quadratic max(0, thr - s)^2; 2 step 1[s < thr]
+    d = threshold - s
+    if d <= 0.0:
+        return 0.0
+    if shape == 0:
+        return d
+    if shape == 1:
+        return d * d
+    return 1.0
+
+
+_SQ2 = math.sqrt(2.0)
+_SQ3 = math.sqrt(3.0)
+
+
+@nb.njit(cache=True, inline="always")
+def _heur(dx: float, dy: float, dz: float, octile: bool) -> float:
+    if not octile:
+        return math.sqrt(dx * dx + dy * dy + dz * dz)
+    a = abs(dx)
+    b = abs(dy)
+    c = abs(dz)
+    if a < b:
+        a, b = b, a
+    if b < c:
+        b, c = c, b
+    if a < b:
+        a, b = b, a
+    return _SQ3 * c + _SQ2 * (b - c) + (a - b)
+
+
+@nb.njit(cache=True, nogil=True)
+def caa3d_search(
+    sinr_bits: np.ndarray,
+    serving: np.ndarray,
+    lut: np.ndarray,
+    colmap: np.ndarray,
+    box_r: np.ndarray,
+    box_c: np.ndarray,
+    vol_r: np.ndarray,
+    vol_c: np.ndarray,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    start_col: int,
+    start_k: int,
+    goal_col: int,
+    goal_k: int,
+    w: float,
+    threshold: float,
+    shape: int,
+    h_cost: float,
+    octile: bool,
+    forward_only: bool,
+) -> tuple[np.ndarray, np.ndarray, int, float]:
+    """A* over the feasible voxels of a corridor (see :mod:`covpath.planners.caa3d`).
+
+    Columns ``j`` (``nc``) sit at box cell ``(box_r[j], box_c[j])`` (``colmap[r, c] == j``; -1: not in the
+    corridor), read the volume at ``(vol_r[j], vol_c[j])`` (``sinr_bits``: float16 bit patterns decoded
+    by ``lut``, or float32 values when ``lut`` is None) and lie at ``(xs[j], ys[j])`` metres; level ``k``
+    is feasible when ``lo[j] <= k <= hi[j]``
+    and its SINR is not NaN. Moves go to the 26 neighbours (box cells and levels +-1); a move of length
+    ``d`` into node ``v`` costs ``d * (1 + w * penalty(SINR_v)) + h_cost * [serving changes]`` (>= d), so
+    the Euclidean heuristic is consistent and the first time the goal is closed its cost is minimal.
+    ``octile``: the columns lie on the unit lattice (``xs``, ``ys`` integers), and the heuristic is the
+    length of the shortest free 26-neighbour lattice path (a norm equal to each move's length, so still
+    consistent, and much tighter: far fewer expansions). ``forward_only``: no move to a lower box column
+    (``dc = -1``; on a profile, no backward move).
+
+    Returns ``(columns, levels, expanded, cost)``; empty arrays when the goal is unreachable.
+    """
+    nc = lo.shape[0]
+    nz = sinr_bits.shape[2]
+    bh, bw = colmap.shape
+    total = nc * nz
+    state = np.zeros(total, np.uint8)  # 0 unseen, 1 open, 2 closed
+    g = np.empty(total, np.float64)
+    parent = np.empty(total, np.int32)
+    pos = np.empty(total, np.int32)
+    cap = 4096
+    hf = np.empty(cap, np.float64)
+    hg = np.empty(cap, np.float64)
+    hn = np.empty(cap, np.int32)
+    gx = xs[goal_col]
+    gy = ys[goal_col]
+    gz = float(goal_k)
+    start = start_col * nz + start_k
+    goal_node = goal_col * nz + goal_k
+    g[start] = 0.0
+    parent[start] = -1
+    state[start] = 1
+    hf[0] = _heur(xs[start_col] - gx, ys[start_col] - gy, start_k - gz, octile)
+    hg[0] = 0.0
+    hn[0] = start
+    pos[start] = 0
+    size = 1
+    expanded = 0
+    found = False
+    while size > 0:
+        u = hn[0]
+        gu = hg[0]
+        size -= 1
+        if size > 0:
+            _sift_down_last(hf, hg, hn, pos, size)
+        state[u] = 2
+        if u == goal_node:
+            found = True
+            break
+        expanded += 1
+        uj = u // nz
+        uk = u - uj * nz
+        ur = box_r[uj]
+        uc = box_c[uj]
+        su = serving[vol_r[uj], vol_c[uj], uk]
+        for dr in range(-1, 2):
+            r = ur + dr
+            if r < 0 or r >= bh:
+                continue
+            for dc in range(0 if forward_only else -1, 2):
+                c = uc + dc
+                if c < 0 or c >= bw:
+                    continue
+                vj = colmap[r, c]
+                if vj < 0:
+                    continue
+                dx = xs[vj] - xs[uj]
+                dy = ys[vj] - ys[uj]
+                dh2 = dx * dx + dy * dy
+                hdx = xs[vj] - gx
+                hdy = ys[vj] - gy
+                lov = lo[vj]
+                hiv = hi[vj]
+                vr = vol_r[vj]
+                vc = vol_c[vj]
+                for dk in range(-1, 2):
+                    if vj == uj and dk == 0:
+                        continue
+                    vk = uk + dk
+                    if vk < lov or vk > hiv:
+                        continue
+                    v = vj * nz + vk
+                    st = state[v]
+                    if st == 2:
+                        continue
+                    if lut is None:  # noqa: SIM108 - numba prunes the untyped branch
+                        sv = float(sinr_bits[vr, vc, vk])
+                    else:
+                        sv = float(lut[sinr_bits[vr, vc, vk]])
+                    if sv != sv:
+                        continue
+                    d = math.sqrt(dh2 + float(dk * dk))
+                    gv = gu + d * (1.0 + w * _penalty(sv, threshold, shape))
+                    if h_cost != 0.0 and serving[vr, vc, vk] != su:
+                        gv += h_cost
+                    if st == 0:
+                        g[v] = gv
+                        parent[v] = u
+                        state[v] = 1
+                        if size == cap:
+                            cap *= 2
+                            nf = np.empty(cap, np.float64)
+                            nf[:size] = hf[:size]
+                            hf = nf
+                            ng = np.empty(cap, np.float64)
+                            ng[:size] = hg[:size]
+                            hg = ng
+                            nn = np.empty(cap, np.int32)
+                            nn[:size] = hn[:size]
+                            hn = nn
+                        _sift_up(hf, hg, hn, pos, size, gv + _heur(hdx, hdy, vk - gz, octile), gv, v)
+                        size += 1
+                    elif gv < g[v]:
+                        p = pos[v]
+                        fv = hf[p] + (gv - g[v])
+                        g[v] = gv
+                        parent[v] = u
+                        _sift_up(hf, hg, hn, pos, p, fv, gv, v)
+    if not found:
+        return np.empty(0, np.int64), np.empty(0, np.int64), expanded, math.inf
+    m = 0
+    u = goal_node
+    while u != -1:
+        m += 1
+        u = parent[u]
+    cj = np.empty(m, np.int64)
+    lv = np.empty(m, np.int64)
+    u = goal_node
+    for p in range(m - 1, -1, -1):
+        cj[p] = u // nz
+        lv[p] = u - (u // nz) * nz
+        u = parent[u]
+    return cj, lv, expanded, g[goal_node]

@@ -1,0 +1,236 @@
+"""The ``caa3d`` planner: coverage-aware search in the full 3D volume (beyond the paper).
+
+The paper's planners only change altitude along the straight line. ``caa3d`` searches the feasible voxels
+(DESIGN 2.7) of a *corridor*: the map columns whose centre lies within ``corridor_width_m / 2`` of the
+segment start -> goal (horizontally), each between its floor and ceiling. Moves go to the 26 neighbours
+(1 m, 1.41 m or 1.73 m). Costs are non-negative, so the search is exact (the minimum-cost path):
+
+    cost(u -> v) = d(u, v) * (1 + w * penalty(SINR_v)) + handover_cost * [serving(v) != serving(u)]
+
+with ``penalty(s) = max(0, thr - s)`` (``shape="linear"``), ``max(0, thr - s)^2`` (``"quadratic"``) or
+``1[s < thr]`` (``"step"``): 0 above the threshold ``thr`` (``sinr_threshold_db``). Since every move
+costs at least its length, the Euclidean distance to the goal is a consistent A* heuristic: A* with a
+closed set returns a minimum-cost path (checked against scipy's Dijkstra in the tests). ``w = 0`` and
+``handover_cost = 0`` give a shortest feasible path of the corridor.
+
+The serving cell is a property of the node, so the handover term is a plain edge cost (exact too).
+
+Defaults (chosen on the demo map so that ``caa3d`` has no more outage, no longer outages and no longer
+paths than the paper's CAA*; see ``docs/pareto/README.md``): ``w = 1``, ``thr = -3`` dB, linear,
+no handover cost, corridor 300 m.
+
+Without a corridor (``space=None``, e.g. a bare profile) the search runs on the profile itself, as a
+1-column-wide corridor with the moves of the paper's CAA* (forward and vertical): ``caastar_safe``
+(:mod:`covpath.planners.caastar_safe`) with its defaults.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import Field
+
+from covpath.city import Frozen
+from covpath.errors import NoFeasiblePath
+from covpath.planners._base import VolumePath, check_endpoints, check_passable, feasible_band
+from covpath.planners._kernels import HALF_LUT, caa3d_search
+from covpath.profile import Profile
+
+SHAPES = {"linear": 0, "quadratic": 1, "step": 2}
+
+
+class SafeCostParams(Frozen):
+    """The non-negative coverage cost shared by ``caa3d`` and ``caastar_safe``."""
+
+    w: Annotated[float, Field(ge=0.0, le=1000.0, description="weight of the SINR penalty")] = 1.0
+    sinr_threshold_db: Annotated[
+        float, Field(ge=-50.0, le=50.0, description="below it a node is penalised, dB")
+    ] = -3.0
+    shape: Literal["linear", "quadratic", "step"] = "linear"
+    handover_cost: Annotated[
+        float, Field(ge=0.0, le=10_000.0, description="cost of a serving-cell change, m of length")
+    ] = 0.0
+
+
+class Caa3dParams(SafeCostParams):
+    """Parameters of ``caa3d``."""
+
+    corridor_width_m: Annotated[
+        float, Field(ge=0.0, le=2000.0, description="width of the search corridor around the line, m")
+    ] = 300.0
+
+
+@dataclass(frozen=True)
+class Corridor:
+    """The band-independent part of a 3D search space: its columns and their feasible levels."""
+
+    colmap: np.ndarray  # (bh, bw) int32: column index of each box cell, -1 outside
+    box_r: np.ndarray
+    box_c: np.ndarray
+    vol_r: np.ndarray  # row / col of each column in the volume arrays
+    vol_c: np.ndarray
+    xs: np.ndarray  # grid col / row of each column (m); the start and goal columns at the exact points
+    ys: np.ndarray
+    lattice: bool  # the search uses pixel centres (the unit lattice) and the 26-neighbour octile heuristic
+    lo: np.ndarray
+    hi: np.ndarray
+    ground: np.ndarray
+    start_col: int
+    goal_col: int
+    t: np.ndarray  # position of each column's projection along the line, 0..1
+
+
+@dataclass(frozen=True)
+class Space:
+    """A corridor with one band's volume (``sinr`` float16 or float32, ``serving``) indexed ``(y, x, z)``."""
+
+    corridor: Corridor
+    sinr: np.ndarray
+    serving: np.ndarray
+
+
+def corridor(
+    area_origin: tuple[int, int],
+    area_shape: tuple[int, int],
+    levels,  # noqa: ANN001 - (area rows, area cols) -> (ground, lo, hi) of those pixels
+    start: tuple[float, float],
+    goal: tuple[float, float],
+    width: float,
+) -> Corridor:
+    """The columns within ``width / 2`` of the segment ``start -> goal`` (grid ``(col, row)``) inside the
+    area (``area_origin = (row0, col0)``), with their feasible levels; infeasible columns are left out,
+    except the start's and the goal's. ``levels`` gives the ground and the feasible level interval of area
+    pixels (:func:`area_levels`)."""
+    row0, col0 = area_origin
+    ny, nx = area_shape
+    (c0, r0), (c1, r1) = start, goal
+    hw = 0.5 * float(width)
+    pad = int(np.ceil(hw)) + 1
+    cs, rs = int(np.rint(c0)), int(np.rint(r0))
+    cg, rg = int(np.rint(c1)), int(np.rint(r1))
+    rlo, rhi = max(min(rs, rg) - pad, row0), min(max(rs, rg) + pad, row0 + ny - 1)
+    clo, chi = max(min(cs, cg) - pad, col0), min(max(cs, cg) + pad, col0 + nx - 1)
+    rr, cc = np.mgrid[rlo:rhi + 1, clo:chi + 1]
+    dc, dr = c1 - c0, r1 - r0
+    ll = dc * dc + dr * dr
+    pc, pr = cc - c0, rr - r0
+    t = np.clip((pc * dc + pr * dr) / ll, 0.0, 1.0) if ll > 0 else np.zeros(rr.shape)
+    dist2 = (pc - t * dc) ** 2 + (pr - t * dr) ** 2
+    sel = dist2 <= hw * hw
+    sel[rs - rlo, cs - clo] = True
+    sel[rg - rlo, cg - clo] = True
+    br, bc = np.nonzero(sel)
+    gr, gc = br + rlo, bc + clo
+    ground, lo, hi = levels(gr - row0, gc - col0)
+    lo, hi = lo.astype(np.int64), hi.astype(np.int64)
+    keep = (lo <= hi) | ((gr == rs) & (gc == cs)) | ((gr == rg) & (gc == cg))
+    br, bc, gr, gc, lo, hi, ground = br[keep], bc[keep], gr[keep], gc[keep], lo[keep], hi[keep], ground[keep]
+    tt = t[br, bc]
+    colmap = np.full(sel.shape, -1, np.int32)
+    colmap[br, bc] = np.arange(br.shape[0], dtype=np.int32)
+    xs, ys = gc.astype(np.float64), gr.astype(np.float64)
+    sj, gj = int(colmap[rs - rlo, cs - clo]), int(colmap[rg - rlo, cg - clo])
+    return Corridor(colmap, br.astype(np.int64), bc.astype(np.int64), (gr - row0).astype(np.int64),
+                    (gc - col0).astype(np.int64), xs, ys, True, lo, hi, np.asarray(ground, np.float64),
+                    sj, gj, tt)
+
+
+def area_levels(column_limits, z: np.ndarray, origin: tuple[int, int],  # noqa: ANN001
+                shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(ground, lo, hi)`` rasters of the area: ``column_limits(cols, rows)`` at every pixel centre, as
+    feasible level intervals of ``z`` (int16)."""
+    row0, col0 = origin
+    ny, nx = shape
+    ground = np.empty((ny, nx), np.float32)
+    lo = np.empty((ny, nx), np.int16)
+    hi = np.empty((ny, nx), np.int16)
+    cols = (col0 + np.arange(nx)).astype(np.float64)
+    for r in range(ny):
+        g, _, floor, ceiling = column_limits(cols, np.full(nx, float(row0 + r)))
+        ground[r] = g
+        lo[r] = np.searchsorted(z, floor, side="left")
+        hi[r] = np.searchsorted(z, ceiling, side="right") - 1
+    return ground, lo, hi
+
+
+def profile_corridor(profile: Profile) -> Space:
+    """The profile as a 1-column-wide corridor (its 8-neighbour moves)."""
+    n = profile.n
+    lo, hi = feasible_band(profile)
+    idx = np.arange(n, dtype=np.int64)
+    cor = Corridor(
+        colmap=idx.astype(np.int32)[None, :], box_r=np.zeros(n, np.int64), box_c=idx,
+        vol_r=np.zeros(n, np.int64), vol_c=idx, xs=np.arange(n) * float(profile.step), ys=np.zeros(n),
+        lattice=False, lo=lo, hi=hi, ground=np.asarray(profile.ground, np.float64), start_col=0,
+        goal_col=n - 1,
+        t=idx / max(n - 1, 1),
+    )
+    sinr = np.ascontiguousarray(profile.sinr, dtype=np.float32)[None]
+    return Space(cor, sinr, np.ascontiguousarray(profile.serving)[None])
+
+
+def search(
+    space: Space, start_level: int, goal_level: int, params: SafeCostParams, forward_only: bool = False
+) -> tuple[np.ndarray, ...]:
+    """Run the kernel; ``(columns, levels, expanded, cost)``. Raises :class:`NoFeasiblePath`.
+    ``forward_only``: no move to a lower box column (on a profile corridor: no backward move)."""
+    c = space.corridor
+    lo, hi = c.lo.copy(), c.hi.copy()
+    # the endpoints' levels were checked at the exact points (planning.endpoint_level)
+    for j, k in ((c.start_col, start_level), (c.goal_col, goal_level)):
+        lo[j], hi[j] = min(lo[j], k), max(hi[j], k)
+    sinr = space.sinr
+    lut = None
+    if sinr.dtype == np.float16:
+        sinr, lut = sinr.view(np.uint16), HALF_LUT
+    cj, lv, expanded, cost = caa3d_search(
+        sinr, space.serving, lut, c.colmap, c.box_r, c.box_c, c.vol_r, c.vol_c, c.xs, c.ys, lo, hi,
+        int(c.start_col), int(start_level), int(c.goal_col), int(goal_level), float(params.w),
+        float(params.sinr_threshold_db), SHAPES[params.shape], float(params.handover_cost), bool(c.lattice),
+        bool(forward_only),
+    )
+    if cj.shape[0] == 0:
+        raise NoFeasiblePath(
+            "the search exhausted the feasible voxels of the corridor without reaching the goal"
+        )
+    return cj, lv, expanded, cost
+
+
+def volume_path(space: Space, profile: Profile, cj: np.ndarray, lv: np.ndarray, expanded: int,
+                cost: float) -> VolumePath:
+    """The nodes of a search result with their SINR, serving cell and ground; the first and last node
+    at the profile's exact start and goal (the search uses their pixel centres)."""
+    c = space.corridor
+    n_samples = profile.n
+    vr, vc = c.vol_r[cj], c.vol_c[cj]
+    sinr = space.sinr[vr, vc, lv].astype(np.float32)
+    serving = space.serving[vr, vc, lv].astype(np.int16)
+    sample = np.rint(c.t[cj] * (n_samples - 1)).astype(np.int64)
+    xs, ys = c.xs[cj], c.ys[cj]
+    if c.lattice:
+        xs[0], ys[0] = profile.cols[0], profile.rows[0]
+        xs[-1], ys[-1] = profile.cols[-1], profile.rows[-1]
+    return VolumePath(xs, ys, lv.astype(np.int64), sinr, serving, c.ground[cj], sample,
+                      int(expanded), float(cost))
+
+
+def caa3d(
+    profile: Profile, start_level: int, goal_level: int, params: Caa3dParams | None = None,
+    space: Space | None = None,
+) -> VolumePath:
+    """Minimum-cost path from ``(start, start_level)`` to ``(goal, goal_level)`` in ``space`` (see the
+    module docstring); without ``space``, on ``profile`` (a 1-column corridor)."""
+    params = params or Caa3dParams()
+    if space is None:
+        lo, hi = feasible_band(profile)
+        check_passable(profile, lo, hi)
+        check_endpoints(lo, hi, start_level, goal_level)
+        cj, lv, expanded, cost = search(profile_corridor(profile), start_level, goal_level, params, True)
+        return volume_path(profile_corridor(profile), profile, cj, lv, expanded, cost)
+    cj, lv, expanded, cost = search(space, start_level, goal_level, params)
+    return volume_path(space, profile, cj, lv, expanded, cost)
+
+
+caa3d.needs_space = True  # type: ignore[attr-defined]
