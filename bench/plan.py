@@ -41,7 +41,6 @@ from covpath.bands import DEFAULT_BANDS
 from covpath.demo import demo_city
 from covpath.evaluation import VARIANTS, evaluate, write_report
 from covpath.planners import PLANNERS, feasible_band
-from covpath.planners._kernels import guard_surface as fast_guard_surface
 from covpath.planning import PlanRequest, plan
 from covpath.profile import guard_surface as profile_guard_surface
 from covpath.profile import sample_segment
@@ -197,22 +196,17 @@ def main() -> int:
     say(f"| skimage `MCP_Geometric` (Dijkstra, costs `1 + max(c, 0)`) | {med:.3f} | {p99:.3f} "
         "| - | - | - | - | - |")
     pm, pp = stats(t_prof)
-    t_guard, t_fast = [], []
+    t_guard = []
     for s, g in segs:
         cols, rows, _ = sample_segment(s, g)
         t = time.perf_counter()
-        slow = profile_guard_surface(cmap.city.dsm, rows, cols, 3.0)
+        profile_guard_surface(cmap.city.dsm, rows, cols, 3.0)
         t_guard.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        fast = fast_guard_surface(cmap.city.dsm, rows, cols, 3.0)
-        t_fast.append(time.perf_counter() - t)
-        assert np.array_equal(slow, fast)
     say()
     say(f"`plan()` = validation + `CoverageMap.profile` + planner + straight reference + per-node data, "
-        f"lon/lat and metrics. `CoverageMap.profile` alone: median {pm:.2f} ms, p99 {pp:.2f} ms; most of "
-        f"it is `profile.guard_surface` (49 numpy passes), median {stats(t_guard)[0]:.2f} ms per 1 km line, "
-        f"where the compiled `covpath.planners._kernels.guard_surface` (the same values; the evaluation "
-        f"uses it) takes {stats(t_fast)[0]:.3f} ms.")
+        f"lon/lat and metrics. `CoverageMap.profile` alone: median {pm:.2f} ms, p99 {pp:.2f} ms, of which "
+        f"the guard surface (`profile.guard_surface`, compiled) takes {stats(t_guard)[0]:.3f} ms per 1 km "
+        "line.")
 
     if not args.no_eval:
         say()
