@@ -11,7 +11,6 @@ Run: ``.venv/bin/python bench/build_map.py [--quick]`` (``--quick``: skip sector
 from __future__ import annotations
 
 import argparse
-import platform
 import shutil
 import subprocess
 import sys
@@ -20,6 +19,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _results import machine, write_section  # noqa: E402
 
 from covpath.antennas import AntennaModel
 from covpath.bands import DEFAULT_BANDS
@@ -30,21 +30,7 @@ from covpath.store import Store
 from covpath.volume import MapSpec, VolumeGrid, compute_tile
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "bench" / "RESULTS.md"
 SECTION = "## Map build (bench/build_map.py)"
-
-
-def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines():
-            if line.startswith("Model name"):
-                cpu = line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    import os
-
-    return f"{os.cpu_count()} cores, {cpu}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d')}"
 
 
 def compute_only(city: City, spec: MapSpec, hor: np.ndarray) -> float:
@@ -214,20 +200,8 @@ def main() -> int:
             gh, t_g = g
             acc_g = los_agreement(gh[None, a.row0 : a.row1, a.col0 : a.col1], ref, dsm_a, z)
             say(f"| {city.meta.sites[k].id} | {acc_ours:.4%} | {acc_g:.4%} | {t_ours:.3f} s | {t_g:.3f} s |")
-    write_section("\n".join(lines))
+    write_section(SECTION, "\n".join(lines))
     return 0
-
-
-def write_section(body: str) -> None:
-    text = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"
-    if SECTION in text:
-        head, rest = text.split(SECTION, 1)
-        nxt = rest.find("\n## ")
-        tail = rest[nxt:] if nxt >= 0 else ""
-        text = head + SECTION + "\n\n" + body + "\n" + tail
-    else:
-        text = text.rstrip() + "\n\n" + SECTION + "\n\n" + body + "\n"
-    RESULTS.write_text(text)
 
 
 if __name__ == "__main__":

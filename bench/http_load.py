@@ -22,19 +22,16 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import datetime as dt
 import json
-import os
-import platform
 import random
-import re
-import subprocess
 import sys
 import tempfile
 import time
 import urllib.request
 from pathlib import Path
 from typing import Any
+
+from _results import machine, write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -182,19 +179,6 @@ async def sequential_new(host: str, port: int, bodies: list[bytes]) -> dict[str,
             "p99_ms": 1e3 * pct(lat, 99)}
 
 
-def machine() -> str:
-    model = "unknown"
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        m = re.search(r"Model name:\s*(.+)", out)
-        model = m.group(1).strip() if m else model
-    except OSError:
-        pass
-    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-    return (f"nproc {os.cpu_count()}, {model}, Python {platform.python_version()}, "
-            f"{dt.datetime.now().strftime('%Y-%m-%d %H:%M')}, load average before the run {load}")
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=int, default=1500, help="demo city edge, m (1500: the full demo)")
@@ -248,7 +232,7 @@ def main() -> int:
     md = report(res)
     print(md)
     if args.write:
-        write_section(md)
+        write_section(SECTION, md.split(SECTION, 1)[1])
     return 0
 
 
@@ -291,18 +275,6 @@ def report(res: dict[str, Any]) -> str:
         "",
     ]
     return "\n".join(lines)
-
-
-def write_section(md: str) -> None:
-    path = ROOT / "bench" / "RESULTS.md"
-    text = path.read_text() if path.exists() else "# Benchmark results\n"
-    if SECTION in text:
-        start = text.index(SECTION)
-        nxt = text.find("\n## ", start + len(SECTION))
-        text = text[:start] + md.rstrip() + "\n" + (text[nxt:] if nxt != -1 else "")
-    else:
-        text = text.rstrip() + "\n\n" + md.rstrip() + "\n"
-    path.write_text(text)
 
 
 if __name__ == "__main__":

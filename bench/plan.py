@@ -28,14 +28,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import subprocess
 import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from _results import machine, write_section  # noqa: E402
 
 from covpath.bands import DEFAULT_BANDS
 from covpath.demo import demo_city
@@ -50,20 +49,6 @@ from covpath.volume import MapSpec
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "RESULTS.md"
 SECTION = "## Planning (bench/plan.py)"
-
-
-def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines():
-            if line.startswith("Model name"):
-                cpu = line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    nproc = subprocess.run(["nproc"], capture_output=True, text=True).stdout.strip() or str(os.cpu_count())
-    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
-    return (f"nproc {nproc}, {cpu}, Python {platform.python_version()}, {time.strftime('%Y-%m-%d %H:%M')}, "
-            f"load average at start {load} (the machine is shared: timings vary with the other load)")
 
 
 Segment = tuple[tuple[float, float], tuple[float, float]]
@@ -236,7 +221,7 @@ def main() -> int:
         say("### " + body.replace("\n## ", "\n### ").strip())
     say()
     bench_caa3d(cmap, segs[: args.caa3d_lines], args.caa3d_pairs, lines)
-    write_section("\n".join(lines))
+    write_section(SECTION, "\n".join(lines))
     return 0
 
 
@@ -306,7 +291,7 @@ def write_caa3d_subsection(body: str) -> None:
     """Replace (or add) only the caa3d subsection of the Planning section."""
     text = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"
     if SECTION not in text:
-        write_section(body)
+        write_section(SECTION, body)
         return
     head, rest = text.split(SECTION, 1)
     nxt = rest.find("\n## ")
@@ -318,18 +303,6 @@ def write_caa3d_subsection(body: str) -> None:
     else:
         sec = sec.rstrip() + "\n\n" + body + "\n"
     RESULTS.write_text(head + SECTION + sec + tail)
-
-
-def write_section(body: str) -> None:
-    text = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"
-    if SECTION in text:
-        head, rest = text.split(SECTION, 1)
-        nxt = rest.find("\n## ")
-        tail = rest[nxt:] if nxt >= 0 else ""
-        text = head + SECTION + "\n\n" + body + "\n" + tail
-    else:
-        text = text.rstrip() + "\n\n" + SECTION + "\n\n" + body + "\n"
-    RESULTS.write_text(text)
 
 
 if __name__ == "__main__":
