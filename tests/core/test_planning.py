@@ -8,7 +8,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from pyproj import Transformer
 
@@ -324,6 +324,7 @@ def tiny_city(seed: int) -> City:
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, 10_000), st.lists(st.floats(0.0, 55.0), min_size=4, max_size=4))
+@example(seed=1, pts=[0.0, 0.0, 1.5, 23.0])  # caa3d once descended through its goal's pixel column
 def test_random_cities_every_path_feasible_connected_and_where_asked(seed: int, pts: list[float]) -> None:
     city = tiny_city(seed)
     with tempfile.TemporaryDirectory() as d:

@@ -178,9 +178,12 @@ def search(
     ``forward_only``: no move to a lower box column (on a profile corridor: no backward move)."""
     c = space.corridor
     lo, hi = c.lo.copy(), c.hi.copy()
-    # the endpoints' levels were checked at the exact points (planning.endpoint_level)
+    # the endpoints' levels were checked at the exact points (planning.endpoint_level); when such a level
+    # is infeasible at the endpoint's pixel centre, that column admits the endpoint voxel alone (widening
+    # its interval would let the path climb or descend through infeasible voxels of the column)
     for j, k in ((c.start_col, start_level), (c.goal_col, goal_level)):
-        lo[j], hi[j] = min(lo[j], k), max(hi[j], k)
+        if not lo[j] <= k <= hi[j]:
+            lo[j], hi[j] = k, k
     sinr = space.sinr
     lut = None
     if sinr.dtype == np.float16:
