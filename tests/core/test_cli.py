@@ -21,35 +21,18 @@ def run(*args: str, store: Path) -> subprocess.CompletedProcess:
     )
 
 
+def write_tif(path: Path, values: np.ndarray, c: float, f: float) -> None:
+    with rasterio.open(path, "w", driver="GTiff", height=values.shape[0], width=values.shape[1], count=1,
+                       dtype="float32", crs="EPSG:31370", transform=from_origin(c, f, 1.0, 1.0)) as dst:
+        dst.write(values, 1)
+
+
 def test_import_build_info(tmp_path: Path) -> None:
     city = demo_city(200, n_sites=3, seed=2)
     c, f = city.meta.transform[2], city.meta.transform[5]
-    tif = tmp_path / "dsm.tif"
-    with rasterio.open(
-        tif,
-        "w",
-        driver="GTiff",
-        height=200,
-        width=200,
-        count=1,
-        dtype="float32",
-        crs="EPSG:31370",
-        transform=from_origin(c, f, 1.0, 1.0),
-    ) as dst:
-        dst.write(city.dsm, 1)
-    dtm = tmp_path / "dtm.tif"
-    with rasterio.open(
-        dtm,
-        "w",
-        driver="GTiff",
-        height=200,
-        width=200,
-        count=1,
-        dtype="float32",
-        crs="EPSG:31370",
-        transform=from_origin(c, f, 1.0, 1.0),
-    ) as dst:
-        dst.write(city.ground, 1)
+    tif, dtm = tmp_path / "dsm.tif", tmp_path / "dtm.tif"
+    write_tif(tif, city.dsm, c, f)
+    write_tif(dtm, city.ground, c, f)
     sites = tmp_path / "sites.csv"
     sites.write_text(
         "id,x,y,height\n" + "".join(f"{s.id},{s.x},{s.y},{s.height_agl}\n" for s in city.meta.sites)

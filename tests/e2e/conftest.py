@@ -12,22 +12,15 @@ from typing import Any
 
 import httpx
 import pytest
-from e2e_support import API_KEY, MAP_REQUEST, SESSION_SETTINGS, SMALL, build
+from e2e_support import API_KEY, MAP_REQUEST, SMALL, build, session_stack
 
 from services.procs import Stack
 
 
 @pytest.fixture(scope="session")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
-    s = Stack(tmp_path_factory.mktemp("stack"), workers=1, **SESSION_SETTINGS)
-    try:
-        s.start()
+    with session_stack(tmp_path_factory.mktemp("stack")) as s:
         yield s
-    except Exception:
-        print(s.logs())
-        raise
-    finally:
-        s.stop()
 
 
 @pytest.fixture(scope="session")

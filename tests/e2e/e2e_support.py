@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -20,6 +23,20 @@ SESSION_SETTINGS: dict[str, Any] = {
     "max_batch": 50,
 }
 MAP_REQUEST = {"city": "demo", "bands": ["lte1800", "mmw28"], "tile": 32}
+
+
+@contextmanager
+def session_stack(root: Path) -> Iterator[Stack]:
+    """One worker's stack with the session settings, started; its logs printed if anything fails."""
+    s = Stack(root, workers=1, **SESSION_SETTINGS)
+    try:
+        s.start()
+        yield s
+    except Exception:
+        print(s.logs())
+        raise
+    finally:
+        s.stop()
 
 
 def wait_job(client: httpx.Client, location: str, timeout: float = 120.0,

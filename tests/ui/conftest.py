@@ -20,7 +20,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "e2e"))
 
-from e2e_support import API_KEY, MAP_REQUEST, SESSION_SETTINGS, build  # noqa: E402
+from e2e_support import API_KEY, MAP_REQUEST, build, session_stack  # noqa: E402
 
 from services.procs import Stack  # noqa: E402
 
@@ -49,15 +49,8 @@ def ensure_chromium() -> tuple[str, str]:
 
 @pytest.fixture(scope="session")
 def ui_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
-    s = Stack(tmp_path_factory.mktemp("ui-stack"), workers=1, **SESSION_SETTINGS)
-    try:
-        s.start()
+    with session_stack(tmp_path_factory.mktemp("ui-stack")) as s:
         yield s
-    except Exception:
-        print(s.logs())
-        raise
-    finally:
-        s.stop()
 
 
 @pytest.fixture(scope="session")
