@@ -341,10 +341,7 @@ def evaluate(
     if widths:
         from covpath.planning import level_rasters
 
-        g_r, lo_r, hi_r = level_rasters(cmap, constraints)
-
-        def levels(r: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            return g_r[r, c], lo_r[r, c], hi_r[r, c]
+        rasters = level_rasters(cmap, constraints)
 
     def work(chunk: range) -> np.ndarray:
         hist = np.zeros((nv, nb, nbins), np.int64)
@@ -354,7 +351,7 @@ def evaluate(
             ri = np.rint(pg.rows).astype(np.int64) - a.row0
             ci = np.rint(pg.cols).astype(np.int64) - a.col0
             ks, kg = int(pg.lo[0]), int(pg.lo[-1])
-            cors = {wd: corridor((a.row0, a.col0), a.shape, levels, (c0, r0), (c1, r1), wd) for wd in widths}
+            cors = {wd: corridor((a.row0, a.col0), rasters, (c0, r0), (c1, r1), wd) for wd in widths}
             for bi, (svol, vvol) in enumerate(vols):
                 prof = Profile(
                     cols=pg.cols, rows=pg.rows, step=pg.step, z=z,

@@ -48,7 +48,7 @@ from covpath.planners.caa3d import Space, area_levels, corridor
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile
 from covpath.store import CoverageMap
 
-PLAN_VERSION = "1"
+PLAN_VERSION = "2"
 """Bumped whenever a change alters planned paths; part of every cache key."""
 
 PlannerName = Literal["straight", "agl22", "och", "caastar", "caastar_safe", "caa3d"]
@@ -544,9 +544,8 @@ def plan_space(
 ) -> Space:
     """The 3D search space of a ``caa3d`` plan: the corridor of ``width`` m around the profile's line."""
     a = cmap.area
-    ground, lo, hi = level_rasters(cmap, constraints)
     cor = corridor(
-        (a.row0, a.col0), a.shape, lambda r, c: (ground[r, c], lo[r, c], hi[r, c]),
+        (a.row0, a.col0), level_rasters(cmap, constraints),
         (float(profile.cols[0]), float(profile.rows[0])), (float(profile.cols[-1]), float(profile.rows[-1])),
         width,
     )

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -72,13 +74,15 @@ def brute_force(space: Space, ks: int, kg: int, p: Caa3dParams | CaaStarSafePara
     return float(dist[c.goal_col * nz + kg])
 
 
-def random_space(rng: np.random.Generator, bh: int = 6, bw: int = 9, nz: int = 6) -> Space:
-    """A random box corridor on the unit lattice: random SINR (some NaN), floors, ceilings, cells."""
+def random_space(rng: np.random.Generator, bh: int = 6, bw: int = 9, nz: int = 6, holes: float = 0.05,
+                 gaps: float = 0.15) -> Space:
+    """A random box corridor on the unit lattice: random SINR (a share ``holes`` NaN), floors, ceilings,
+    cells; a share ``gaps`` of the columns left out."""
     sinr = rng.normal(0.0, 6.0, (bh, bw, nz)).astype(np.float32)
-    sinr[rng.random(sinr.shape) < 0.05] = np.nan
+    sinr[rng.random(sinr.shape) < holes] = np.nan
     serving = rng.integers(0, 3, (bh, bw, nz)).astype(np.int8)
     rr, cc = np.mgrid[0:bh, 0:bw]
-    keep = rng.random((bh, bw)) > 0.15
+    keep = rng.random((bh, bw)) > gaps
     keep[0, 0] = keep[-1, -1] = True
     br, bc = rr[keep], cc[keep]
     colmap = np.full((bh, bw), -1, np.int32)
@@ -102,7 +106,7 @@ def test_caa3d_search_is_exact_against_dijkstra(seed: int, shape: str) -> None:
     c = space.corridor
     ks, kg = int(c.lo[c.start_col]), int(c.lo[c.goal_col])
     for w, h in ((0.0, 0.0), (0.7, 0.0), (3.0, 2.5)):
-        p = Caa3dParams(w=w, shape=shape, handover_cost=h)
+        p = Caa3dParams(w=w, shape=shape, handover_cost=h, lattice_m=1)
         want = brute_force(space, ks, kg, p)
         try:
             cj, lv, _, cost = search(space, ks, kg, p)
@@ -115,6 +119,132 @@ def test_caa3d_search_is_exact_against_dijkstra(seed: int, shape: str) -> None:
         assert (dr <= 1).all() and (dc <= 1).all() and (np.abs(np.diff(lv)) <= 1).all()
         assert ((c.lo[cj] <= lv) & (lv <= c.hi[cj]))[1:-1].all()
         assert not np.isnan(space.sinr[c.vol_r[cj], c.vol_c[cj], lv]).any()
+
+
+def _round_half_up(d: int, i: int, n: int) -> int:
+    return (2 * d * i + n) // (2 * n)
+
+
+def lattice_brute_force(space: Space, ks: int, kg: int, p: Caa3dParams) -> float:
+    """scipy's Dijkstra on the lattice graph of ``p.lattice_m``, built here from its definition: nodes every
+    m voxels from the start on each axis; moves to the 26 lattice neighbours through the voxels between
+    (all feasible), and to an off-lattice goal from nodes at most m voxels away along the rounded digital
+    line; cost the sum of the unit steps' costs."""
+    c = space.corridor
+    m = p.lattice_m
+    nz = space.sinr.shape[2]
+    bh, bw = c.colmap.shape
+    s = space.sinr.astype(np.float64)
+
+    def feasible(r: int, q: int, k: int) -> int:
+        if not (0 <= r < bh and 0 <= q < bw) or c.colmap[r, q] < 0:
+            return -1
+        j = int(c.colmap[r, q])
+        if not c.lo[j] <= k <= c.hi[j] or np.isnan(s[c.vol_r[j], c.vol_c[j], k]):
+            return -1
+        return j
+
+    def walk(r: int, q: int, k: int, d: tuple[int, int, int]) -> float:
+        n = max(abs(x) for x in d)
+        cost, pr, pq, pk = 0.0, r, q, k
+        ps = space.serving[c.vol_r[c.colmap[r, q]], c.vol_c[c.colmap[r, q]], k]
+        for i in range(1, n + 1):
+            fr, fq, fk = (r + _round_half_up(d[0], i, n), q + _round_half_up(d[1], i, n),
+                          k + _round_half_up(d[2], i, n))
+            j = feasible(fr, fq, fk)
+            if j < 0:
+                return math.inf
+            sv = s[c.vol_r[j], c.vol_c[j], fk]
+            length = math.sqrt((fr - pr) ** 2 + (fq - pq) ** 2 + (fk - pk) ** 2)
+            cost += length * (1.0 + p.w * float(_penalty(np.array(sv), p.sinr_threshold_db, p.shape)))
+            sb = space.serving[c.vol_r[j], c.vol_c[j], fk]
+            cost += p.handover_cost * float(sb != ps)
+            ps, pr, pq, pk = sb, fr, fq, fk
+        return cost
+
+    r0, q0 = int(c.box_r[c.start_col]), int(c.box_c[c.start_col])
+    goal = (int(c.box_r[c.goal_col]), int(c.box_c[c.goal_col]), kg)
+    nodes = [(r, q, k) for r in range(r0 % m, bh, m) for q in range(q0 % m, bw, m)
+             for k in range(ks % m, nz, m) if feasible(r, q, k) >= 0 or (r, q, k) == (r0, q0, ks)]
+    on_lattice = goal in set(nodes)
+    if not on_lattice:
+        nodes.append(goal)
+    index = {x: i for i, x in enumerate(nodes)}
+    rows, cols, vals = [], [], []
+    for (r, q, k), i in index.items():
+        if (r, q, k) == goal and not on_lattice:
+            continue
+        for d in itertools.product((-1, 0, 1), repeat=3):
+            if d == (0, 0, 0):
+                continue
+            v = (r + m * d[0], q + m * d[1], k + m * d[2])
+            if v in index:
+                cost = walk(r, q, k, (m * d[0], m * d[1], m * d[2]))
+                if math.isfinite(cost):
+                    rows.append(i), cols.append(index[v]), vals.append(cost)
+        dg = (goal[0] - r, goal[1] - q, goal[2] - k)
+        if not on_lattice and max(abs(x) for x in dg) <= m:
+            cost = walk(r, q, k, dg)
+            if math.isfinite(cost):
+                rows.append(i), cols.append(index[goal]), vals.append(cost)
+    g = coo_matrix((vals, (rows, cols)), shape=(len(nodes),) * 2).tocsr()
+    return float(dijkstra(g, indices=index[(r0, q0, ks)])[index[goal]])
+
+
+def path_cost(space: Space, cj: np.ndarray, lv: np.ndarray, p: Caa3dParams) -> float:
+    """The cost of a unit-step path by the rule (module docstring)."""
+    c = space.corridor
+    sv = space.sinr[c.vol_r[cj], c.vol_c[cj], lv].astype(np.float64)
+    seg = np.sqrt(np.diff(c.xs[cj]) ** 2 + np.diff(c.ys[cj]) ** 2 + np.diff(lv) ** 2)
+    ho = np.diff(space.serving[c.vol_r[cj], c.vol_c[cj], lv].astype(np.int64)) != 0
+    return float((seg * (1 + p.w * _penalty(sv[1:], p.sinr_threshold_db, p.shape))).sum()
+                 + p.handover_cost * ho.sum())
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("m", [2, 3, 4])
+def test_caa3d_lattice_search_is_exact_on_its_lattice(seed: int, m: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    space = random_space(rng, 13, 17, 12, holes=0.0, gaps=0.03)
+    c = space.corridor
+    c = replace(c, hi=np.minimum(np.maximum(c.hi, c.lo + 6), 11))  # room for the lattice's levels
+    sinr = space.sinr.copy()
+    sinr[4:8, 5:10, 2:9] = np.nan  # a building in the way
+    space = Space(c, sinr, space.serving)
+    ks, kg = int(c.lo[c.start_col]), int(c.lo[c.goal_col])
+    for w, h in ((0.0, 0.0), (0.7, 0.0), (3.0, 2.5)):
+        p = Caa3dParams(w=w, handover_cost=h, lattice_m=m)
+        want = lattice_brute_force(space, ks, kg, p)
+        assert math.isfinite(want)  # these spaces are open enough for the lattice
+        cj, lv, _, cost = search(space, ks, kg, p)
+        assert cost == pytest.approx(want, rel=1e-9, abs=1e-9)
+        assert cost >= brute_force(space, ks, kg, p) - 1e-9  # a subset of the 1 m paths
+        # the path comes in unit steps, every node feasible, and costs what the search says
+        steps = np.abs(np.diff(np.stack([c.box_r[cj], c.box_c[cj], lv])))
+        assert (steps <= 1).all() and (steps.sum(axis=0) > 0).all()
+        assert ((c.lo[cj] <= lv) & (lv <= c.hi[cj])).all()
+        assert not np.isnan(space.sinr[c.vol_r[cj], c.vol_c[cj], lv]).any()
+        assert (cj[0], lv[0], cj[-1], lv[-1]) == (c.start_col, ks, c.goal_col, kg)
+        assert path_cost(space, cj, lv, p) == pytest.approx(cost, rel=1e-9)
+
+
+def test_caa3d_lattice_falls_back_to_1m_where_the_lattice_has_no_path() -> None:
+    # a wall with a 1 voxel wide slot at an odd row: the 2 m lattice cannot pass it, the 1 m search can
+    rng = np.random.default_rng(5)
+    space = random_space(rng, 9, 12, 6, holes=0.0, gaps=0.0)
+    c = space.corridor
+    wall = c.box_c == 6
+    lo, hi = c.lo.copy(), c.hi.copy()
+    lo[wall], hi[wall] = 5, 0
+    slot = wall & (c.box_r == 3)
+    lo[slot], hi[slot] = 0, 5
+    space = Space(replace(c, lo=lo, hi=hi), space.sinr, space.serving)
+    ks, kg = int(lo[c.start_col]), int(lo[c.goal_col])
+    p = Caa3dParams(lattice_m=2)
+    assert math.isinf(lattice_brute_force(space, ks, kg, p))
+    cj, lv, _, cost = search(space, ks, kg, p)
+    assert cost == pytest.approx(brute_force(space, ks, kg, p), rel=1e-9)
+    assert slot[cj].any()
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -141,7 +271,7 @@ def test_w0_gives_the_shortest_feasible_path() -> None:
         c = space.corridor
         ks, kg = int(c.lo[c.start_col]), int(c.lo[c.goal_col])
         try:
-            cj, lv, _, cost = search(space, ks, kg, Caa3dParams(w=0.0))
+            cj, lv, _, cost = search(space, ks, kg, Caa3dParams(w=0.0, lattice_m=1))
         except NoFeasiblePath:
             continue
         seg = np.sqrt(np.diff(c.xs[cj]) ** 2 + np.diff(c.ys[cj]) ** 2 + np.diff(lv) ** 2)
@@ -168,8 +298,7 @@ def test_corridor_columns() -> None:
     lo = np.zeros((40, 60), np.int16)
     hi = np.full((40, 60), 9, np.int16)
     lo[20, 30] = 12  # infeasible column: left out
-    cor = corridor((100, 200), (40, 60), lambda r, c: (ground[r, c], lo[r, c], hi[r, c]),
-                   (205.2, 110.0), (250.0, 130.4), 10.0)
+    cor = corridor((100, 200), (ground, lo, hi), (205.2, 110.0), (250.0, 130.4), 10.0)
     gx, gy = cor.xs, cor.ys
     # every column within 5 m of the segment, and the endpoints' pixels
     a, b = np.array([205.2, 110.0]), np.array([250.0, 130.4])

@@ -2,30 +2,42 @@
 
 The paper's planners only change altitude along the straight line. ``caa3d`` searches the feasible voxels
 (DESIGN 2.7) of a *corridor*: the map columns whose centre lies within ``corridor_width_m / 2`` of the
-segment start -> goal (horizontally), each between its floor and ceiling. Moves go to the 26 neighbours
-(1 m, 1.41 m or 1.73 m). Costs are non-negative, so the search is exact (the minimum-cost path):
+segment start -> goal (horizontally), each between its floor and ceiling. A path is a chain of unit
+steps to one of the 26 neighbours (1 m, 1.41 m or 1.73 m), each step ``a -> b`` costing
 
-    cost(u -> v) = d(u, v) * (1 + w * penalty(SINR_v)) + handover_cost * [serving(v) != serving(u)]
+    c(a -> b) = d(a, b) * (1 + w * penalty(SINR_b)) + handover_cost * [serving(b) != serving(a)]
 
 with ``penalty(s) = max(0, thr - s)`` (``shape="linear"``), ``max(0, thr - s)^2`` (``"quadratic"``) or
-``1[s < thr]`` (``"step"``): 0 above the threshold ``thr`` (``sinr_threshold_db``). Since every move
-costs at least its length, the Euclidean distance to the goal is a consistent A* heuristic: A* with a
-closed set returns a minimum-cost path (checked against scipy's Dijkstra in the tests). ``w = 0`` and
-``handover_cost = 0`` give a shortest feasible path of the corridor.
+``1[s < thr]`` (``"step"``): 0 above the threshold ``thr`` (``sinr_threshold_db``). Costs are
+non-negative and every step costs at least its length, so the 26-neighbour octile distance to the goal is
+a consistent A* heuristic and A* with a closed set returns a minimum-cost path of the graph it searches
+(checked against scipy's Dijkstra in the tests). ``w = 0`` and ``handover_cost = 0`` give a shortest
+feasible path. The serving cell is a property of the voxel, so the handover term is a plain edge cost.
 
-The serving cell is a property of the node, so the handover term is a plain edge cost (exact too).
+The graph: with ``lattice_m = 1`` every feasible voxel of the corridor (the exact 1 m optimum). With
+``lattice_m = m > 1`` the search nodes are the voxels ``m`` apart on each axis from the start, a move goes
+``m`` unit steps straight to one of the 26 lattice neighbours (every voxel on the way feasible and
+charged, so a path's cost is the cost above of its unit steps), and the goal, when off the lattice, is
+reached from any node at most ``m`` voxels away on each axis along the rounded digital line. This is the
+exact optimum over the paths through that lattice, an *approximation* of the 1 m optimum: m^3 fewer
+nodes. Measured on the demo map (80 plans, the evaluation's first 40 pairs x nr3500, mmw28; corridor
+300 m, w = 1): cost above the 1 m optimum by mean +0.28 % / p95 +1.1 % / max +2.0 % (m = 2), +0.54 % /
++2.0 % / +3.1 % (m = 3), +0.86 % / +3.3 % / +7.9 % (m = 4); mean search time 1802 / 270 / 85 / 42 ms for
+m = 1 / 2 / 3 / 4. Where the lattice has no path (a passage narrower than ``m``) the 1 m search runs.
 
 Defaults (chosen on the demo map so that ``caa3d`` has no more outage, no longer outages and no longer
-paths than the paper's CAA*; see ``docs/pareto/README.md``): ``w = 1``, ``thr = -3`` dB, linear,
-no handover cost, corridor 300 m.
+paths than the paper's CAA*, and the evaluation of 3000 pairs runs in minutes; see ``docs/pareto``):
+``w = 1``, ``thr = -3`` dB, linear, no handover cost, corridor 300 m, ``lattice_m = 4``.
 
 Without a corridor (``space=None``, e.g. a bare profile) the search runs on the profile itself, as a
-1-column-wide corridor with the moves of the paper's CAA* (forward and vertical): ``caastar_safe``
-(:mod:`covpath.planners.caastar_safe`) with its defaults.
+1-column-wide corridor with the moves of the paper's CAA* (forward and vertical) and ``lattice_m = 1``:
+``caastar_safe`` (:mod:`covpath.planners.caastar_safe`) with its defaults.
 """
 
 from __future__ import annotations
 
+import functools
+import threading
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
@@ -33,9 +45,9 @@ import numpy as np
 from pydantic import Field
 
 from covpath.city import Frozen
-from covpath.errors import NoFeasiblePath
+from covpath.errors import InvalidInput, NoFeasiblePath
 from covpath.planners._base import VolumePath, check_endpoints, check_passable, feasible_band
-from covpath.planners._kernels import HALF_LUT, caa3d_search
+from covpath.planners._kernels import HALF_LUT, caa3d_search, corridor_cells, cost_factors
 from covpath.profile import Profile
 
 SHAPES = {"linear": 0, "quadratic": 1, "step": 2}
@@ -60,6 +72,9 @@ class Caa3dParams(SafeCostParams):
     corridor_width_m: Annotated[
         float, Field(ge=0.0, le=2000.0, description="width of the search corridor around the line, m")
     ] = 300.0
+    lattice_m: Annotated[
+        int, Field(ge=1, le=4, description="spacing of the search lattice, m (1: every voxel, exact at 1 m)")
+    ] = 4
 
 
 @dataclass(frozen=True)
@@ -93,18 +108,17 @@ class Space:
 
 def corridor(
     area_origin: tuple[int, int],
-    area_shape: tuple[int, int],
-    levels,  # noqa: ANN001 - (area rows, area cols) -> (ground, lo, hi) of those pixels
+    rasters: tuple[np.ndarray, np.ndarray, np.ndarray],
     start: tuple[float, float],
     goal: tuple[float, float],
     width: float,
 ) -> Corridor:
     """The columns within ``width / 2`` of the segment ``start -> goal`` (grid ``(col, row)``) inside the
     area (``area_origin = (row0, col0)``), with their feasible levels; infeasible columns are left out,
-    except the start's and the goal's. ``levels`` gives the ground and the feasible level interval of area
-    pixels (:func:`area_levels`)."""
+    except the start's and the goal's. ``rasters``: the area's ``(ground, lo, hi)`` (:func:`area_levels`)."""
+    ground_r, lo_r, hi_r = rasters
     row0, col0 = area_origin
-    ny, nx = area_shape
+    ny, nx = lo_r.shape
     (c0, r0), (c1, r1) = start, goal
     hw = 0.5 * float(width)
     pad = int(np.ceil(hw)) + 1
@@ -112,29 +126,16 @@ def corridor(
     cg, rg = int(np.rint(c1)), int(np.rint(r1))
     rlo, rhi = max(min(rs, rg) - pad, row0), min(max(rs, rg) + pad, row0 + ny - 1)
     clo, chi = max(min(cs, cg) - pad, col0), min(max(cs, cg) + pad, col0 + nx - 1)
-    rr, cc = np.mgrid[rlo:rhi + 1, clo:chi + 1]
-    dc, dr = c1 - c0, r1 - r0
-    ll = dc * dc + dr * dr
-    pc, pr = cc - c0, rr - r0
-    t = np.clip((pc * dc + pr * dr) / ll, 0.0, 1.0) if ll > 0 else np.zeros(rr.shape)
-    dist2 = (pc - t * dc) ** 2 + (pr - t * dr) ** 2
-    sel = dist2 <= hw * hw
-    sel[rs - rlo, cs - clo] = True
-    sel[rg - rlo, cg - clo] = True
-    br, bc = np.nonzero(sel)
+    br, bc, tt = corridor_cells(lo_r, hi_r, row0, col0, rlo, rhi, clo, chi, float(c0), float(r0), float(c1),
+                                float(r1), hw, rs, cs, rg, cg)
     gr, gc = br + rlo, bc + clo
-    ground, lo, hi = levels(gr - row0, gc - col0)
-    lo, hi = lo.astype(np.int64), hi.astype(np.int64)
-    keep = (lo <= hi) | ((gr == rs) & (gc == cs)) | ((gr == rg) & (gc == cg))
-    br, bc, gr, gc, lo, hi, ground = br[keep], bc[keep], gr[keep], gc[keep], lo[keep], hi[keep], ground[keep]
-    tt = t[br, bc]
-    colmap = np.full(sel.shape, -1, np.int32)
+    ar, ac = gr - row0, gc - col0
+    colmap = np.full((rhi - rlo + 1, chi - clo + 1), -1, np.int32)
     colmap[br, bc] = np.arange(br.shape[0], dtype=np.int32)
-    xs, ys = gc.astype(np.float64), gr.astype(np.float64)
     sj, gj = int(colmap[rs - rlo, cs - clo]), int(colmap[rg - rlo, cg - clo])
-    return Corridor(colmap, br.astype(np.int64), bc.astype(np.int64), (gr - row0).astype(np.int64),
-                    (gc - col0).astype(np.int64), xs, ys, True, lo, hi, np.asarray(ground, np.float64),
-                    sj, gj, tt)
+    return Corridor(colmap, br, bc, ar, ac, gc.astype(np.float64), gr.astype(np.float64), True,
+                    lo_r[ar, ac].astype(np.int64), hi_r[ar, ac].astype(np.int64),
+                    ground_r[ar, ac].astype(np.float64), sj, gj, tt)
 
 
 def area_levels(column_limits, z: np.ndarray, origin: tuple[int, int],  # noqa: ANN001
@@ -171,12 +172,42 @@ def profile_corridor(profile: Profile) -> Space:
     return Space(cor, sinr, np.ascontiguousarray(profile.serving)[None])
 
 
+@functools.lru_cache(maxsize=16)
+def _factor_table(w: float, threshold: float, shape: str) -> np.ndarray:
+    """The cost factor of every float16 bit pattern (256 KiB)."""
+    return cost_factors(HALF_LUT, float(w), float(threshold), SHAPES[shape])
+
+
+_WORKSPACE = threading.local()
+_NODE = np.dtype([("g", np.float64), ("stamp", np.int32), ("parent", np.int32), ("pos", np.int32),
+                  ("pad", np.int32)])
+
+
+def _workspace(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """This thread's search workspace of at least ``n`` nodes and the next generation stamp (see
+    :func:`~covpath.planners._kernels.caa3d_search`): kept between searches, so a search touches only the
+    memory of the nodes it reaches."""
+    ws = getattr(_WORKSPACE, "arrays", None)
+    gen = getattr(_WORKSPACE, "gen", 0) + 1
+    if ws is None or ws[0].shape[0] < n or 2 * gen + 1 >= np.iinfo(np.int32).max:
+        size = n + n // 4
+        rec = np.zeros(size, _NODE)  # one record per node: a node's fields share a cache line
+        ws = (rec["stamp"], rec["g"], rec["parent"], rec["pos"])
+        gen = 1
+    _WORKSPACE.arrays, _WORKSPACE.gen = ws, gen
+    return (*ws, gen)
+
+
 def search(
     space: Space, start_level: int, goal_level: int, params: SafeCostParams, forward_only: bool = False
 ) -> tuple[np.ndarray, ...]:
-    """Run the kernel; ``(columns, levels, expanded, cost)``. Raises :class:`NoFeasiblePath`.
-    ``forward_only``: no move to a lower box column (on a profile corridor: no backward move)."""
+    """Run the kernel; ``(columns, levels, expanded, cost)`` of the unit-step path. Raises
+    :class:`NoFeasiblePath`. ``forward_only``: no move to a lower box column (on a profile corridor: no
+    backward move). The lattice spacing is ``params.lattice_m`` (1 when ``params`` has none)."""
     c = space.corridor
+    m = int(getattr(params, "lattice_m", 1))
+    if m > 1 and not c.lattice:
+        raise InvalidInput("a search lattice coarser than 1 m needs a 3D corridor", "lattice_m")
     lo, hi = c.lo.copy(), c.hi.copy()
     # the endpoints' levels were checked at the exact points (planning.endpoint_level); when such a level
     # is infeasible at the endpoint's pixel centre, that column admits the endpoint voxel alone (widening
@@ -184,16 +215,26 @@ def search(
     for j, k in ((c.start_col, start_level), (c.goal_col, goal_level)):
         if not lo[j] <= k <= hi[j]:
             lo[j], hi[j] = k, k
-    sinr = space.sinr
+    sinr = np.ascontiguousarray(space.sinr)
+    serving = np.ascontiguousarray(space.serving)
     lut = None
     if sinr.dtype == np.float16:
-        sinr, lut = sinr.view(np.uint16), HALF_LUT
-    cj, lv, expanded, cost = caa3d_search(
-        sinr, space.serving, lut, c.colmap, c.box_r, c.box_c, c.vol_r, c.vol_c, c.xs, c.ys, lo, hi,
-        int(c.start_col), int(start_level), int(c.goal_col), int(goal_level), float(params.w),
-        float(params.sinr_threshold_db), SHAPES[params.shape], float(params.handover_cost), bool(c.lattice),
-        bool(forward_only),
-    )
+        sinr, lut = sinr.view(np.uint16), _factor_table(params.w, params.sinr_threshold_db, params.shape)
+    nz = sinr.shape[2]
+    bh, bw = c.colmap.shape
+    expanded = 0
+    # a coarse lattice may miss a passage narrower than its spacing: then the 1 m lattice decides
+    for mm in (m, 1) if m > 1 else (1,):
+        nodes = min(c.lo.shape[0], -(-bh // mm) * -(-bw // mm)) * -(-nz // mm) + 1
+        cj, lv, ex, cost = caa3d_search(
+            sinr, serving, lut, c.colmap, c.box_r, c.box_c, c.vol_r, c.vol_c, c.xs, c.ys, lo, hi,
+            int(c.start_col), int(start_level), int(c.goal_col), int(goal_level), float(params.w),
+            float(params.sinr_threshold_db), SHAPES[params.shape], float(params.handover_cost),
+            bool(c.lattice), bool(forward_only), mm, *_workspace(nodes),
+        )
+        expanded += ex
+        if cj.shape[0]:
+            break
     if cj.shape[0] == 0:
         raise NoFeasiblePath(
             "the search exhausted the feasible voxels of the corridor without reaching the goal"
@@ -230,7 +271,8 @@ def caa3d(
         lo, hi = feasible_band(profile)
         check_passable(profile, lo, hi)
         check_endpoints(lo, hi, start_level, goal_level)
-        cj, lv, expanded, cost = search(profile_corridor(profile), start_level, goal_level, params, True)
+        one_m = params.model_copy(update={"lattice_m": 1})
+        cj, lv, expanded, cost = search(profile_corridor(profile), start_level, goal_level, one_m, True)
         return volume_path(profile_corridor(profile), profile, cj, lv, expanded, cost)
     cj, lv, expanded, cost = search(space, start_level, goal_level, params)
     return volume_path(space, profile, cj, lv, expanded, cost)
