@@ -137,6 +137,8 @@ def _cfg_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pareto", action="store_true",
                    help="sweep w of caa3d and caastar_safe (figures, tables to --out, default docs/pareto)")
     p.add_argument("--weights", help="comma-separated w of the --pareto sweep (default 0,0.05,0.2,1)")
+    p.add_argument("--handover-costs",
+                   help="comma-separated handover costs (m) of extra caa3d variants in the --pareto sweep")
 
 
 @command("evaluate", _cfg_evaluate)
@@ -162,7 +164,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.pareto:
         weights = (tuple(float(w) for w in args.weights.split(",") if w.strip()) if args.weights
                    else PARETO_WEIGHTS)
-        variants = pareto_variants(weights)
+        hos = tuple(float(h) for h in (args.handover_costs or "").split(",") if h.strip())
+        variants = pareto_variants(weights, handover_costs=hos)
     bar = tqdm(total=args.pairs, unit="pair", desc="evaluating", disable=not sys.stderr.isatty())
 
     def progress(done: int, total: int) -> None:

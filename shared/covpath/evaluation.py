@@ -578,12 +578,15 @@ PARETO_WEIGHTS: tuple[float, ...] = (0.0, 0.05, 0.2, 1.0)
 
 
 def pareto_variants(weights: tuple[float, ...] = PARETO_WEIGHTS, planners: tuple[str, ...] = ("caa3d",
-                    "caastar_safe")) -> tuple[Variant, ...]:
-    """The paper's variants (without the backward CAA*) and ``planner x w`` for every swept weight."""
+                    "caastar_safe"), handover_costs: tuple[float, ...] = ()) -> tuple[Variant, ...]:
+    """The paper's variants (without the backward CAA*), ``planner x w`` for every swept weight, and
+    ``caa3d`` with its default ``w`` and each of ``handover_costs`` (m of length per serving-cell change)."""
     out = [v for v in VARIANTS if v.name != "caastar_backward"]
     for p in planners:
         model = Caa3dParams if p == "caa3d" else CaaStarSafeParams
         out += [Variant(f"{p}_w{w:g}", p, model(w=w), f"{p} w={w:g}") for w in weights]
+    out += [Variant(f"caa3d_ho{h:g}", "caa3d", Caa3dParams(handover_cost=h), f"caa3d handover {h:g} m")
+            for h in handover_costs]
     return tuple(out)
 
 
@@ -609,7 +612,7 @@ def write_pareto(ev: Evaluation, out: str | Path, goal_reference: str = "caastar
         for v in ev.variants:
             ln, ms, op = (tabs[m][v.name][band] for m in ("length_normalised", "mean_sinr_db",
                                                          "outage_probability"))
-            if hasattr(v.params, "w"):
+            if hasattr(v.params, "w") and not v.params.handover_cost:  # a w curve; others are points
                 curves.setdefault(v.planner, []).append((float(v.params.w), ln, ms, op))
             else:
                 points[v.label] = (ln, op)

@@ -140,3 +140,27 @@ def test_cli_evaluate_and_profile_figure(small_store: Store, small_map: Coverage
     assert png.read_bytes()[:4] == b"\x89PNG"
     legend = capsys.readouterr().out
     assert all(v.label in legend for v in VARIANTS) and "dB" in legend
+
+
+def test_cli_pareto_sweep(small_store: Store, small_map: CoverageMap, tmp_path, capsys) -> None:
+    out = tmp_path / "pareto"
+    args = ["--store", small_store.url, "evaluate", "--map", small_map.map_id, "--pairs", "4", "--seed", "1",
+            "--bands", "mmw28", "--pareto", "--weights", "0,1", "--handover-costs", "25", "--out", str(out)]
+    assert main(args) == 0
+    capsys.readouterr()
+    assert (out / "pareto_mmw28.png").read_bytes()[:4] == b"\x89PNG"
+    summary = json.loads((out / "summary.json").read_text())
+    names = [v["name"] for v in summary["variants"]]
+    assert names[-5:] == ["caa3d_w0", "caa3d_w1", "caastar_safe_w0", "caastar_safe_w1", "caa3d_ho25"]
+    assert summary["variants"][-1]["params"]["handover_cost"] == 25.0
+    tabs = summary["tables"]
+    rows = {r.split(" | ")[0].strip("| "): r for r in (out / "sweep.md").read_text().splitlines()
+            if r.startswith("| caa")}
+    ref = {m: tabs[m]["caastar"]["mmw28"] for m in ("outage_probability", "mean_outage_length_m",
+                                                     "length_normalised")}
+    for name in ("caa3d_w0", "caa3d_w1", "caa3d_ho25"):
+        op, ol, ln = (tabs[m][name]["mmw28"] for m in ("outage_probability", "mean_outage_length_m",
+                                                        "length_normalised"))
+        reached = op <= ref["outage_probability"] and (ol or 0) <= (ref["mean_outage_length_m"] or 0) \
+            and ln <= ref["length_normalised"]
+        assert rows[name].rstrip(" |").endswith("yes" if reached else "no")
