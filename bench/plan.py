@@ -17,9 +17,10 @@ Prints and writes to ``bench/RESULTS.md`` (section "Planning").
 
 ``caa3d`` (beyond the paper; ``--caa3d-only`` runs just this part and replaces only its subsection
 "### caa3d" of the section): median and p99 time of the whole :func:`~covpath.planning.plan` per 1 km
-line (corridor 300 m, default parameters), the search alone, the peak memory it adds (peak RSS growth
-over the plans, the volumes already loaded), and a timed evaluation of ``straight`` + ``caa3d`` on
-``--caa3d-pairs`` pairs, extrapolated to 3000 pairs.
+line (corridor 300 m, default parameters) and of the search alone, on the default lattice and on the
+exact 1 m one (with the lattice's cost against the 1 m optimum), the peak memory the plans add (peak RSS
+growth, the volumes already loaded), and the evaluation with ``caa3d`` (the paper's planners + caa3d)
+on ``--caa3d-pairs`` pairs (default 3000), timed, with caa3d's results against CAA*.
 
 Run: ``.venv/bin/python bench/plan.py [--profiles 100] [--pairs 3000] [--no-eval] [--caa3d-only]``.
 """
@@ -99,7 +100,7 @@ def main() -> int:
     ap.add_argument("--no-eval", action="store_true")
     ap.add_argument("--caa3d-only", action="store_true", help="only the caa3d subsection")
     ap.add_argument("--caa3d-lines", type=int, default=10, help="1 km lines per band for caa3d")
-    ap.add_argument("--caa3d-pairs", type=int, default=30, help="evaluation pairs for the caa3d timing")
+    ap.add_argument("--caa3d-pairs", type=int, default=3000, help="evaluation pairs for the caa3d timing")
     args = ap.parse_args()
     lines: list[str] = []
 
@@ -233,7 +234,7 @@ def bench_caa3d(cmap, segs: list[Segment], n_pairs: int, lines: list[str]) -> No
     import resource
 
     from covpath.evaluation import Variant
-    from covpath.planners import Caa3dParams, StraightParams
+    from covpath.planners import Caa3dParams
     from covpath.planners.caa3d import search
     from covpath.planning import plan_profile, plan_space
 
@@ -241,50 +242,77 @@ def bench_caa3d(cmap, segs: list[Segment], n_pairs: int, lines: list[str]) -> No
         print(s, flush=True)
         lines.append(s)
 
-    reqs = []
-    for band in cmap.bands:
-        for s, g in segs:
-            sx, sy = cmap.city.grid_to_xy(*s)
-            gx, gy = cmap.city.grid_to_xy(*g)
-            reqs.append(PlanRequest(band=band, planner="caa3d", start={"x": float(sx), "y": float(sy)},
-                                    goal={"x": float(gx), "y": float(gy)}))
-    plan(cmap, reqs[0])  # warm: numba cache, the level rasters
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    tp, ts, exp, ratio = [], [], [], []
-    for req in reqs:
-        t = time.perf_counter()
-        p = plan(cmap, req)
-        tp.append(time.perf_counter() - t)
-        exp.append(p.expanded)
-        ratio.append(p.metrics["length_normalised"])
-        prof, ks, kg = plan_profile(cmap, req)
-        space = plan_space(cmap, req.band, prof, req.constraints, 300.0)
-        t = time.perf_counter()
-        search(space, ks, kg, Caa3dParams())
-        ts.append(time.perf_counter() - t)
-    rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    pmed, pp99 = stats(tp)
-    smed, sp99 = stats(ts)
+    def rss() -> float:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+    default = Caa3dParams()
     say(CAA3D)
     say()
-    say(f"`caa3d` (default parameters: w = 1, threshold -3 dB, linear, corridor 300 m) on {len(reqs)} "
-        f"1 km lines ({len(segs)} per band), in process, warm; ms:")
+    say(f"`caa3d` (w = 1, threshold -3 dB, linear, corridor 300 m) on {3 * len(segs)} 1 km lines "
+        f"({len(segs)} per band), in process, warm; the default lattice (`lattice_m` = {default.lattice_m}) "
+        "and the exact 1 m search (`lattice_m` = 1); ms:")
     say()
-    say("| what | median | p99 | target (median) | mean expanded voxels | mean length / straight |")
-    say("|---|---|---|---|---|---|")
-    say(f"| `plan()` (corridor + search + outputs) | {pmed:.0f} | {pp99:.0f} | <= 200 | {np.mean(exp):.0f} "
-        f"| {np.mean(ratio):.3f} |")
-    say(f"| search alone | {smed:.0f} | {sp99:.0f} | - | - | - |")
+    say("| lattice | `plan()` median | `plan()` p99 | target (median) | search median | search p99 "
+        "| mean expanded nodes | mean length / straight | mean search cost / 1 m optimum |")
+    say("|---|---|---|---|---|---|---|---|---|")
+    growth = 0.0
+    rows: dict[int, tuple[float, ...]] = {}
+    costs: dict[int, np.ndarray] = {}
+    for m in (default.lattice_m, 1):
+        reqs = []
+        for band in cmap.bands:
+            for s, g in segs:
+                sx, sy = cmap.city.grid_to_xy(*s)
+                gx, gy = cmap.city.grid_to_xy(*g)
+                reqs.append(PlanRequest(band=band, planner="caa3d", start={"x": float(sx), "y": float(sy)},
+                                        goal={"x": float(gx), "y": float(gy)}, params={"lattice_m": m}))
+        plan(cmap, reqs[0])  # warm: numba cache, the level rasters, this thread's workspace
+        rss0 = rss()
+        tp, ts, exp, ratio, cost = [], [], [], [], []
+        for req in reqs:
+            t = time.perf_counter()
+            p = plan(cmap, req)
+            tp.append(time.perf_counter() - t)
+            exp.append(p.expanded)
+            ratio.append(p.metrics["length_normalised"])
+            prof, ks, kg = plan_profile(cmap, req)
+            space = plan_space(cmap, req.band, prof, req.constraints, 300.0)
+            t = time.perf_counter()
+            cost.append(float(search(space, ks, kg, req.planner_params)[3]))
+            ts.append(time.perf_counter() - t)
+        if m == default.lattice_m:
+            growth = rss() - rss0
+        costs[m] = np.asarray(cost)
+        rows[m] = (*stats(tp), *stats(ts), float(np.mean(exp)), float(np.mean(ratio)))
+    for m, (pmed, pp99, smed, sp99, ex, ln) in rows.items():
+        rel = costs[m] / costs[1]
+        say(f"| {m} m | {pmed:.1f} | {pp99:.0f} | <= 200 | {smed:.1f} | {sp99:.0f} | {ex:.0f} | {ln:.3f} "
+            f"| {rel.mean():.4f} (max {rel.max():.4f}) |")
     say()
-    say(f"Peak memory added by the plans (peak RSS growth, volumes already loaded): {rss1 - rss0:.0f} MiB "
-        f"(peak RSS {rss1:.0f} MiB).")
-    var = (Variant("straight", "straight", StraightParams(), "Straight"),
-           Variant("caa3d", "caa3d", Caa3dParams(), "caa3d"))
+    say(f"Peak memory added by the default-lattice plans after the first (peak RSS growth, volumes loaded): "
+        f"{growth:.0f} MiB (peak RSS {rss():.0f} MiB after all plans).")
+    var = (*VARIANTS, Variant("caa3d", "caa3d", default, "caa3d"))
     ev = evaluate(cmap, n_pairs, seed=0, variants=var)
     t = ev.timings
-    say(f"Evaluation with `caa3d` (+ straight), {n_pairs} pairs x 3 bands, {t['workers']} threads: "
-        f"{t['total_s']:.1f} s total ({t['plan_s']:.1f} s planning), i.e. about "
-        f"{t['plan_s'] * 3000 / n_pairs / 60:.0f} min for 3000 pairs (target < 5 min).")
+    say(f"Evaluation with `caa3d` (`covpath evaluate --planners caa3d`: the paper's 4 planners, the "
+        f"backward CAA* and caa3d), {n_pairs} pairs x 3 bands, {t['workers']} threads: {t['total_s']:.1f} s "
+        f"total, {t['plan_s']:.1f} s planning (target < 300 s for 3000 pairs); peak RSS {rss():.0f} MiB.")
+    say()
+    say("Its results, caa3d against the paper's CAA* (outage probability / mean outage length / "
+        "normalised length / mean SINR):")
+    say()
+    say("| band | CAA* | caa3d | goal reached |")
+    say("|---|---|---|---|")
+    tabs = {m: ev.table(m) for m in ("outage_probability", "mean_outage_length_m", "length_normalised",
+                                     "mean_sinr_db")}
+    for band in ev.bands:
+        cells = []
+        for name in ("caastar", "caa3d"):
+            op, ol, ln, ms = (tabs[m][name][band] for m in tabs)
+            cells.append((op, ol or 0.0, ln, f"{100 * op:.2f} % / {'-' if ol is None else f'{ol:.1f} m'} / "
+                                            f"{ln:.3f} / {ms:.2f} dB"))
+        ok = all(cells[1][i] <= cells[0][i] for i in range(3))
+        say(f"| {band} | {cells[0][3]} | {cells[1][3]} | {'yes' if ok else 'no'} |")
 
 
 def write_caa3d_subsection(body: str) -> None:

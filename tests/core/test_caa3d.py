@@ -353,3 +353,19 @@ def test_registry_and_request() -> None:
     with pytest.raises(Exception, match="params"):
         PlanRequest.parse({"band": "nr3500", "planner": "caa3d", "start": {"x": 0, "y": 0},
                            "goal": {"x": 1, "y": 1}, "params": {"w": -1}})
+
+
+def test_caa3d_climbs_at_the_exact_start_where_the_pixel_centre_is_too_low() -> None:
+    # the start point admits levels 0..5 but its pixel centre and every neighbour only 3..5 (a building's
+    # guard zone ends between them): the path climbs at the exact start, which only `ends` tells the search
+    rng = np.random.default_rng(8)
+    space = random_space(rng, 6, 9, 6, holes=0.0, gaps=0.0)
+    c = space.corridor
+    c = replace(c, lo=np.full_like(c.lo, 3), hi=np.full_like(c.hi, 5))
+    space = Space(c, space.sinr, space.serving)
+    p = Caa3dParams(lattice_m=1)
+    with pytest.raises(NoFeasiblePath):
+        search(space, 0, 3, p)
+    cj, lv, _, cost = search(space, 0, 3, p, ends=((0, 5), (3, 5)))
+    assert (cj[0], lv[0]) == (c.start_col, 0) and (cj[:3] == c.start_col).all() and list(lv[:3]) == [0, 1, 2]
+    assert ((c.lo[cj] <= lv) | (cj == c.start_col)).all()

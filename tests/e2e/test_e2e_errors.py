@@ -69,6 +69,8 @@ PATH_CASES: list[tuple[str, Callable, int, str | None]] = [
      lambda i, c: path_body(i, start={"x": 1.0, "y": 2.0, "lon": 3.7, "lat": 51.0}), 422, "start.lon"),
     ("missing goal", lambda i, c: {k: v for k, v in path_body(i).items() if k != "goal"}, 422, "goal"),
     ("bad planner parameter", lambda i, c: path_body(i, params={"c_norm": -1}), 422, "params.c_norm"),
+    ("caa3d lattice too coarse", lambda i, c: path_body(i, planner="caa3d", params={"lattice_m": 9}), 422,
+     "params.lattice_m"),
     ("unknown field", lambda i, c: path_body(i, speed=12), 422, "speed"),
     ("non-finite coordinate", lambda i, c: path_body(i, start={"x": "nan", "y": 1.0}), 422, "start.x"),
 ]

@@ -19,7 +19,7 @@ from e2e_support import MAP_REQUEST, pair, redis_client, wait_job
 from covpath.planning import PlanRequest, plan
 from services import keys
 
-PLANNERS = ["straight", "agl22", "och", "caastar"]
+PLANNERS = ["straight", "agl22", "och", "caastar", "caastar_safe", "caa3d"]
 
 
 def stats(stack) -> dict[str, int]:  # noqa: ANN001
@@ -139,7 +139,7 @@ def test_batch(client: httpx.Client, built: dict) -> None:
     assert job["status"] == "successful" and job["processID"] == "plan-batch"
     fc = client.get(r.headers["location"] + "/results").json()
     assert fc["type"] == "FeatureCollection" and len(fc["features"]) == 5
-    assert [f["properties"].get("planner") for f in fc["features"][:4]] == PLANNERS
+    assert [f["properties"].get("planner") for f in fc["features"][:4]] == PLANNERS[:4]
     bad = fc["features"][4]
     assert bad["geometry"] is None and bad["properties"]["error"]["field"] == "goal.agl"
     assert fc["properties"] == {"planned": 4, "failed": 1}

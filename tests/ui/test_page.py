@@ -19,6 +19,7 @@ from e2e_support import API_KEY, pair
 from services.procs import Stack
 
 PLANNERS = ["straight", "agl22", "caastar"]  # the page's default selection
+TICKED = [*PLANNERS, "caa3d"]  # with caa3d ticked as well (drawn last)
 
 
 def wait_for(fn: Callable[[], Any], timeout: float = 60.0, what: str = "condition") -> Any:
@@ -107,19 +108,20 @@ def test_plan_by_clicking(page: Any, ui_client: httpx.Client, ui_map: dict[str, 
         assert abs(clicked["x"] - want["x"]) < 2.5 and abs(clicked["y"] - want["y"]) < 2.5, (clicked, want)
     assert float(page.find_element(By.ID, "goal-x").get_attribute("value")) == st[1]["x"]
 
+    page.find_element(By.CSS_SELECTOR, "input[name=planner][value=caa3d]").click()
     page.find_element(By.ID, "plan").click()
     wait_for(lambda: js(page, "!window.covpathState.planning"
                               " && Object.keys(window.covpathState.profile.drawn).length"
-                              f" === {len(PLANNERS)}"), 90, "the planned paths")
+                              f" === {len(TICKED)}"), 90, "the planned paths")
     assert not page.find_element(By.ID, "error").is_displayed(), page.find_element(By.ID, "error").text
     state = js(page, "{paths: window.covpathState.paths.map(p => ({planner: p.planner, body: p.body})),"
                      " drawn: window.covpathState.drawn, profile: window.covpathState.profile}")
-    assert [p["planner"] for p in state["paths"]] == PLANNERS
+    assert [p["planner"] for p in state["paths"]] == TICKED
     assert state["profile"]["surfaceSamples"] > 0
 
     rows = {r.get_attribute("data-planner"): r
             for r in page.find_elements(By.CSS_SELECTOR, "#metrics tbody tr")}
-    assert sorted(rows) == sorted(PLANNERS)
+    assert sorted(rows) == sorted(TICKED)
     for p in state["paths"]:
         body = p["body"]
         assert body["start"]["x"] == st[0]["x"] and body["goal"]["y"] == st[1]["y"]
@@ -137,7 +139,7 @@ def test_plan_by_clicking(page: Any, ui_client: httpx.Client, ui_map: dict[str, 
                          "outage_lengths_m": outages, "length_m": fmt(m["length_m"], 1),
                          "handovers": str(m["handovers"])}, p["planner"]
 
-    # the paths are on the map canvas: the planner's colour at the path's middle node
+    # the paths are on the map canvas: the last planner's colour (caa3d, #1f77b4) at its path's middle node
     mid_px = js(page, """(() => { const s = window.covpathState, p = s.paths[s.paths.length - 1];
         const c = p.feature.geometry.coordinates[Math.floor(p.feature.geometry.coordinates.length / 2)];
         const [x, y] = toCanvas(...lonlatToXY(c[0], c[1]));
@@ -146,7 +148,7 @@ def test_plan_by_clicking(page: Any, ui_client: httpx.Client, ui_map: dict[str, 
         for (let dx = -3; dx <= 3; dx++) for (let dy = -3; dy <= 3; dy++)
           out.push(Array.from(g.getImageData(Math.round(x + off + dx), Math.round(y + off + dy), 1, 1).data));
         return out; })()""")
-    assert [44, 160, 44, 255] in mid_px or any(abs(q[0] - 44) < 8 and abs(q[1] - 160) < 8 for q in mid_px)
+    assert any(abs(q[0] - 31) < 8 and abs(q[1] - 119) < 8 and abs(q[2] - 180) < 8 for q in mid_px), mid_px
 
     shot = os.environ.get("COVPATH_UI_SCREENSHOT")
     if shot:

@@ -2,7 +2,10 @@
 // Plain JavaScript, no build step. State the tests read is kept in window.covpathState.
 "use strict";
 
-const PLANNER_COLOURS = { straight: "#d62728", agl22: "#ff7f0e", och: "#9467bd", caastar: "#2ca02c" };
+const PLANNER_COLOURS = {
+  straight: "#d62728", agl22: "#ff7f0e", och: "#9467bd", caastar: "#2ca02c", caastar_safe: "#8c564b",
+  caa3d: "#1f77b4",
+};
 const SLICE_DB = [-10, 30]; // the slice image's colour range (covpath.plots.SLICE_RANGE_DB)
 const OUTAGE_DB = -6;
 const PROFILE_SAMPLES = 48; // columns of the profile

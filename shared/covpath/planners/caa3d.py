@@ -183,37 +183,47 @@ _NODE = np.dtype([("g", np.float64), ("stamp", np.int32), ("parent", np.int32), 
                   ("pad", np.int32)])
 
 
+_KEEP_NODES = 16_000_000
+"""A workspace up to this many nodes (384 MB of address space, touched only where searches reach) stays
+with its thread; a bigger one (a 1 m search of a long corridor) is freed after its search."""
+
+
 def _workspace(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """This thread's search workspace of at least ``n`` nodes and the next generation stamp (see
-    :func:`~covpath.planners._kernels.caa3d_search`): kept between searches, so a search touches only the
-    memory of the nodes it reaches."""
+    :func:`~covpath.planners._kernels.caa3d_search`): kept between searches (up to :data:`_KEEP_NODES`),
+    so a search touches only the memory of the nodes it reaches and clears nothing."""
     ws = getattr(_WORKSPACE, "arrays", None)
     gen = getattr(_WORKSPACE, "gen", 0) + 1
     if ws is None or ws[0].shape[0] < n or 2 * gen + 1 >= np.iinfo(np.int32).max:
-        size = n + n // 4
+        size = n + n // 4 if n <= _KEEP_NODES else n
         rec = np.zeros(size, _NODE)  # one record per node: a node's fields share a cache line
         ws = (rec["stamp"], rec["g"], rec["parent"], rec["pos"])
         gen = 1
-    _WORKSPACE.arrays, _WORKSPACE.gen = ws, gen
+    _WORKSPACE.arrays, _WORKSPACE.gen = (ws, gen) if ws[0].shape[0] <= _KEEP_NODES else (None, 0)
     return (*ws, gen)
 
 
 def search(
-    space: Space, start_level: int, goal_level: int, params: SafeCostParams, forward_only: bool = False
+    space: Space, start_level: int, goal_level: int, params: SafeCostParams, forward_only: bool = False,
+    ends: tuple[tuple[int, int], tuple[int, int]] | None = None,
 ) -> tuple[np.ndarray, ...]:
     """Run the kernel; ``(columns, levels, expanded, cost)`` of the unit-step path. Raises
     :class:`NoFeasiblePath`. ``forward_only``: no move to a lower box column (on a profile corridor: no
-    backward move). The lattice spacing is ``params.lattice_m`` (1 when ``params`` has none)."""
+    backward move). The lattice spacing is ``params.lattice_m`` (1 when ``params`` has none).
+
+    ``ends``: the feasible level intervals ``(lo, hi)`` at the exact start and goal points; the endpoint
+    columns take them (the path climbs and descends at the exact points, where :func:`volume_path` puts
+    every node of those columns). Without ``ends``, an endpoint column whose pixel centre does not admit
+    the endpoint's level admits that voxel alone."""
     c = space.corridor
     m = int(getattr(params, "lattice_m", 1))
     if m > 1 and not c.lattice:
         raise InvalidInput("a search lattice coarser than 1 m needs a 3D corridor", "lattice_m")
     lo, hi = c.lo.copy(), c.hi.copy()
-    # the endpoints' levels were checked at the exact points (planning.endpoint_level); when such a level
-    # is infeasible at the endpoint's pixel centre, that column admits the endpoint voxel alone (widening
-    # its interval would let the path climb or descend through infeasible voxels of the column)
-    for j, k in ((c.start_col, start_level), (c.goal_col, goal_level)):
-        if not lo[j] <= k <= hi[j]:
+    for i, (j, k) in enumerate(((c.start_col, start_level), (c.goal_col, goal_level))):
+        if ends is not None:
+            lo[j], hi[j] = ends[i]
+        elif not lo[j] <= k <= hi[j]:
             lo[j], hi[j] = k, k
     sinr = np.ascontiguousarray(space.sinr)
     serving = np.ascontiguousarray(space.serving)
@@ -244,20 +254,20 @@ def search(
 
 def volume_path(space: Space, profile: Profile, cj: np.ndarray, lv: np.ndarray, expanded: int,
                 cost: float) -> VolumePath:
-    """The nodes of a search result with their SINR, serving cell and ground; the first and last node
-    at the profile's exact start and goal (the search uses their pixel centres)."""
+    """The nodes of a search result with their SINR, serving cell and ground; the nodes of the start's and
+    the goal's column at the profile's exact start and goal (the search uses their pixel centres)."""
     c = space.corridor
     n_samples = profile.n
     vr, vc = c.vol_r[cj], c.vol_c[cj]
     sinr = space.sinr[vr, vc, lv].astype(np.float32)
     serving = space.serving[vr, vc, lv].astype(np.int16)
     sample = np.rint(c.t[cj] * (n_samples - 1)).astype(np.int64)
-    xs, ys = c.xs[cj], c.ys[cj]
+    xs, ys, ground = c.xs[cj], c.ys[cj], c.ground[cj]
     if c.lattice:
-        xs[0], ys[0] = profile.cols[0], profile.rows[0]
-        xs[-1], ys[-1] = profile.cols[-1], profile.rows[-1]
-    return VolumePath(xs, ys, lv.astype(np.int64), sinr, serving, c.ground[cj], sample,
-                      int(expanded), float(cost))
+        for j, i in ((c.start_col, 0), (c.goal_col, -1)):
+            at = cj == j
+            xs[at], ys[at], ground[at] = profile.cols[i], profile.rows[i], profile.ground[i]
+    return VolumePath(xs, ys, lv.astype(np.int64), sinr, serving, ground, sample, int(expanded), float(cost))
 
 
 def caa3d(
@@ -274,7 +284,9 @@ def caa3d(
         one_m = params.model_copy(update={"lattice_m": 1})
         cj, lv, expanded, cost = search(profile_corridor(profile), start_level, goal_level, one_m, True)
         return volume_path(profile_corridor(profile), profile, cj, lv, expanded, cost)
-    cj, lv, expanded, cost = search(space, start_level, goal_level, params)
+    lo, hi = feasible_band(profile)
+    ends = ((int(lo[0]), int(hi[0])), (int(lo[-1]), int(hi[-1])))
+    cj, lv, expanded, cost = search(space, start_level, goal_level, params, ends=ends)
     return volume_path(space, profile, cj, lv, expanded, cost)
 
 
