@@ -677,7 +677,6 @@ def caa3d_search(
         uj = colmap[ufr, ufc]
         su = sflat[info[3 * uj] + uk]
         for step in range(27):
-            v = -1
             if step < 26:  # the lattice neighbours
                 t = step if step < 13 else step + 1
                 dr = t // 9 - 1
