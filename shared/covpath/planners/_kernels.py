@@ -178,6 +178,18 @@ def _sift_down_last(hf: np.ndarray, hg: np.ndarray, hn: np.ndarray, pos: np.ndar
 
 
 @nb.njit(cache=True, nogil=True)
+def _grow3(a: np.ndarray, b: np.ndarray, c: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The three arrays at twice their size, their first ``n`` entries kept."""
+    na = np.empty(2 * a.shape[0], a.dtype)
+    nb_ = np.empty(2 * b.shape[0], b.dtype)
+    nc = np.empty(2 * c.shape[0], c.dtype)
+    na[:n] = a[:n]
+    nb_[:n] = b[:n]
+    nc[:n] = c[:n]
+    return na, nb_, nc
+
+
+@nb.njit(cache=True, nogil=True)
 def caastar_search(
     sinr: np.ndarray,
     lo: np.ndarray,
@@ -265,16 +277,8 @@ def caastar_search(
                     parent[v] = u
                     state[v] = 1
                     if size == cap:
-                        cap *= 2
-                        nf = np.empty(cap, np.float64)
-                        nf[:size] = hf
-                        hf = nf
-                        ng = np.empty(cap, np.float64)
-                        ng[:size] = hg
-                        hg = ng
-                        nn = np.empty(cap, np.int32)
-                        nn[:size] = hn
-                        hn = nn
+                        hf, hg, hn = _grow3(hf, hg, hn, size)
+                        cap = hf.shape[0]
                     _sift_up(hf, hg, hn, pos, size, gv + math.sqrt(hx + float(goal - vk) ** 2), gv, v)
                     size += 1
                 elif gv < g[v]:
@@ -493,18 +497,6 @@ def _heur(dx: float, dy: float, dz: float, octile: bool) -> float:
 
 
 _QUANT = float(2**30)
-
-
-@nb.njit(cache=True)
-def _grow3(a: np.ndarray, b: np.ndarray, c: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The three arrays at twice their size, their first ``n`` entries kept."""
-    na = np.empty(2 * a.shape[0], a.dtype)
-    nb_ = np.empty(2 * b.shape[0], b.dtype)
-    nc = np.empty(2 * c.shape[0], c.dtype)
-    na[:n] = a[:n]
-    nb_[:n] = b[:n]
-    nc[:n] = c[:n]
-    return na, nb_, nc
 
 
 @nb.njit(cache=True, inline="always")
