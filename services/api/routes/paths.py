@@ -83,7 +83,8 @@ async def _check_map(svc: Services, map_id: str, band: str, where: str = "") -> 
         "altitude `agl` (above ground) or `z` (AMSL); without one, the lowest feasible altitude. "
         "`planner`: straight, agl22, och, caastar, caastar_safe or caa3d; `params` are the planner's "
         "(e.g. caastar "
-        "`sinr_threshold_db`, `c_norm`, `allow_backward`). The answer is a GeoJSON Feature (LineString "
+        "`sinr_threshold_db`, `c_norm`, `allow_backward`; caa3d `w`, `handover_cost`, `corridor_width_m`, "
+        "`lattice_m`). The answer is a GeoJSON Feature (LineString "
         "[lon, lat, AMSL]; properties: per-node `agl`, `amsl`, `sinr_db`, `serving_cell`, `metrics`), "
         "or with `?format=plan` a QGroundControl mission, `?format=kml` a KML document."
     ),
