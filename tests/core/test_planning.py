@@ -301,6 +301,22 @@ def test_cli_plan(small_store: Store, small_map: CoverageMap, ends, tmp_path, ca
     assert "error: start:" in capsys.readouterr().err
 
 
+def test_cli_plan_caa3d(small_store: Store, small_map: CoverageMap, ends, tmp_path, capsys) -> None:
+    start, goal = ends
+    out = tmp_path / "c.geojson"
+    args = ["--store", small_store.url, "plan", "--map", small_map.map_id, "--band", "mmw28", "--planner",
+            "caa3d", "--from", f"{start['x']},{start['y']}", "--to", f"{goal['x']},{goal['y']}",
+            "--param", "w=0.5", "--param", "lattice_m=2", "--out", str(out)]
+    assert main(args) == 0
+    capsys.readouterr()
+    props = json.loads(out.read_text())["properties"]
+    assert props["planner"] == "caa3d" and props["params"]["lattice_m"] == 2 and props["params"]["w"] == 0.5
+    assert props["metrics"]["length_normalised"] > 0.5
+    bad = [*args[:-4], "--param", "lattice_m=9"]
+    assert main(bad) == 2
+    assert "params.lattice_m" in capsys.readouterr().err
+
+
 # -- properties on random small cities -----------------------------------------------------------------------
 def tiny_city(seed: int) -> City:
     rng = np.random.default_rng(seed)
