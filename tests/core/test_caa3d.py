@@ -315,7 +315,9 @@ def test_corridor_columns() -> None:
 @pytest.mark.parametrize("planner", ["caa3d", "caastar_safe"])
 def test_plan_on_a_built_map(small_map: CoverageMap, ends, planner: str) -> None:  # noqa: F811
     start, goal = ends
-    for params in ({}, {"w": 0.0}, {"handover_cost": 20.0}):
+    for params in ({}, {"w": 0.0}, {"handover_cost": 20.0}, {"lattice_m": 1}):
+        if planner != "caa3d" and "lattice_m" in params:
+            continue
         p = plan(small_map, request(start, goal, planner, params=params))
         assert isinstance(p, PlannedPath) and p.planner == planner
         m = p.n_nodes
