@@ -22,8 +22,8 @@ reached from any node at most ``m`` voxels away on each axis along the rounded d
 exact optimum over the paths through that lattice, an *approximation* of the 1 m optimum: m^3 fewer
 nodes. Measured on the demo map (80 plans, the evaluation's first 40 pairs x nr3500, mmw28; corridor
 300 m, w = 1): cost above the 1 m optimum by mean +0.28 % / p95 +1.1 % / max +2.0 % (m = 2), +0.54 % /
-+2.0 % / +3.1 % (m = 3), +0.86 % / +3.3 % / +7.9 % (m = 4); mean search time 1802 / 270 / 85 / 42 ms for
-m = 1 / 2 / 3 / 4. Where the lattice has no path (a passage narrower than ``m``) the 1 m search runs.
++2.0 % / +3.1 % (m = 3), +0.86 % / +3.3 % / +7.9 % (m = 4); mean search time 2402 / 324 / 103 / 50 ms
+for m = 1 / 2 / 3 / 4. Where the lattice has no path (a passage narrower than ``m``) the 1 m search runs.
 
 Defaults (chosen on the demo map so that ``caa3d`` has no more outage, no longer outages and no longer
 paths than the paper's CAA*, and the evaluation of 3000 pairs runs in minutes; see ``docs/pareto``):
