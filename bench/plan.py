@@ -248,6 +248,8 @@ def bench_caa3d(cmap, segs: list[Segment], n_pairs: int, lines: list[str]) -> No
     default = Caa3dParams()
     say(CAA3D)
     say()
+    say(f"Machine: {machine()}.")  # this subsection may be rerun alone (--caa3d-only)
+    say()
     say(f"`caa3d` (w = 1, threshold -3 dB, linear, corridor 300 m) on {3 * len(segs)} 1 km lines "
         f"({len(segs)} per band), in process, warm; the default lattice (`lattice_m` = {default.lattice_m}) "
         "and the exact 1 m search (`lattice_m` = 1); ms:")
