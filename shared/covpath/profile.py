@@ -86,10 +86,17 @@ def sample_segment(
     """Evenly spaced samples ~1 m apart from ``start`` to ``goal`` (grid coordinates, both included).
 
     Returns ``(cols, rows, step)``; a zero-length segment gives a single sample and ``step = 0``.
+
+    Examples
+    --------
+    >>> sample_segment((0.0, 0.0), (0.3, 0.4))[0]  # a 0.5 m segment keeps both ends
+    array([0. , 0.3])
+    >>> cols, rows, step = sample_segment((0.0, 0.0), (10.2, 0.0)); cols.shape[0], round(step, 3)
+    (11, 1.02)
     """
     (c0, r0), (c1, r1) = start, goal
     length = float(np.hypot(c1 - c0, r1 - r0))
-    n = max(int(round(length)), 0) + 1
+    n = max(int(round(length)), 1 if length > 0.0 else 0) + 1  # both ends, however short
     t = np.linspace(0.0, 1.0, n) if n > 1 else np.zeros(1)
     step = length / (n - 1) if n > 1 else 0.0
     return c0 + t * (c1 - c0), r0 + t * (r1 - r0), step

@@ -371,3 +371,24 @@ def test_caa3d_climbs_at_the_exact_start_where_the_pixel_centre_is_too_low() -> 
     cj, lv, _, cost = search(space, 0, 3, p, ends=((0, 5), (3, 5)))
     assert (cj[0], lv[0]) == (c.start_col, 0) and (cj[:3] == c.start_col).all() and list(lv[:3]) == [0, 1, 2]
     assert ((c.lo[cj] <= lv) | (cj == c.start_col)).all()
+
+
+def test_caa3d_start_and_goal_in_one_pixel() -> None:
+    # both exact points in one pixel: the column takes both points' intervals (found by review)
+    rng = np.random.default_rng(8)
+    space = random_space(rng, 6, 9, 8, holes=0.0, gaps=0.0)
+    c = replace(space.corridor, lo=np.full_like(space.corridor.lo, 3), hi=np.full_like(space.corridor.hi, 5))
+    c = replace(c, goal_col=c.start_col)
+    space = Space(c, space.sinr, space.serving)
+    for m in (1, 2):
+        cj, lv, _, _ = search(space, 0, 4, Caa3dParams(lattice_m=m), ends=((0, 5), (3, 5)))
+        assert (cj == c.start_col).all() and list(lv) == [0, 1, 2, 3, 4]
+
+
+def test_plan_start_and_goal_in_one_pixel(small_map: CoverageMap, ends) -> None:  # noqa: F811
+    start, _ = ends
+    goal = {"x": start["x"] + 0.3, "y": start["y"] + 0.2, "agl": 40.0}
+    p = plan(small_map, request(start, goal, "caa3d"))
+    assert (p.x[0], p.y[0]) == pytest.approx((start["x"], start["y"]))
+    assert (p.x[-1], p.y[-1]) == pytest.approx((goal["x"], goal["y"]))
+    assert p.agl[-1] == pytest.approx(40.0, abs=0.6) and (np.abs(np.diff(p.level)) <= 1).all()

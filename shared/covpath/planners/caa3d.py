@@ -195,7 +195,7 @@ def _workspace(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, 
     ws = getattr(_WORKSPACE, "arrays", None)
     gen = getattr(_WORKSPACE, "gen", 0) + 1
     if ws is None or ws[0].shape[0] < n or 2 * gen + 1 >= np.iinfo(np.int32).max:
-        size = n + n // 4 if n <= _KEEP_NODES else n
+        size = min(n + n // 4, _KEEP_NODES) if n <= _KEEP_NODES else n
         rec = np.zeros(size, _NODE)  # one record per node: a node's fields share a cache line
         ws = (rec["stamp"], rec["g"], rec["parent"], rec["pos"])
         gen = 1
@@ -220,6 +220,8 @@ def search(
     if m > 1 and not c.lattice:
         raise InvalidInput("a search lattice coarser than 1 m needs a 3D corridor", "lattice_m")
     lo, hi = c.lo.copy(), c.hi.copy()
+    if ends is not None and c.start_col == c.goal_col:  # both points in one pixel: both intervals
+        ends = ((min(ends[0][0], ends[1][0]), max(ends[0][1], ends[1][1])),) * 2
     for i, (j, k) in enumerate(((c.start_col, start_level), (c.goal_col, goal_level))):
         if ends is not None:
             lo[j], hi[j] = ends[i]
@@ -264,8 +266,11 @@ def volume_path(space: Space, profile: Profile, cj: np.ndarray, lv: np.ndarray, 
     sample = np.rint(c.t[cj] * (n_samples - 1)).astype(np.int64)
     xs, ys, ground = c.xs[cj], c.ys[cj], c.ground[cj]
     if c.lattice:
-        for j, i in ((c.start_col, 0), (c.goal_col, -1)):
-            at = cj == j
+        at_s, at_g = cj == c.start_col, cj == c.goal_col
+        if c.start_col == c.goal_col:  # one pixel: the last node at the goal, the others at the start
+            at_g = np.arange(cj.shape[0]) == cj.shape[0] - 1
+            at_s &= ~at_g
+        for at, i in ((at_s, 0), (at_g, -1)):
             xs[at], ys[at], ground[at] = profile.cols[i], profile.rows[i], profile.ground[i]
     return VolumePath(xs, ys, lv.astype(np.int64), sinr, serving, ground, sample, int(expanded), float(cost))
 
