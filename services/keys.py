@@ -25,6 +25,9 @@ WORKERS = f"{PREFIX}:workers"
 STATS = f"{PREFIX}:stats"
 """Hash of counters the workers increment (map opens, volume loads, plans, tiles)."""
 
+BUILDS = f"{PREFIX}:builds"
+"""Hash of the running map builds: job id -> JSON ``{"map_id", "tiles"}`` (the heartbeat's watch list)."""
+
 JOB_PREFIX = f"{PREFIX}:job:"
 
 
@@ -36,6 +39,11 @@ def job(job_id: str) -> str:
 def build(map_id: str) -> str:
     """The id of the build job of ``map_id`` (one build per map at a time)."""
     return f"{PREFIX}:build:{map_id}"
+
+
+def heal_lock(job_id: str) -> str:
+    """Lock of the heartbeat that re-enqueues a stalled build's missing tiles (one worker at a time)."""
+    return f"{PREFIX}:heal:{job_id}"
 
 
 def tiles_done(map_id: str) -> str:

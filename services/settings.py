@@ -60,6 +60,8 @@ class Settings(BaseSettings):
     worker_queues: str = Field(default="plans,builds", description="queues a worker consumes")
     worker_cache_bytes: Annotated[int, Field(ge=0, description="hot volumes kept per process")] = 4096 * MiB
     visibility_timeout_s: Annotated[int, Field(ge=5)] = 3600
+    build_stall_s: Annotated[int, Field(ge=5, description="a build with no tile written for this long "
+                                                           "gets its missing tiles enqueued again")] = 30
     task_max_retries: Annotated[int, Field(ge=0, le=100)] = 8
 
     # -- built-in demo city ----------------------------------------------------------------------

@@ -8,8 +8,9 @@ query key for point/slice queries), so a failure handler can always record the f
 A map build is ``build_map`` (create the map group and its horizon maps, enqueue one ``build_tile`` per
 tile not yet written), then ``build_tile`` x N (each writes its own chunks and counts itself in a Redis
 set; progress = written / total), and the tile that completes the set enqueues ``finalize_map``, which
-sets the map's ``complete`` flag. A dismissed job's remaining tiles do nothing. Tiles written by an
-earlier, dismissed or lost build of the same map are not redone.
+sets the map's ``complete`` flag. Every worker's heartbeat enqueues again the missing tiles of a build
+that has written no tile for ``build_stall_s`` (:func:`heal_builds`). A dismissed job's remaining tiles
+do nothing. Tiles written by an earlier, dismissed or lost build of the same map are not redone.
 """
 
 from __future__ import annotations
@@ -165,6 +166,8 @@ def build_map(self: Task, job_id: str, spec: dict[str, Any]) -> str:
     todo = [t for t in tiles if f"{t[0]},{t[1]}" not in done]
     jobs.start(job_id, tiles_total=len(tiles), tiles_done=len(tiles) - len(todo),
                progress=int(99 * (len(tiles) - len(todo)) / len(tiles)), message="computing tiles")
+    watch = {"map_id": map_id, "tiles": [[int(a), int(b)] for a, b in tiles]}
+    R.redis.hset(keys.BUILDS, job_id, json.dumps(watch))
     if not todo:
         finalize_map.delay(job_id, map_id)
     for ti, tj in todo:
@@ -205,7 +208,41 @@ def finalize_map(self: Task, job_id: str, map_id: str) -> str:
             return "failed"
     R.jobs.succeed(job_id, result_key=map_id, message="map built")
     R.redis.delete(keys.tiles_done(map_id))
+    R.redis.hdel(keys.BUILDS, job_id)
     return map_id
+
+
+def heal_builds(client: redis.Redis, stall_s: float) -> int:
+    """Enqueue again the missing tiles of every running build with no tile written for ``stall_s``
+    seconds (or its ``finalize_map`` when none is missing); forget builds that are no longer live.
+    Returns how many tiles it enqueued.
+
+    A worker that dies holding a tile gives it back only after the visibility timeout (1 h by default),
+    and a worker killed between taking a message from Redis and recording it as unacknowledged loses it
+    for good (the Redis transport's gap). Tiles are idempotent, so a duplicate costs only compute. Run by
+    every worker's heartbeat; a lock makes one worker heal a build per ``stall_s``."""
+    n = 0
+    for raw_id, raw in client.hgetall(keys.BUILDS).items():
+        job_id = raw_id.decode()
+        status, updated = client.hmget(keys.job(job_id), "status", "updated_ts")
+        if status is None or status.decode() not in ("accepted", "running"):
+            client.hdel(keys.BUILDS, job_id)
+            continue
+        if updated is not None and time.time() - float(updated) < stall_s:
+            continue
+        if not client.set(keys.heal_lock(job_id), "1", nx=True, ex=max(1, int(stall_s))):
+            continue
+        build = json.loads(raw)
+        done = {m.decode() for m in client.smembers(keys.tiles_done(build["map_id"]))}
+        todo = [(a, b) for a, b in build["tiles"] if f"{a},{b}" not in done]
+        log.warning("build %s of map %s: no tile written for %.0f s, enqueueing its %d missing tiles again",
+                    job_id, build["map_id"], stall_s, len(todo))
+        for a, b in todo:
+            build_tile.delay(job_id, build["map_id"], a, b, len(build["tiles"]))
+        if not todo:
+            finalize_map.delay(job_id, build["map_id"])
+        n += len(todo)
+    return n
 
 
 def _build_seconds(job_id: str) -> float:
@@ -390,11 +427,17 @@ def _start_heartbeat(sender: Any = None, **_: Any) -> None:
     name = getattr(sender, "hostname", None) or f"celery@{socket.gethostname()}:{os.getpid()}"
     client = redis.Redis.from_url(get_settings().redis_url, socket_connect_timeout=2, socket_timeout=5)
 
+    stall_s = get_settings().build_stall_s
+
     def beat() -> None:
         while not _beat_stop.is_set():
             # Redis down: readiness shows it; beat again when it is back
             with contextlib.suppress(redis.exceptions.RedisError):
                 client.zadd(keys.WORKERS, {name: time.time()})
+            try:
+                heal_builds(client, stall_s)
+            except Exception:  # noqa: BLE001 - the heartbeat must outlive any fault of the healer
+                log.exception("healing stalled builds failed; trying again at the next heartbeat")
             _beat_stop.wait(HEARTBEAT_S)
         with contextlib.suppress(redis.exceptions.RedisError):
             client.zrem(keys.WORKERS, name)

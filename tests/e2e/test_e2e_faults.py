@@ -29,7 +29,11 @@ def same_volumes(a: Store, b: Store, map_id: str) -> None:
             assert np.array_equal(va, vb, equal_nan=va.dtype.kind == "f"), (band, name)
 
 
-def test_worker_killed_mid_build_then_restarted(tmp_path: Path) -> None:
+@pytest.mark.parametrize("lost", [False, True], ids=["restored", "message-lost"])
+def test_worker_killed_mid_build_then_restarted(tmp_path: Path, lost: bool) -> None:
+    # restored: the dead worker's reserved tile comes back after the visibility timeout; message-lost: a
+    # queued tile and the record of reserved messages vanish too (what a kill between BRPOP and that
+    # record leaves), so only the heartbeat's healer (build_stall_s) can finish the build
     stack = Stack(tmp_path / "kill", workers=1, visibility_timeout_s=5, path_wait_s=30, **SMALL)
     try:
         stack.start()
@@ -42,6 +46,10 @@ def test_worker_killed_mid_build_then_restarted(tmp_path: Path) -> None:
             assert time.monotonic() < deadline, "the build did not progress"
             time.sleep(0.01)
         stack.workers[0].kill()  # SIGKILL to the worker and its pool, mid-tile
+        if lost:  # the next tile taken by a worker that dies at once, and the reserved records with it
+            rc = redis_client(stack)
+            assert rc.rpop("builds") is not None  # kombu's queue list: the worker BRPOPs its right end
+            rc.delete("unacked", "unacked_index")
         mid = c.get(loc).json()
         assert mid["status"] == "running" and mid["progress"] < 100, mid
         time.sleep(0.5)
@@ -50,6 +58,8 @@ def test_worker_killed_mid_build_then_restarted(tmp_path: Path) -> None:
         job = wait_job(c, loc, timeout=120)
         assert job["status"] == "successful", job
         assert job["tiles"]["done"] == job["tiles"]["total"] == 169
+        if lost:  # healed, not restored
+            assert "missing tiles again" in stack.workers[-1].tail(200)
         map_id = job["mapID"]
         # the map equals a clean in-process build
         city = demo_city(SMALL["demo_size"], n_sites=SMALL["demo_sites"])

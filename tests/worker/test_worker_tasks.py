@@ -4,6 +4,7 @@ reliability configuration, and the bounded LRU of hot volumes."""
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -80,7 +81,34 @@ def test_build_map_task_fans_out_and_finalizes(worker_env: dict) -> None:
     job = {k.decode(): v.decode() for k, v in r.hgetall(keys.job(payload[0])).items()}
     assert job["status"] == "successful" and job["progress"] == "100" and job["tiles_done"] == "25"
     assert store.map_state(spec.map_id) == "complete"
-    assert not r.exists(keys.tiles_done(spec.map_id))
+    assert not r.exists(keys.tiles_done(spec.map_id)) and not r.hexists(keys.BUILDS, payload[0])
+
+
+def test_a_stalled_build_gets_its_missing_tiles_again(worker_env: dict) -> None:
+    # a tile message lost for good (a worker killed between taking it and recording it): the heartbeat's
+    # healer enqueues the missing tile once the build has written nothing for build_stall_s
+    r, store, tasks = worker_env["redis"], worker_env["store"], worker_env["tasks"]
+    city = demo_city(200, n_sites=2, seed=4)
+    store.put_city(city)
+    spec = MapSpec(city_id=city.city_id, bands=resolve_bands(["lte1800"]), area=city.meta.area, tile=64)
+    store.create_map(city, spec)
+    tiles = [(int(a), int(b)) for a, b in store.tiles(spec.map_id)]
+    jid = new_job(r)
+    tasks.R.jobs.start(jid, tiles_total=len(tiles), message="computing tiles")
+    r.hset(keys.BUILDS, jid, json.dumps({"map_id": spec.map_id, "tiles": [list(t) for t in tiles]}))
+    for ti, tj in tiles[:-1]:  # every tile but the last: its message was lost
+        tasks.build_tile.delay(jid, spec.map_id, ti, tj, len(tiles))
+    assert r.hget(keys.job(jid), "status") == b"running" and store.map_state(spec.map_id) != "complete"
+    assert tasks.heal_builds(r, stall_s=30) == 0  # written just now: not stalled
+    r.hset(keys.job(jid), "updated_ts", f"{time.time() - 31:.3f}")
+    assert tasks.heal_builds(r, stall_s=30) == 1
+    assert r.hget(keys.job(jid), "status") == b"successful" and store.map_state(spec.map_id) == "complete"
+    assert not r.hexists(keys.BUILDS, jid)
+    # a build that is no longer live leaves the watch list without any work
+    gone = new_job(r)
+    r.hset(keys.job(gone), "status", "dismissed")
+    r.hset(keys.BUILDS, gone, json.dumps({"map_id": spec.map_id, "tiles": [list(t) for t in tiles]}))
+    assert tasks.heal_builds(r, stall_s=30) == 0 and not r.hexists(keys.BUILDS, gone)
 
 
 def test_invalid_input_fails_the_job_without_retry(worker_env: dict) -> None:
