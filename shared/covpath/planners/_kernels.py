@@ -127,6 +127,16 @@ def _before(fa: float, ga: float, fb: float, gb: float) -> bool:
     return fa < fb or (fa == fb and ga > gb)
 
 
+@nb.njit(cache=True, inline="always")
+def _put(hf: np.ndarray, hg: np.ndarray, hn: np.ndarray, pos: np.ndarray, p: int, fv: float, gv: float,
+         v: int) -> None:
+    # heap slot p holds node v with keys (fv, gv)
+    hf[p] = fv
+    hg[p] = gv
+    hn[p] = v
+    pos[v] = p
+
+
 @nb.njit(cache=True, nogil=True)
 def _sift_up(
     hf: np.ndarray, hg: np.ndarray, hn: np.ndarray, pos: np.ndarray, p: int, fv: float, gv: float, v: int
@@ -135,18 +145,11 @@ def _sift_up(
     while p > 0:
         q = (p - 1) >> 1
         if _before(fv, gv, hf[q], hg[q]):
-            hf[p] = hf[q]
-            hg[p] = hg[q]
-            w = hn[q]
-            hn[p] = w
-            pos[w] = p
+            _put(hf, hg, hn, pos, p, hf[q], hg[q], hn[q])
             p = q
         else:
             break
-    hf[p] = fv
-    hg[p] = gv
-    hn[p] = v
-    pos[v] = p
+    _put(hf, hg, hn, pos, p, fv, gv, v)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -163,18 +166,11 @@ def _sift_down_last(hf: np.ndarray, hg: np.ndarray, hn: np.ndarray, pos: np.ndar
         if c + 1 < size and _before(hf[c + 1], hg[c + 1], hf[c], hg[c]):
             c += 1
         if _before(hf[c], hg[c], fv, gv):
-            hf[p] = hf[c]
-            hg[p] = hg[c]
-            w = hn[c]
-            hn[p] = w
-            pos[w] = p
+            _put(hf, hg, hn, pos, p, hf[c], hg[c], hn[c])
             p = c
         else:
             break
-    hf[p] = fv
-    hg[p] = gv
-    hn[p] = v
-    pos[v] = p
+    _put(hf, hg, hn, pos, p, fv, gv, v)
 
 
 @nb.njit(cache=True, nogil=True)
