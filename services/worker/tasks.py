@@ -5,7 +5,7 @@ records the outcome: job tasks in the job record (:class:`services.jobs.SyncJobs
 keys of :mod:`services.keys`. The first argument of every task is the id it reports to (a job id, or a
 query key for point/slice queries), so a failure handler can always record the failure.
 
-A map build is ``build_map`` (create the map group and its horizon maps, enqueue one ``build_tile`` per
+A map build is ``build_map`` (create the map group and its empty arrays, enqueue one ``build_tile`` per
 tile not yet written), then ``build_tile`` x N (each writes its own chunks and counts itself in a Redis
 set; progress = written / total), and the tile that completes the set enqueues ``finalize_map``, which
 sets the map's ``complete`` flag. Every worker's heartbeat enqueues again the missing tiles of a build
@@ -139,13 +139,13 @@ def _task(name: str, reports: str = "job", **kw: Any):  # noqa: ANN202
 # -- map builds ----------------------------------------------------------------------------------------
 @_task("covpath.build_map")
 def build_map(self: Task, job_id: str, spec: dict[str, Any]) -> str:
-    """Create the map of ``spec`` (horizon maps included) and enqueue its missing tiles."""
+    """Create the map of ``spec`` (rasters and empty arrays; horizons are per tile) and enqueue its missing tiles."""
     from covpath.volume import MapSpec
 
     jobs = R.jobs
     if not jobs.is_live(job_id):
         return "skipped"
-    jobs.start(job_id, message="computing horizon maps")
+    jobs.start(job_id, message="creating the map")
     try:
         spec_ = MapSpec.model_validate(spec)
         map_id = spec_.map_id

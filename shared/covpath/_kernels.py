@@ -28,8 +28,10 @@ Maths, all float32 and branch-free:
   not computed: ``SINR_b = best / (other + N_b / c)`` from the earlier band's sums. Both default
   ``uma`` bands are such a pair (path loss differs by ``20 log10(fc)``), except in the TR 38.901
   breakpoint region: at levels where some voxel of the row may be beyond the breakpoint distance of the
-  lower carrier (a conservative bound from the row's largest distance and highest ground), each band
-  is computed on its own.
+  lowest uma carrier (a conservative bound from the row's largest distance and highest ground), each
+  band is computed on its own, with the breakpoint formula. (Up to model version 2 a map whose uma
+  bands shared nothing, e.g. ``nr3500`` alone, skipped the breakpoint there: found by the far-field
+  accuracy test, fixed in version 3.)
 - sector3: the gain is separable, ``10^(A/10) = max(10^(A_H/10) 10^(A_V/10), 10^(-A_m/10))``
   (``G_max`` folded into the band's constant): ``10^(A_H/10)`` is computed once per row and cell,
   ``10^(A_V/10)`` once per site, level and tilt; the cells of a site are reduced to their largest gain,
@@ -170,6 +172,13 @@ def _last_outside(sc, sr, c, r, d):
     return 0
 
 
+@nb.njit(cache=True)
+def _ray_loc(k, klo, width, n):
+    """Local index of ray ``k`` (of ``n``) in a level's window ``klo .. klo + width`` (-1: outside)."""
+    m = (k - klo) % n
+    return m if m < width else -1
+
+
 @nb.njit(cache=True, error_model="numpy")
 def _horizon_one(
     dsm: np.ndarray, sc: float, sr: float, zs: float, r0: int, r1: int, c0: int, c1: int, eps: float,
@@ -185,9 +194,12 @@ def _horizon_one(
     samples mostly fall in the same cells as the reference's. A target reads the running max of its
     nearest ray at the level of its last sample outside its own cell, which is computed exactly (the
     reference's samples ``i < D - 0.5 D / max(|dx|, |dy|)``); rays are marched only as far as some
-    target in their angular sector (the area's box) needs. Cost: about ``1.4 / eps`` samples per target
-    cell plus O(1) per target, independent of the distances. Returns the number of targets that fell back
-    to exact marching (none by construction; a guard).
+    target in their angular sector (the area's box) needs. The tree's rays are fixed by the site alone,
+    so a target's value does not depend on the box it is computed in (a tile gives the same bits as the
+    whole area). Only the rays in the box's angular window (plus two on each side) are visited, so a
+    box far from the site costs its wedge (about ``2.3 w D`` samples for a box ``w`` wide at distance
+    ``D``), not the whole tree. Returns the number of targets that fell back to exact marching (none by
+    construction; a guard).
     """
     rows, cols = dsm.shape
     d0 = _HZ_D0
@@ -201,48 +213,74 @@ def _horizon_one(
     while d0 * 2 ** (nlev - 1) < rmax + 2.0:
         nlev += 1
     n0 = 4 * int(math.ceil(2.0 * math.pi * d0 / eps / 4.0))
-    # rays: level l has n0 2^l rays at angles 2 pi k / n_l and covers samples lo_l < i <= hi_l
-    nray = np.empty(nlev, np.int64)
-    lo = np.empty(nlev, np.int64)
-    hi = np.empty(nlev, np.int64)
-    base = np.empty(nlev + 1, np.int64)
-    base[0] = 0
-    for lv in range(nlev):
-        nray[lv] = n0 * 2**lv
-        lo[lv] = 0 if lv == 0 else d0 * 2 ** (lv - 1)
-        hi[lv] = d0 * 2**lv
-        base[lv + 1] = base[lv] + nray[lv]
-    need = np.zeros(base[nlev], np.int64)  # last sample index each ray must reach
     cang = np.empty(4)
     cdist = np.empty(4)
     for q, (cx, cy) in enumerate(((x0, y0), (x0, y1), (x1, y0), (x1, y1))):
         a = math.atan2(cy - sr, cx - sc)
         cang[q] = a + 2.0 * math.pi if a < 0.0 else a
         cdist[q] = math.hypot(cx - sc, cy - sr)
+    # the box's angular window seen from the site (the whole circle when the site is in or next to it)
+    full = x0 - 2.0 <= sc <= x1 + 2.0 and y0 - 2.0 <= sr <= y1 + 2.0
+    ac = math.atan2(0.5 * (y0 + y1) - sr, 0.5 * (x0 + x1) - sc)
+    alo = 0.0
+    ahi = 0.0
+    for q in range(4):
+        dth = cang[q] - ac
+        dth -= 2.0 * math.pi * math.floor((dth + math.pi) / (2.0 * math.pi))
+        alo = min(alo, dth)
+        ahi = max(ahi, dth)
+    # rays: level l has n0 2^l rays at angles 2 pi k / n_l and covers samples lo_l < i <= hi_l; only the
+    # window klo_l .. klo_l + width_l - 1 (mod n_l) is stored, at base_l + local index
+    nray = np.empty(nlev, np.int64)
+    lo = np.empty(nlev, np.int64)
+    hi = np.empty(nlev, np.int64)
+    klo = np.empty(nlev, np.int64)
+    wid = np.empty(nlev, np.int64)
+    base = np.empty(nlev + 1, np.int64)
+    base[0] = 0
+    for lv in range(nlev):
+        n = n0 * 2**lv
+        nray[lv] = n
+        lo[lv] = 0 if lv == 0 else d0 * 2 ** (lv - 1)
+        hi[lv] = d0 * 2**lv
+        tw = n / (2.0 * math.pi)
+        a0 = int(math.floor((ac + alo) * tw)) - 3
+        a1 = int(math.ceil((ac + ahi) * tw)) + 4
+        if full or a1 - a0 >= n:
+            klo[lv] = 0
+            wid[lv] = n
+        else:
+            klo[lv] = a0 % n
+            wid[lv] = a1 - a0
+        base[lv + 1] = base[lv] + wid[lv]
+    nloc = base[nlev]
+    need = np.zeros(nloc, np.int64)  # last sample index each ray must reach
     for lv in range(nlev - 1, -1, -1):
         n = nray[lv]
         half = 0.51 * 2.0 * math.pi / n
-        for k in range(n):
+        for m in range(wid[lv]):
+            k = (klo[lv] + m) % n
             far = _sector_far(sc, sr, 2.0 * math.pi * k / n, half, x0, x1, y0, y1, cang, cdist)
             nd = 0
             if far > lo[lv]:
                 nd = min(int(math.ceil(far)) + 1, hi[lv])
             if lv + 1 < nlev:
-                kc = base[lv + 1] + 2 * k
-                if need[kc] > 0 or need[kc + 1] > 0:
-                    nd = hi[lv]
-            need[base[lv] + k] = nd
+                for kc in (2 * k, 2 * k + 1):
+                    lc = _ray_loc(kc, klo[lv + 1], wid[lv + 1], nray[lv + 1])
+                    if lc >= 0 and need[base[lv + 1] + lc] > 0:
+                        nd = hi[lv]
+            need[base[lv] + m] = nd
     # each target reads the running max of its nearest ray (at the level of its last sample) at that
     # sample: bucket the targets by ray, then march ray by ray into a small buffer and serve its targets
     w = c1 - c0
     nt = (r1 - r0) * w
     of = out.reshape(nt)
-    tg = np.empty(nt, np.int32)
+    tg = np.empty(nt, np.int64)
     ti = np.empty(nt, np.int32)
     td = np.empty(nt, np.float32)
-    cnt = np.zeros(base[nlev] + 1, np.int64)
+    cnt = np.zeros(nloc + 1, np.int64)
     nfb = 0
-    tw = n0 / (2.0 * math.pi)
+    tw0 = n0 / (2.0 * math.pi)
     for r in range(r0, r1):
         dy = r - sr
         t0 = (r - r0) * w
@@ -258,12 +296,12 @@ def _horizon_one(
             it = -1 if edge else it
             lv = max(np.int64((np.float32(max(it - 1, 1)).view(np.int32) >> 23) - 127) - 2, 0)
             n = n0 << lv
-            kf = math.floor(_atan2_rad(dy, dx) * (tw * (1 << lv)) + 0.5)
+            kf = math.floor(_atan2_rad(dy, dx) * (tw0 * (1 << lv)) + 0.5)
             k = np.int64(kf)
             k = k + n if k < 0 else (k - n if k >= n else k)
             td[t0 + c - c0] = d
             ti[t0 + c - c0] = it
-            tg[t0 + c - c0] = n0 * ((1 << lv) - 1) + k
+            tg[t0 + c - c0] = lv * (1 << 40) + k
         for c in range(c0, c1):
             t = t0 + c - c0
             it = ti[t]
@@ -278,29 +316,33 @@ def _horizon_one(
                     n = nray[lv]
                     k = int(math.floor(_atan2_rad(dy, c - sc) * (n / (2.0 * math.pi)) + 0.5))
                     k = k + n if k < 0 else (k - n if k >= n else k)
-                    tg[t] = base[lv] + k
+                    tg[t] = lv * (1 << 40) + k
             if it <= 0 or d == 0.0:
                 of[t] = _NO_HORIZON
                 tg[t] = -1
                 continue
-            g = tg[t]
-            if it > need[g]:
+            lv = tg[t] >> 40
+            k = tg[t] & ((1 << 40) - 1)
+            lc = _ray_loc(k, klo[lv], wid[lv], nray[lv])
+            g = base[lv] + lc
+            if lc < 0 or it > need[g]:
                 nfb += 1
                 v = _exact_slope(dsm, sc, sr, zs, c, r, d, 1, it)
                 of[t] = zs + d * v if v > _NO_HORIZON else _NO_HORIZON
                 tg[t] = -1
                 continue
+            tg[t] = g
             cnt[g + 1] += 1
-    for g in range(base[nlev]):
+    for g in range(nloc):
         cnt[g + 1] += cnt[g]
-    order = np.empty(cnt[base[nlev]], np.int32)
+    order = np.empty(cnt[nloc], np.int32)
     fill = cnt[:-1].copy()
     for t in range(nt):
         g = tg[t]
         if g >= 0:
             order[fill[g]] = t
             fill[g] += 1
-    endv = np.full(base[nlev], _NO_HORIZON)  # running max of each ray at the end of its range
+    endv = np.full(nloc, _NO_HORIZON)  # running max of each ray at the end of its range
     buf = np.empty(hi[nlev - 1] + 1, np.float64)
     inv = np.empty(hi[nlev - 1] + 1, np.float64)
     for i in range(1, hi[nlev - 1] + 1):
@@ -308,11 +350,12 @@ def _horizon_one(
     for lv in range(nlev):
         n = nray[lv]
         l0 = lo[lv]
-        for k in range(n):
-            g = base[lv] + k
+        for mm in range(wid[lv]):
+            g = base[lv] + mm
             i1 = need[g]
             if i1 <= l0:
                 continue
+            k = (klo[lv] + mm) % n
             th = 2.0 * math.pi * k / n
             ux = math.cos(th)
             uy = math.sin(th)
@@ -325,7 +368,10 @@ def _horizon_one(
                 if qc >= 0 and qr >= 0 and qc < cols and qr < rows:
                     break
                 ie -= 1
-            m = _NO_HORIZON if lv == 0 else endv[base[lv - 1] + k // 2]
+            m = _NO_HORIZON
+            if lv > 0:
+                lp = _ray_loc(k // 2, klo[lv - 1], wid[lv - 1], nray[lv - 1])
+                m = endv[base[lv - 1] + lp] if lp >= 0 else _NO_HORIZON
             for i in range(l0 + 1, ie + 1):
                 qc = int(round(sc + i * ux))
                 qr = int(round(sr + i * uy))
@@ -485,6 +531,55 @@ def _q_exact(l2, lc, sln, h, hterm, los, cl, cn, g3, d2c, cbp, hbs):
     return qav if h > f32(22.5) else qg
 
 
+@nb.njit(cache=True)
+def _band_consts(band_model, band_fc, band_par):
+    """Per band: the constants of the LoS, NLoS and 38.901 NLoS formulas (log2 mW, before tx power) and
+    the close-in slopes: uma ``c_los = -kappa (28 + 20 log10 fc)``, ``c_nlos = -kappa (-17.5 + 20 log10(40 pi
+    fc / 3))``, ``c_g3 = -kappa (13.54 + 20 log10 fc)``; close_in ``c = -kappa FSPL(1 m)``, ``s = n / 2``."""
+    nb_ = band_fc.shape[0]
+    c_los = np.empty(nb_, np.float64)
+    c_nlos = np.empty(nb_, np.float64)
+    c_g3 = np.empty(nb_, np.float64)
+    s_los = np.empty(nb_, np.float32)
+    s_nlos = np.empty(nb_, np.float32)
+    for b in range(nb_):
+        fc = band_fc[b]
+        lfc = 20.0 * math.log10(fc)
+        fspl = 20.0 * math.log10(4.0 * math.pi * fc * 1e9 / _C_LIGHT)
+        if band_model[b] == 1:
+            c_los[b] = -_KAPPA * fspl
+            c_nlos[b] = -_KAPPA * fspl
+        else:
+            c_los[b] = -_KAPPA * (28.0 + lfc)
+            c_nlos[b] = -_KAPPA * (-17.5 + 20.0 * math.log10(40.0 * math.pi * fc / 3.0))
+        c_g3[b] = -_KAPPA * (13.54 + lfc)
+        s_los[b] = band_par[b, 0] / 2.0
+        s_nlos[b] = band_par[b, 1] / 2.0
+    return c_los, c_nlos, c_g3, s_los, s_nlos
+
+
+@nb.njit(**_FM)
+def _phi_off(dx, dy, az):
+    """Horizontal angle (deg, -180..180) of the direction (dx east, dy south) off a sector azimuth."""
+    bear = _atan2_deg(dx, -dy)
+    # numpy's atan2(+0, -0) = 180 deg: the reference's bearing at the site's own column
+    bear = f32(180.0) if (dx == f32(0.0)) & (dy == f32(0.0)) else bear
+    phi = bear - az
+    return phi - f32(360.0) * np.floor((phi + f32(180.0)) * f32(1.0 / 360.0))
+
+
+@nb.njit(**_FM)
+def _gain_h(phi, phi3, a_m, kap):
+    """Linear horizontal sector gain ``10^(A_H / 10)``, ``A_H = -min(12 (phi / phi3dB)^2, A_m)``."""
+    return _exp2f(-min(f32(12.0) * (phi / phi3) ** 2, a_m) * kap)
+
+
+@nb.njit(**_FM)
+def _gain_v(th, tilt, th3, sla, kap):
+    """Linear vertical sector gain ``10^(A_V / 10)``, ``A_V = -min(12 ((theta - tilt) / theta3dB)^2, SLA_V)``."""
+    return _exp2f(-min(f32(12.0) * ((th - tilt) / th3) ** 2, sla) * kap)
+
+
 @nb.njit(**_FM)
 def _acc(pw, rest, bj, oj, aj, kc):
     """Add a candidate ``pw`` (cell ``kc``) and ``rest`` (power that cannot serve) to best/other/argmax.
@@ -518,6 +613,10 @@ def sinr_tile(
     noise_mw: np.ndarray,
     band_rep: np.ndarray,
     noise_eff: np.ndarray,
+    far_best: np.ndarray,
+    far_oth: np.ndarray,
+    far_arg: np.ndarray,
+    has_far: bool,
     out_sinr: np.ndarray,
     out_serv: np.ndarray,
 ) -> None:
@@ -531,6 +630,9 @@ def sinr_tile(
     band_model: (B,) 0 uma, 1 close_in; band_fc: GHz; band_par: (B, 4) n_los, n_nlos, g_max, unused;
     site_eirp: (B, S) tx power dBm per cell of the site (< -1e3: off); noise_mw: (B,);
     band_rep, noise_eff: from :func:`shared_bands`.
+    far_best, far_oth, far_arg, has_far: where ``has_far``, (B, nz, ty, tx) the far cells' largest power,
+    the sum of the others (float32 mW, band ``b``'s own units) and the largest one's cell (int16), from
+    :func:`far_tile`: they join the voxel's sums, and a far cell serves where it is the strongest.
     out_sinr: (B, nz, ty, tx) float32, NaN inside the surface; out_serv: same shape, int16, -1 there.
     """
     nb_ = band_fc.shape[0]
@@ -542,31 +644,15 @@ def sinr_tile(
     kap = f32(_KAPPA)
     phi3, a_m, th3, sla = f32(ant[0]), f32(ant[1]), f32(ant[2]), f32(ant[3])
     g_floor = f32(2.0 ** (-_KAPPA * ant[1]))  # linear 10^(-A_m / 10)
-    c_los = np.empty(nb_, np.float64)  # uma: -kappa (28 + 20 log10 fc); close_in: -kappa fspl
-    c_nlos = np.empty(nb_, np.float64)
-    c_g3 = np.empty(nb_, np.float64)  # uma below 22.5 m, NLoS: -kappa (13.54 + 20 log10 fc)
-    s_los = np.empty(nb_, np.float32)  # close_in slopes of -q in L2
-    s_nlos = np.empty(nb_, np.float32)
+    c_los, c_nlos, c_g3, s_los, s_nlos = _band_consts(band_model, band_fc, band_par)
     is_rep = np.empty(nb_, np.bool_)
     splittable = np.empty(nb_, np.bool_)  # shares a representative's powers above the breakpoint region
-    fc_split = np.inf  # lowest carrier among bands in shared uma groups: the smallest breakpoint distance
+    fc_split = np.inf  # lowest uma carrier: the smallest 38.901 breakpoint distance
     for b in range(nb_):
-        fc = band_fc[b]
-        lfc = 20.0 * math.log10(fc)
-        fspl = 20.0 * math.log10(4.0 * math.pi * fc * 1e9 / _C_LIGHT)
         is_rep[b] = band_rep[b] == b
         splittable[b] = (not is_rep[b]) and band_model[b] == 0
-        if band_model[b] == 1:
-            c_los[b] = -_KAPPA * fspl
-            c_nlos[b] = -_KAPPA * fspl
-        else:
-            c_los[b] = -_KAPPA * (28.0 + lfc)
-            c_nlos[b] = -_KAPPA * (-17.5 + 20.0 * math.log10(40.0 * math.pi * fc / 3.0))
-        c_g3[b] = -_KAPPA * (13.54 + lfc)
-        s_los[b] = band_par[b, 0] / 2.0
-        s_nlos[b] = band_par[b, 1] / 2.0
-        if splittable[b]:
-            fc_split = min(fc_split, fc, band_fc[band_rep[b]])
+        if band_model[b] == 0:
+            fc_split = min(fc_split, band_fc[b])
     any_split = fc_split < np.inf
     for i in nb.prange(ty):
         d2sq = np.empty((ns, tx), np.float32)
@@ -616,14 +702,8 @@ def sinr_tile(
                     kc = cell_idx[p]
                     az = f32(cell_az[kc])
                     for j in range(tx):
-                        dx = f32(cols[j] - sites[s, 0])
-                        dy = f32(ri - sites[s, 1])
-                        bear = _atan2_deg(dx, -dy)
-                        # numpy's atan2(+0, -0) = 180 deg: the reference's bearing at the site's own column
-                        bear = f32(180.0) if (dx == f32(0.0)) & (dy == f32(0.0)) else bear
-                        phi = bear - az
-                        phi = phi - f32(360.0) * np.floor((phi + f32(180.0)) * f32(1.0 / 360.0))
-                        hlin[kc, j] = _exp2f(-min(f32(12.0) * (phi / phi3) ** 2, a_m) * kap)
+                        phi = _phi_off(f32(cols[j] - sites[s, 0]), f32(ri - sites[s, 1]), az)
+                        hlin[kc, j] = _gain_h(phi, phi3, a_m, kap)
         kmin = nz
         for k in range(nz):
             if z[k] >= tmin:
@@ -644,8 +724,9 @@ def sinr_tile(
                 sln[j] = (f32(46.0) - f32(7.0 * math.log10(2.0)) * _log2f(hn)) * f32(0.05)
                 hterm[j] = f32(0.6 * _KAPPA) * (max(h, f32(1.5)) - f32(1.5))
                 ground_level |= (h <= f32(22.5)) & (zk >= top[j])
-            # bands sharing a representative's powers get their own only where some voxel of the row may
-            # be beyond the 38.901 breakpoint of the lowest carrier (conservative test on row bounds)
+            # where some voxel of the row may be beyond the 38.901 breakpoint of the lowest uma carrier
+            # (conservative test on row bounds), uma bands take the breakpoint formula and bands sharing a
+            # representative's powers get their own
             split_level = False
             if ground_level and any_split:
                 hlow = max(zk - gmax, 1.5) - 1.0
@@ -682,7 +763,7 @@ def sinr_tile(
                         tilt = f32(cell_tilt[kc])
                         if tilt != tprev:
                             for j in range(tx):
-                                vl[j] = _exp2f(-min(f32(12.0) * ((th[j] - tilt) / th3) ** 2, sla) * kap)
+                                vl[j] = _gain_v(th[j], tilt, th3, sla, kap)
                             tprev = tilt
                         if p == cell_ptr[s]:
                             for j in range(tx):
@@ -778,12 +859,204 @@ def sinr_tile(
             for b in range(nb_):
                 src = b if active[b] else band_rep[b]
                 nse = f32(noise_mw[b] if active[b] else noise_eff[b])
+                if has_far:
+                    # band b's far powers in the units of its source's sums: x_src = x_b / c = x_b N_eff / N_b
+                    scale = f32(1.0 if active[b] else noise_eff[b] / noise_mw[b])
+                    for j in range(tx):
+                        fb = far_best[b, k, i, j] * scale
+                        fo = far_oth[b, k, i, j] * scale
+                        nbj = best[src, j]
+                        fwin = fb > nbj
+                        sig = fb if fwin else nbj
+                        ratio = sig / (oth[src, j] + fo + min(fb, nbj) + nse)
+                        v = f32(10.0 * math.log10(2.0)) * _log2f(ratio)
+                        v = v if ratio > f32(0.0) else -np.inf
+                        a = far_arg[b, k, i, j] if fwin else np.int16(arg[src, j])
+                        out_sinr[b, k, i, j] = v if zk >= top[j] else np.nan
+                        out_serv[b, k, i, j] = a if zk >= top[j] else np.int16(-1)
+                    continue
                 for j in range(tx):
                     ratio = best[src, j] / (oth[src, j] + nse)
                     v = f32(10.0 * math.log10(2.0)) * _log2f(ratio)
                     v = v if ratio > f32(0.0) else -np.inf
                     out_sinr[b, k, i, j] = v if zk >= top[j] else np.nan
                     out_serv[b, k, i, j] = np.int16(arg[src, j]) if zk >= top[j] else np.int16(-1)
+
+
+@nb.njit(cache=True, fastmath=True, parallel=True, error_model="numpy")
+def far_tile(
+    hor: np.ndarray,
+    row_start: np.ndarray,
+    col_start: np.ndarray,
+    blk_r: np.ndarray,
+    blk_c: np.ndarray,
+    blk_ground: np.ndarray,
+    z: np.ndarray,
+    sites: np.ndarray,
+    site_hbs: np.ndarray,
+    cell_ptr: np.ndarray,
+    cell_idx: np.ndarray,
+    cell_az: np.ndarray,
+    cell_tilt: np.ndarray,
+    sectored: bool,
+    ant: np.ndarray,
+    band_model: np.ndarray,
+    band_fc: np.ndarray,
+    band_par: np.ndarray,
+    site_eirp: np.ndarray,
+    out_best: np.ndarray,
+    out_oth: np.ndarray,
+    out_arg: np.ndarray,
+) -> None:
+    """Far field of a tile: per voxel, the strongest far cell's power, the sum of the others, its cell.
+
+    hor: (F, ty, tx) float32 horizon heights of the far sites over the tile (the same as the near ones:
+    every voxel's LoS state is exact); the tile's pixels form blocks, block row ``a`` being the pixel rows
+    ``row_start[a] .. row_start[a + 1] - 1`` and block column ``b`` the columns ``col_start[b] ..``;
+    blk_r, blk_c: grid coordinates of the block centres; blk_ground: (nbr, nbc) ground there. Each far
+    cell's LoS and NLoS received powers (the model of :func:`sinr_tile`, TR 38.901 breakpoint and d2D
+    clamp included: :func:`_q_exact`; close-in: :func:`_q_close`; sector gain at the block centre) are
+    evaluated once per block and level; the voxel takes the LoS or NLoS one by its own horizon. Levels
+    where a site is LoS (or NLoS) at every column of a block are summed once for the block.
+    Other parameters as :func:`sinr_tile`. out_best, out_oth: (B, nz, ty, tx) float32 (band units);
+    out_arg: int16 cell index (-1: no far cell)."""
+    nb_ = band_fc.shape[0]
+    nz = z.shape[0]
+    nf = sites.shape[0]
+    tx = out_best.shape[3]
+    nbr = blk_r.shape[0]
+    nbc = blk_c.shape[0]
+    kap = f32(_KAPPA)
+    phi3, a_m, th3, sla = f32(ant[0]), f32(ant[1]), f32(ant[2]), f32(ant[3])
+    g_floor = f32(2.0 ** (-_KAPPA * ant[1]))
+    c_los, c_nlos, c_g3, s_los, s_nlos = _band_consts(band_model, band_fc, band_par)
+    for a in nb.prange(nbr):
+        i0 = row_start[a]
+        i1 = row_start[a + 1]
+        ni = i1 - i0
+        kl = np.empty((ni, tx), np.int64)  # first LoS level of each column
+        pl = np.empty(nz, np.float32)
+        pn = np.empty(nz, np.float32)
+        vg = np.empty(nz, np.float32)
+        bb = np.zeros((nb_, nz, nbc), np.float32)  # per block: strongest certain power, others, its cell
+        bo = np.zeros((nb_, nz, nbc), np.float32)
+        ba = np.full((nb_, nz, nbc), -1, np.int32)
+        for b in range(nb_):
+            for k in range(nz):
+                for i in range(i0, i1):
+                    for j in range(tx):
+                        out_best[b, k, i, j] = 0.0
+                        out_oth[b, k, i, j] = 0.0
+                        out_arg[b, k, i, j] = -1
+        for s in range(nf):
+            zs = f32(sites[s, 2])
+            hbs = f32(site_hbs[s])
+            for i in range(ni):
+                for j in range(tx):
+                    h = hor[s, i0 + i, j]
+                    q = min(max(int(math.ceil(h - z[0])), 0), nz) if h > -1e29 else 0
+                    while q > 0 and z[q - 1] >= h:
+                        q -= 1
+                    while q < nz and z[q] < h:
+                        q += 1
+                    kl[i, j] = q
+            for bc in range(nbc):
+                j0 = col_start[bc]
+                j1 = col_start[bc + 1]
+                kmin = nz
+                kmax = 0
+                for i in range(ni):
+                    for j in range(j0, j1):
+                        kmin = min(kmin, kl[i, j])
+                        kmax = max(kmax, kl[i, j])
+                dx = f32(blk_c[bc] - sites[s, 0])
+                dy = f32(blk_r[a] - sites[s, 1])
+                d2sq = dx * dx + dy * dy
+                d2 = math.sqrt(d2sq)
+                d2c = max(d2, f32(10.0))
+                gb = f32(blk_ground[a, bc])
+                for p in range(cell_ptr[s], cell_ptr[s + 1]):
+                    kc = cell_idx[p]
+                    kc32 = np.int32(kc)
+                    if sectored:
+                        hl = _gain_h(_phi_off(dx, dy, f32(cell_az[kc])), phi3, a_m, kap)
+                        tilt = f32(cell_tilt[kc])
+                        for k in range(nz):
+                            vg[k] = max(hl * _gain_v(_atan2_deg(zs - z[k], d2), tilt, th3, sla, kap), g_floor)
+                    else:
+                        for k in range(nz):
+                            vg[k] = 1.0
+                    for b in range(nb_):
+                        e = site_eirp[b, s]
+                        if e < -1e3:
+                            continue
+                        ce = _KAPPA * (e + (band_par[b, 2] if sectored else 0.0))
+                        cl = f32(c_los[b] + ce)
+                        cn = f32(c_nlos[b] + ce)
+                        g3 = f32(c_g3[b] + ce)
+                        if band_model[b] == 1:
+                            sl = s_los[b]
+                            sn = s_nlos[b]
+                            for k in range(nz):
+                                dz = zs - z[k]
+                                l2 = max(_log2f(d2sq + dz * dz), f32(0.0))
+                                pl[k] = _exp2f(_q_close(l2, True, cl, cn, sl, sn)) * vg[k]
+                                pn[k] = _exp2f(_q_close(l2, False, cl, cn, sl, sn)) * vg[k]
+                        else:
+                            cbp = f32(4.0 * (site_hbs[s] - 1.0) * band_fc[b] * 1e9 / _C_LIGHT)
+                            for k in range(nz):
+                                zk = z[k]
+                                dz = zs - zk
+                                h = zk - gb
+                                hn = min(max(h, f32(1.0)), f32(100.0))
+                                sln = (f32(46.0) - f32(7.0 * math.log10(2.0)) * _log2f(hn)) * f32(0.05)
+                                hterm = f32(0.6 * _KAPPA) * (max(h, f32(1.5)) - f32(1.5))
+                                l2 = max(_log2f(d2sq + dz * dz), f32(0.0))
+                                lc = max(_log2f(max(d2sq, f32(100.0)) + dz * dz), f32(0.0))
+                                pl[k] = _exp2f(_q_exact(l2, lc, sln, h, hterm, True, cl, cn, g3, d2c, cbp, hbs)) * vg[k]
+                                pn[k] = _exp2f(_q_exact(l2, lc, sln, h, hterm, False, cl, cn, g3, d2c, cbp, hbs)) * vg[k]
+                        for k in range(min(kmin, nz)):
+                            bb[b, k, bc], bo[b, k, bc], ba[b, k, bc] = _acc(
+                                pn[k], f32(0.0), bb[b, k, bc], bo[b, k, bc], ba[b, k, bc], kc32)
+                        for k in range(kmax, nz):
+                            bb[b, k, bc], bo[b, k, bc], ba[b, k, bc] = _acc(
+                                pl[k], f32(0.0), bb[b, k, bc], bo[b, k, bc], ba[b, k, bc], kc32)
+                        for k in range(kmin, kmax):
+                            for i in range(ni):
+                                for j in range(j0, j1):
+                                    pw = pl[k] if k >= kl[i, j] else pn[k]
+                                    ob = out_best[b, k, i0 + i, j]
+                                    out_best[b, k, i0 + i, j] = max(pw, ob)
+                                    out_oth[b, k, i0 + i, j] += min(pw, ob)
+                                    if pw > ob:
+                                        out_arg[b, k, i0 + i, j] = np.int16(kc32)
+        # join the block sums into the voxels: best of both, the other's best joins the others
+        for b in range(nb_):
+            for k in range(nz):
+                for bc in range(nbc):
+                    vb = bb[b, k, bc]
+                    vo = bo[b, k, bc]
+                    va = np.int16(ba[b, k, bc])
+                    for i in range(i0, i1):
+                        for j in range(col_start[bc], col_start[bc + 1]):
+                            ob = out_best[b, k, i, j]
+                            win = vb > ob
+                            out_oth[b, k, i, j] += vo + min(vb, ob)
+                            out_best[b, k, i, j] = vb if win else ob
+                            out_arg[b, k, i, j] = va if win else out_arg[b, k, i, j]
+
+
+@nb.njit(cache=True)
+def max_pool(dsm: np.ndarray, block: int) -> np.ndarray:
+    """Maximum of every ``block`` x ``block`` cell of ``dsm`` (partial cells at the far edges)."""
+    rows, cols = dsm.shape
+    out = np.full((-(-rows // block), -(-cols // block)), -np.inf, np.float32)
+    for r in range(rows):
+        a = r // block
+        for c in range(cols):
+            b = c // block
+            out[a, b] = max(out[a, b], dsm[r, c])
+    return out
 
 
 def shared_bands(

@@ -58,6 +58,8 @@ def _cfg_build(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bands", default="lte1800,nr3500,mmw28", help="comma-separated band ids")
     p.add_argument("--antenna", choices=["omni", "sector3"], default="omni")
     p.add_argument("--top-agl", type=float, default=120.0, help="volume top above the highest ground, m")
+    p.add_argument("--exact", action="store_true",
+                   help="every cell exactly at every voxel (no far-field aggregation; the reference)")
 
 
 @command("build-map", _cfg_build)
@@ -65,7 +67,7 @@ def _build_map(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from covpath.antennas import AntennaModel
-    from covpath.volume import MapSpec
+    from covpath.volume import FarField, MapSpec
 
     store = open_store(args)
     city = resolve_city(store, args.city)
@@ -75,6 +77,7 @@ def _build_map(args: argparse.Namespace) -> int:
         antenna=AntennaModel(kind=args.antenna),
         area=city.meta.area,
         top_agl=args.top_agl,
+        far_field=None if args.exact else FarField(),
     )
     if store.map_state(spec.map_id) == "complete":
         print(f"map {spec.map_id} is already built")
@@ -91,6 +94,30 @@ def _build_map(args: argparse.Namespace) -> int:
         t = store.open_map(spec.map_id).info()["timings"]
         print(f"built map {spec.map_id} in {t.get('total_s', 0):.1f} s")
     print(spec.map_id)
+    return 0
+
+
+def _cfg_demo_city(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--size", type=int, default=1500, help="edge of the square city, m (default 1500)")
+    p.add_argument("--sites", type=int, default=19, help="number of sites (default 19)")
+    p.add_argument("--seed", type=int, default=7, help="generator seed (default 7, the demo's)")
+
+
+@command("demo-city", _cfg_demo_city)
+def _demo_city(args: argparse.Namespace) -> int:
+    """Store a synthetic city made by the demo generator (any size); prints its id last."""
+    from covpath.demo import demo_city
+
+    if not 200 <= args.size <= 20_000:
+        raise InvalidInput(f"must be between 200 and 20000 m, got {args.size}", "size")
+    if not 1 <= args.sites <= 5000:
+        raise InvalidInput(f"must be between 1 and 5000, got {args.sites}", "sites")
+    city = demo_city(args.size, args.sites, seed=args.seed)
+    cid = open_store(args).put_city(city)
+    a = city.meta.area
+    print(f"city {city.meta.name}: {args.size} m x {args.size} m, {args.sites} sites, area "
+          f"{a.shape[1]} x {a.shape[0]} m")
+    print(cid)
     return 0
 
 

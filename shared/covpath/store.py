@@ -3,7 +3,7 @@
 Layout under the store root (a local folder, or any fsspec URL such as ``s3://bucket/prefix``)::
 
     cities/<city_id>/       dsm, ground (y, x) float32; attrs: meta (CityMeta JSON)
-    maps/<map_id>/          dsm, ground (y, x) of the whole city; horizon (site, y, x) over the area;
+    maps/<map_id>/          dsm, ground (y, x) of the whole city (horizons are computed inside each tile);
                             <band>/sinr (z, y, x) float16 dB, NaN inside the surface;
                             <band>/serving (z, y, x) int8 (int16 above 127 cells), -1 inside;
                             <band>/stats (tile, agl, 3) float64 per-tile sums for per-height summaries;
@@ -15,9 +15,10 @@ SINR is stored as float16: its rounding error is at most 2^-11 relative, i.e. <=
 with the kernel's < 0.001 dB keeps the stored volume within DESIGN 2.6's 0.05 dB of float64. It halves
 the bytes to write, to move and to hold in memory. Compression: Blosc lz4 with byte shuffle.
 
-Volumes are chunked ``(nz, tile, tile)``: a chunk holds whole columns, which is what path profiles read,
-and a tile of the build writes exactly one chunk per array, so tiles are independent and idempotent and
-can run in any order, in parallel, in different processes or machines over a shared store. A map whose
+Volumes are chunked ``(nz, c, c)`` with ``c = min(tile, 128)``: a chunk holds whole columns, which is
+what path profiles read, and a tile of the build (512 columns square by default) writes exactly its own
+chunks, so tiles are independent and idempotent and can run in any order, in parallel, in different
+processes or machines over a shared store. A map whose
 ``complete`` attribute is not true is never opened as a map (:class:`~covpath.errors.MapNotReady`).
 """
 
@@ -38,13 +39,16 @@ from zarr.core.sync import sync
 from covpath import _kernels
 from covpath.city import City, CityMeta
 from covpath.errors import InvalidInput, MapNotReady, NotFound, OutsideArea
-from covpath.los import horizon_heights
 from covpath.metrics import OUTAGE_DB
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile, guard_surface, sample_segment
-from covpath.volume import MapSpec, VolumeGrid, cells_of, compute_tile
+from covpath.volume import MapSpec, TileContext, VolumeGrid, cells_of
 
 _CODEC = BloscCodec(cname="lz4", clevel=5, shuffle="shuffle")
 _ARRAY_CONFIG = {"write_empty_chunks": True}
+
+
+def _add(acc: np.ndarray | None, part: np.ndarray) -> np.ndarray:
+    return part if acc is None else acc + part
 
 
 def _write_concurrently(writes: list[tuple[zarr.Array, tuple, np.ndarray]]) -> None:
@@ -109,7 +113,7 @@ class Store:
         return "complete" if self.root[path].attrs.get("complete") else "building"
 
     def create_map(self, city: City, spec: MapSpec) -> VolumeGrid:
-        """Create the map group of ``spec`` (idempotent): arrays, attributes and the horizon maps.
+        """Create the map group of ``spec`` (idempotent): the city rasters, empty arrays and attributes.
 
         Tiles are then computed by :meth:`build_tile` and the map closed by :meth:`finalize`.
         """
@@ -130,15 +134,8 @@ class Store:
                 name, shape=arr.shape, dtype="float32", chunks=(512, 512), compressors=_CODEC, overwrite=True
             )
             za[...] = arr
-        hor = horizon_heights(city, a)
-        t_h = time.perf_counter() - t0
         ny, nx = a.shape
-        t = spec.tile
-        zh = g.create_array(
-            "horizon", shape=hor.shape, dtype="float32", chunks=(hor.shape[0], t, t), compressors=_CODEC,
-            overwrite=True,
-        )
-        zh[...] = hor
+        t = grid.chunk
         n_tiles = len(grid.tiles())
         cells = cells_of(city, spec.antenna)
         serving_dtype = "int8" if len(cells.ids) <= 127 else "int16"
@@ -174,7 +171,7 @@ class Store:
                 "model_version": spec.model_version,
                 "cells": list(cells.ids),
                 "input_digests": {"city_id": city.city_id},
-                "timings": {"horizon_s": round(t_h, 4)},
+                "timings": {"create_s": round(time.perf_counter() - t0, 4)},
                 "complete": False,
                 "created": True,
             }
@@ -206,41 +203,58 @@ class Store:
             arrays = {
                 (b.id, name): g[f"{b.id}/{name}"] for b in spec.bands for name in ("sinr", "serving", "stats")
             }
-            ctx = (g, spec, grid, city, arrays, grid.tiles(), g["horizon"])
+            ctx = (g, spec, grid, city, arrays, grid.tiles(), TileContext(city, spec, grid))
             self._build_ctx = {map_id: ctx}
         return ctx
 
     def build_tile(self, map_id: str, tile: tuple[int, int], city: City | None = None) -> float:
-        """Compute and write one tile of every band (idempotent); returns the compute seconds."""
-        tile, sinr, serv, dt = self._compute(map_id, tile, city)
-        self._write(map_id, tile, sinr, serv)
-        return dt
+        """Compute and write one tile of every band (idempotent); returns the compute seconds.
 
-    def _compute(self, map_id: str, tile: tuple[int, int], city: City | None) -> tuple:
-        _g, spec, grid, city, _arrays, _tiles, horizon = self._tile_context(map_id, city)
+        The tile is computed chunk by chunk; each chunk is encoded and written in a background thread
+        while the next one is computed, and the tile's per-height sums are written last."""
+        ctx = self._tile_context(map_id, city)[-1]
         tile = (int(tile[0]), int(tile[1]))
-        r0, r1, c0, c1 = grid.tile_bounds(tile)
-        hor = horizon[:, r0:r1, c0:c1]
-        t0 = time.perf_counter()
-        sinr, serv = compute_tile(city, spec, grid, hor, tile)
-        return tile, sinr, serv, time.perf_counter() - t0
+        compute = 0.0
+        stats = None
+        with ThreadPoolExecutor(max_workers=1) as writer:
+            pending = None
+            t0 = time.perf_counter()
+            for bounds, sinr, serv in ctx.parts(tile):
+                compute += time.perf_counter() - t0
+                if pending is not None:
+                    stats = _add(stats, pending.result())
+                pending = writer.submit(self._write_part, map_id, bounds, sinr, serv)
+                t0 = time.perf_counter()
+            if pending is not None:
+                stats = _add(stats, pending.result())
+        self._write_stats(map_id, tile, stats)
+        return compute
 
-    def _write(self, map_id: str, tile: tuple[int, int], sinr: np.ndarray, serv: np.ndarray) -> None:
-        _g, spec, grid, city, arrays, tiles, _h = self._tile_context(map_id, None)
-        r0, r1, c0, c1 = grid.tile_bounds(tile)
+    def _write_part(
+        self, map_id: str, bounds: tuple[int, int, int, int], sinr: np.ndarray, serv: np.ndarray
+    ) -> np.ndarray:
+        """Write one chunk's volumes of every band; returns its per-height sums ``(n_bands, nz, 3)``."""
+        _g, spec, grid, city, arrays, _tiles, _ctx = self._tile_context(map_id, None)
+        r0, r1, c0, c1 = bounds
         a = spec.area
         ground = city.ground[a.row0 + r0 : a.row0 + r1, a.col0 + c0 : a.col0 + c1]
         # level k of a column is round(z0 + k - ground) = k + round(z0 - ground) m above its ground
         offsets = np.ascontiguousarray(np.rint(grid.z0 - ground).astype(np.int64))
-        tix = tiles.index(tile)
         writes = []
+        stats = []
         for b, band in enumerate(spec.bands):
-            st = _kernels.tile_stats(sinr[b], offsets, OUTAGE_DB)
+            stats.append(_kernels.tile_stats(sinr[b], offsets, OUTAGE_DB))
             sel = (slice(None), slice(r0, r1), slice(c0, c1))
             writes.append((arrays[(band.id, "sinr")], sel, sinr[b].astype(np.float16)))
             writes.append((arrays[(band.id, "serving")], sel, serv[b]))
-            writes.append((arrays[(band.id, "stats")], (slice(tix, tix + 1),), st[None]))
         _write_concurrently(writes)
+        return np.stack(stats)
+
+    def _write_stats(self, map_id: str, tile: tuple[int, int], stats: np.ndarray | None) -> None:
+        _g, spec, _grid, _city, arrays, tiles, _ctx = self._tile_context(map_id, None)
+        tix = tiles.index(tile)
+        _write_concurrently([(arrays[(band.id, "stats")], (slice(tix, tix + 1),), stats[b][None])
+                             for b, band in enumerate(spec.bands)])
 
     def finalize(self, map_id: str, timings: dict[str, float] | None = None) -> None:
         """Check every chunk is written, then set ``complete`` (last). Raises if tiles are missing."""
@@ -272,19 +286,10 @@ class Store:
         t_create = time.perf_counter() - t0
         tiles = self.tiles(map_id)
         compute = 0.0
-        # pipeline: tile k is encoded and written in a background thread while tile k+1 is computed
-        with ThreadPoolExecutor(max_workers=1) as writer:
-            pending = None
-            for k, tile in enumerate(tiles):
-                t, sinr, serv, dt = self._compute(map_id, tile, city)
-                compute += dt
-                if pending is not None:
-                    pending.result()
-                pending = writer.submit(self._write, map_id, t, sinr, serv)
-                if progress is not None:
-                    progress(k + 1, len(tiles))
-            if pending is not None:
-                pending.result()
+        for k, tile in enumerate(tiles):
+            compute += self.build_tile(map_id, tile, city)
+            if progress is not None:
+                progress(k + 1, len(tiles))
         total = time.perf_counter() - t0
         self.finalize(
             map_id,

@@ -21,11 +21,12 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Annotated
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from covpath import _kernels
 from covpath.antennas import AntennaModel, sector_gain_db
@@ -33,8 +34,25 @@ from covpath.bands import BandConfig
 from covpath.city import Area, City, Frozen
 from covpath.propagation import path_loss_db
 
-MODEL_VERSION = "2"
+MODEL_VERSION = "3"
+CHUNK = 128
+"""Largest chunk edge (columns): reads of a path, point or slice touch chunks of at most this width."""
 """Bumped whenever a change alters computed values; part of every map id."""
+
+
+class FarField(Frozen):
+    """How cells far from a tile enter its SINR (see the module docstring): every cell stays in the sum.
+
+    Cells whose horizontal distance to the tile is within ``radius_m`` (and always the ``min_near``
+    nearest) are computed exactly at every voxel; the others ("far") keep every voxel's exact LoS state
+    but take their received power at the centre of the ``block_m`` x ``block_m`` m block the voxel is
+    in."""
+
+    radius_m: Annotated[float, Field(ge=50.0, le=100_000.0)] = 500.0
+    block_m: Annotated[int, Field(ge=1, le=64)] = 4
+    min_near: Annotated[int, Field(ge=1, le=64)] = 4
+    coarse_radius_m: Annotated[float | None, Field(ge=100.0, le=100_000.0)] = None
+    coarse_block_m: Annotated[int, Field(ge=2, le=64)] = 8
 
 
 class MapSpec(Frozen):
@@ -45,8 +63,15 @@ class MapSpec(Frozen):
     antenna: AntennaModel = AntennaModel()
     area: Area
     top_agl: Annotated[float, Field(gt=10.0, le=500.0)] = 120.0
-    tile: Annotated[int, Field(ge=8, le=1024)] = 128
+    tile: Annotated[int, Field(ge=8, le=1024)] = 512
+    far_field: FarField | None = FarField()
     model_version: str = MODEL_VERSION
+
+    @model_validator(mode="after")
+    def _tile_of_chunks(self) -> MapSpec:
+        if self.tile > CHUNK and self.tile % CHUNK:
+            raise ValueError(f"tile must be at most {CHUNK} or a multiple of it, got {self.tile}")
+        return self
 
     @property
     def map_id(self) -> str:
@@ -79,6 +104,11 @@ class VolumeGrid:
         z0 = float(math.floor(float(g.min())))
         nz = int(math.ceil(float(g.max()) + spec.top_agl - z0)) + 1
         return cls(area=a, z0=z0, nz=nz, tile=spec.tile)
+
+    @property
+    def chunk(self) -> int:
+        """Edge (columns) of the stored chunks: the tile's up to :data:`CHUNK`, which divides larger tiles."""
+        return min(self.tile, CHUNK)
 
     @property
     def z(self) -> np.ndarray:
@@ -158,72 +188,233 @@ def _site_arrays(city: City) -> tuple[np.ndarray, np.ndarray]:
     return sites, hbs
 
 
+class TileContext:
+    """What every tile of one map shares: cells, per-site powers, band sharing, the coarse far-field DSM.
+
+    Built once per (city, spec) and reused tile after tile (:meth:`compute`); holds nothing per tile.
+    """
+
+    def __init__(self, city: City, spec: MapSpec, grid: VolumeGrid) -> None:
+        self.city, self.spec, self.grid = city, spec, grid
+        self.cells = cells_of(city, spec.antenna)
+        self.sites, self.hbs = _site_arrays(city)
+        bands = spec.bands
+        self.sectored = spec.antenna.kind == "sector3"
+        tx_dbm = cell_tx_power(city, self.cells, bands)
+        site_tx = np.full((len(bands), len(self.sites)), -1e9)
+        for k, s in enumerate(self.cells.site):
+            site_tx[:, s] = np.where(np.isfinite(tx_dbm[:, k]), tx_dbm[:, k], -1e9)
+        if not np.array_equal(np.where(np.isfinite(tx_dbm), tx_dbm, -1e9), site_tx[:, self.cells.site]):
+            raise ValueError("the SINR kernel needs one tx power per site and band for all its cells")
+        self.site_tx = site_tx
+        self.noise = np.array([noise_mw(b) for b in bands], np.float64)
+        self.rep, self.noise_eff = _kernels.shared_bands(
+            [b.model for b in bands],
+            np.array([b.fc_ghz for b in bands]),
+            np.array([[b.n_los, b.n_nlos] for b in bands]),
+            np.array([b.g_max_dbi for b in bands]),
+            tx_dbm,
+            self.noise,
+            self.sectored,
+        )
+        ant = spec.antenna
+        self.ant = np.array([ant.phi3db_deg, ant.a_m_db, ant.theta3db_deg, ant.sla_v_db], np.float64)
+        self.band_model = np.array([0 if b.model == "uma" else 1 for b in bands], np.int64)
+        self.band_fc = np.array([b.fc_ghz for b in bands], np.float64)
+        self.band_par = np.array([[b.n_los, b.n_nlos, b.g_max_dbi, 0.0] for b in bands], np.float64)
+        self._coarse: np.ndarray | None = None  # block-maximum DSM of the coarse tier, made on first use
+
+    # -- site selection ------------------------------------------------------------------------------
+    def split_sites(self, box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Indices of the near, far and coarse sites of a pixel box ``(R0, R1, C0, C1)`` of the city.
+
+        Exact mode: every site is near. Distances are from the site to the nearest pixel of the box."""
+        ff = self.spec.far_field
+        n = len(self.sites)
+        none = np.zeros(0, np.int64)
+        if ff is None:
+            return np.arange(n), none, none
+        d = self._box_distance(box)
+        near = d <= ff.radius_m
+        near[np.argsort(d, kind="stable")[: min(ff.min_near, n)]] = True
+        coarse = ~near & (d > ff.coarse_radius_m) if ff.coarse_radius_m is not None else np.zeros(n, bool)
+        return np.flatnonzero(near), np.flatnonzero(~near & ~coarse), np.flatnonzero(coarse)
+
+    def _box_distance(self, box: tuple[int, int, int, int]) -> np.ndarray:
+        r0, r1, c0, c1 = box
+        sc, sr = self.sites[:, 0], self.sites[:, 1]
+        dx = np.maximum(np.maximum(c0 - sc, sc - (c1 - 1)), 0.0)
+        dy = np.maximum(np.maximum(r0 - sr, sr - (r1 - 1)), 0.0)
+        return np.hypot(dx, dy)
+
+    def _tile_pixels(self, tile: tuple[int, int]) -> tuple[int, int, int, int]:
+        r0, r1, c0, c1 = self.grid.tile_bounds(tile)
+        a = self.grid.area
+        return a.row0 + r0, a.row0 + r1, a.col0 + c0, a.col0 + c1
+
+    # -- kernels ---------------------------------------------------------------------------------------
+    def _cells_of_sites(self, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(cell_ptr, cell_idx)`` of the sites ``sel`` (cell indices stay those of the whole map)."""
+        cs = self.cells.site
+        order = np.concatenate([np.flatnonzero(cs == s) for s in sel] or [[]]).astype(np.int64)
+        counts = np.array([np.count_nonzero(cs == s) for s in sel], np.int64)
+        return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), order
+
+    def horizon(self, sel: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+        """Horizon heights ``(len(sel), rows, cols)`` of sites ``sel`` over a pixel box (:mod:`covpath.los`).
+
+        The ray tree of each site does not depend on the box it serves, so the values (bits) are those of
+        :func:`covpath.los.horizon_heights` over the whole area; only the rays towards the box are
+        marched. (Coordinates are not shifted into a DSM window: that would move sample positions by
+        rounding and change a few LoS states.)"""
+        R0, R1, C0, C1 = box
+        return _kernels.horizon_maps(self.city.dsm, np.ascontiguousarray(self.sites[sel]), R0, R1, C0, C1)
+
+    def coarse_horizon(self, sel: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+        """Horizon heights of sites ``sel`` over a pixel box from the ``coarse_block_m`` block-maximum DSM.
+
+        The ray tree runs on the coarse grid (heights and distances in block units); every pixel takes
+        the value of its coarse cell's centre."""
+        ff = self.spec.far_field
+        assert ff is not None
+        Bc = ff.coarse_block_m
+        if self._coarse is None:
+            self._coarse = _kernels.max_pool(self.city.dsm, Bc) / np.float32(Bc)
+        R0, R1, C0, C1 = box
+        half = (Bc - 1) / 2.0
+        st = self.sites[sel].copy()
+        st[:, 0] = (st[:, 0] - half) / Bc
+        st[:, 1] = (st[:, 1] - half) / Bc
+        st[:, 2] /= Bc
+        a0, a1 = R0 // Bc, (R1 - 1) // Bc + 1
+        b0, b1 = C0 // Bc, (C1 - 1) // Bc + 1
+        hc = _kernels.horizon_maps(self._coarse, np.ascontiguousarray(st), a0, a1, b0, b1) * np.float32(Bc)
+        hc[hc < -1e29] = -1e30
+        ri = np.arange(R0, R1) // Bc - a0
+        ci = np.arange(C0, C1) // Bc - b0
+        return np.ascontiguousarray(hc[:, ri][:, :, ci])
+
+    def far_field(
+        self, sel: np.ndarray, hor: np.ndarray, box: tuple[int, int, int, int]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The far sites' strongest power, the others' sum (mW) and the strongest cell, per band and voxel.
+
+        ``hor``: the sites' horizon heights over the box. Each far cell's power is taken at the centre of
+        its ``block_m`` block (the grid of blocks is fixed by the city, not the tile) with the LoS state
+        of every voxel's own horizon."""
+        ff = self.spec.far_field
+        assert ff is not None
+        B = ff.block_m
+        R0, R1, C0, C1 = box
+        rb = np.arange(R0 // B, (R1 - 1) // B + 1)
+        cb = np.arange(C0 // B, (C1 - 1) // B + 1)
+        row_start = np.clip(np.concatenate([rb * B, [R1]]), R0, R1) - R0
+        col_start = np.clip(np.concatenate([cb * B, [C1]]), C0, C1) - C0
+        rows, cols = self.city.dsm.shape
+        blk_r = (np.minimum(rb * B + B, rows) + rb * B - 1) / 2.0
+        blk_c = (np.minimum(cb * B + B, cols) + cb * B - 1) / 2.0
+        g = self.city.ground
+        blk_ground = np.ascontiguousarray(
+            g[np.ix_(np.clip(np.rint(blk_r).astype(np.int64), 0, rows - 1),
+                     np.clip(np.rint(blk_c).astype(np.int64), 0, cols - 1))]
+        )
+        cell_ptr, order = self._cells_of_sites(sel)
+        shape = (len(self.spec.bands), self.grid.nz, R1 - R0, C1 - C0)
+        best = np.empty(shape, np.float32)
+        oth = np.empty(shape, np.float32)
+        arg = np.empty(shape, np.int16)
+        _kernels.far_tile(
+            np.ascontiguousarray(hor), row_start.astype(np.int64), col_start.astype(np.int64), blk_r, blk_c,
+            blk_ground, self.grid.z, np.ascontiguousarray(self.sites[sel]),
+            np.ascontiguousarray(self.hbs[sel]), cell_ptr, order, self.cells.azimuth, self.cells.tilt,
+            self.sectored, self.ant, self.band_model, self.band_fc, self.band_par,
+            np.ascontiguousarray(self.site_tx[:, sel]), best, oth, arg,
+        )
+        return best, oth, arg
+
+    def parts(self, tile: tuple[int, int]) -> Iterator[tuple[tuple[int, int, int, int], np.ndarray, np.ndarray]]:
+        """The tile chunk by chunk: ``(area-local (r0, r1, c0, c1), sinr, serving)``, ``(n_bands, nz, h, w)``.
+
+        The horizons of every site a chunk of the tile needs exactly are computed once for the whole
+        tile (a wider tile shares each far site's wedge of rays among more columns); near, far and
+        coarse sites are chosen per chunk."""
+        box = self._tile_pixels(tile)
+        R0, R1, C0, C1 = box
+        ff = self.spec.far_field
+        n = len(self.sites)
+        if ff is None or ff.coarse_radius_m is None:
+            exact = np.arange(n)
+        else:
+            d = self._box_distance(box)
+            keep = d <= max(ff.coarse_radius_m, ff.radius_m)
+            keep[np.argsort(d, kind="stable")[: min(ff.min_near, n)]] = True
+            exact = np.flatnonzero(keep)
+        row_of = np.full(n, -1, np.int64)
+        row_of[exact] = np.arange(len(exact))
+        hor_all = self.horizon(exact, box)
+        ch = self.grid.chunk
+        r0t, _r1t, c0t, _c1t = self.grid.tile_bounds(tile)
+        for cr in range(R0, R1, ch):
+            for cc in range(C0, C1, ch):
+                sub = (cr, min(cr + ch, R1), cc, min(cc + ch, C1))
+                sl = (slice(None), slice(sub[0] - R0, sub[1] - R0), slice(sub[2] - C0, sub[3] - C0))
+                near, far, coarse = self.split_sites(sub)
+                hor_near = hor_all[(row_of[near], *sl[1:])]
+                sinr, serv = self._chunk(sub, near, hor_near, far, hor_all[(row_of[far], *sl[1:])], coarse)
+                local = (sub[0] - R0 + r0t, sub[1] - R0 + r0t, sub[2] - C0 + c0t, sub[3] - C0 + c0t)
+                yield local, sinr, serv
+
+    def _chunk(
+        self, box: tuple[int, int, int, int], near: np.ndarray, hor_near: np.ndarray, far: np.ndarray,
+        hor_far: np.ndarray, coarse: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        R0, R1, C0, C1 = box
+        if len(coarse):
+            far = np.concatenate([far, coarse])
+            hor_far = np.concatenate([hor_far, self.coarse_horizon(coarse, box)])
+        if len(far):
+            far_best, far_oth, far_arg = self.far_field(far, hor_far, box)
+        else:
+            far_best = far_oth = np.zeros((1, 1, 1, 1), np.float32)
+            far_arg = np.zeros((1, 1, 1, 1), np.int16)
+        cell_ptr, order = self._cells_of_sites(near)
+        nb, nz = len(self.spec.bands), self.grid.nz
+        out_sinr = np.empty((nb, nz, R1 - R0, C1 - C0), np.float32)
+        out_serv = np.empty((nb, nz, R1 - R0, C1 - C0), np.int16)
+        _kernels.sinr_tile(
+            np.ascontiguousarray(self.city.dsm[R0:R1, C0:C1]),
+            np.ascontiguousarray(self.city.ground[R0:R1, C0:C1]),
+            np.ascontiguousarray(hor_near), np.arange(R0, R1, dtype=np.float64),
+            np.arange(C0, C1, dtype=np.float64), self.grid.z,
+            np.ascontiguousarray(self.sites[near]), np.ascontiguousarray(self.hbs[near]), cell_ptr, order,
+            self.cells.azimuth, self.cells.tilt, self.sectored, self.ant, self.band_model, self.band_fc,
+            self.band_par, np.ascontiguousarray(self.site_tx[:, near]), self.noise, self.rep, self.noise_eff,
+            far_best, far_oth, far_arg, bool(len(far)), out_sinr, out_serv,
+        )
+        return out_sinr, out_serv
+
+    def compute(self, tile: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """SINR (dB, float32) and serving cell (int16) of one whole tile: ``(n_bands, nz, ty, tx)``."""
+        r0, r1, c0, c1 = self.grid.tile_bounds(tile)
+        nb, nz = len(self.spec.bands), self.grid.nz
+        sinr = np.empty((nb, nz, r1 - r0, c1 - c0), np.float32)
+        serv = np.empty((nb, nz, r1 - r0, c1 - c0), np.int16)
+        for (a0, a1, b0, b1), s_, v_ in self.parts(tile):
+            sinr[:, :, a0 - r0 : a1 - r0, b0 - c0 : b1 - c0] = s_
+            serv[:, :, a0 - r0 : a1 - r0, b0 - c0 : b1 - c0] = v_
+        return sinr, serv
+
+
 def compute_tile(
-    city: City, spec: MapSpec, grid: VolumeGrid, horizon: np.ndarray, tile: tuple[int, int]
+    city: City, spec: MapSpec, grid: VolumeGrid, tile: tuple[int, int]
 ) -> tuple[np.ndarray, np.ndarray]:
     """SINR (dB, float32) and serving cell (int16) of one tile for every band of ``spec``.
 
-    ``horizon``: the tile's horizon heights ``(n_sites, ty, tx)``. Returns arrays of shape
-    ``(n_bands, nz, ty, tx)``.
+    Computes the tile's horizon heights itself (:meth:`TileContext.horizon`). Returns arrays of
+    shape ``(n_bands, nz, ty, tx)``. Building many tiles: make one :class:`TileContext` and call
+    :meth:`TileContext.compute`.
     """
-    r0, r1, c0, c1 = grid.tile_bounds(tile)
-    a = grid.area
-    rows = np.arange(a.row0 + r0, a.row0 + r1, dtype=np.float64)
-    cols = np.arange(a.col0 + c0, a.col0 + c1, dtype=np.float64)
-    dsm = np.ascontiguousarray(city.dsm[a.row0 + r0 : a.row0 + r1, a.col0 + c0 : a.col0 + c1])
-    ground = np.ascontiguousarray(city.ground[a.row0 + r0 : a.row0 + r1, a.col0 + c0 : a.col0 + c1])
-    cells = cells_of(city, spec.antenna)
-    sites, hbs = _site_arrays(city)
-    bands = spec.bands
-    ant = spec.antenna
-    sectored = ant.kind == "sector3"
-    nb, nz = len(bands), grid.nz
-    order = np.argsort(cells.site, kind="stable").astype(np.int64)  # cells of each site, contiguous
-    cell_ptr = np.searchsorted(cells.site[order], np.arange(len(sites) + 1)).astype(np.int64)
-    tx_dbm = cell_tx_power(city, cells, bands)  # per site and band (overrides are per site)
-    site_tx = np.full((nb, len(sites)), -1e9)
-    for k, s in enumerate(cells.site):
-        site_tx[:, s] = np.where(np.isfinite(tx_dbm[:, k]), tx_dbm[:, k], -1e9)
-    if not np.array_equal(np.where(np.isfinite(tx_dbm), tx_dbm, -1e9), site_tx[:, cells.site]):
-        raise ValueError("the SINR kernel needs one tx power per site and band for all its cells")
-    noise = np.array([noise_mw(b) for b in bands], np.float64)
-    rep, noise_eff = _kernels.shared_bands(
-        [b.model for b in bands],
-        np.array([b.fc_ghz for b in bands]),
-        np.array([[b.n_los, b.n_nlos] for b in bands]),
-        np.array([b.g_max_dbi for b in bands]),
-        tx_dbm,
-        noise,
-        sectored,
-    )
-    out_sinr = np.empty((nb, nz, r1 - r0, c1 - c0), np.float32)
-    out_serv = np.empty((nb, nz, r1 - r0, c1 - c0), np.int16)
-    _kernels.sinr_tile(
-        dsm,
-        ground,
-        np.ascontiguousarray(horizon, dtype=np.float32),
-        rows,
-        cols,
-        grid.z,
-        sites,
-        hbs,
-        cell_ptr,
-        order,
-        cells.azimuth,
-        cells.tilt,
-        sectored,
-        np.array([ant.phi3db_deg, ant.a_m_db, ant.theta3db_deg, ant.sla_v_db], np.float64),
-        np.array([0 if b.model == "uma" else 1 for b in bands], np.int64),
-        np.array([b.fc_ghz for b in bands], np.float64),
-        np.array([[b.n_los, b.n_nlos, b.g_max_dbi, 0.0] for b in bands], np.float64),
-        site_tx,
-        noise,
-        rep,
-        noise_eff,
-        out_sinr,
-        out_serv,
-    )
-    return out_sinr, out_serv
+    return TileContext(city, spec, grid).compute(tile)
 
 
 def sinr_reference(

@@ -47,7 +47,7 @@ def test_layout_and_attributes(built, city: City) -> None:
         assert g[f"{b.id}/sinr"].shape == grid.shape
         assert g[f"{b.id}/sinr"].chunks == (grid.nz, 32, 32)
         assert g[f"{b.id}/serving"].shape == grid.shape
-    assert g["horizon"].shape == (3, *city.meta.area.shape)
+    assert "horizon" not in g  # horizons are computed inside each tile, never stored
     for key in ("transform", "crs_epsg", "z0", "dz", "area", "spec", "model_version", "timings"):
         assert key in g.attrs
 

@@ -32,7 +32,7 @@ def test_kernel_matches_float64(city: City, kind: str) -> None:
     errs, agree = [], []
     for tile in [grid.tiles()[0], grid.tiles()[-1], grid.tiles()[len(grid.tiles()) // 2]]:
         r0, r1, c0, c1 = grid.tile_bounds(tile)
-        sinr, serv = compute_tile(city, spec, grid, hor[:, r0:r1, c0:c1], tile)
+        sinr, serv = compute_tile(city, spec, grid, tile)
         assert sinr.shape == (len(BANDS), grid.nz, r1 - r0, c1 - c0)
         rr = rng.integers(r0, r1, 150)
         cc = rng.integers(c0, c1, 150)
@@ -51,7 +51,7 @@ def test_nan_inside_surface(city: City) -> None:
     grid = VolumeGrid.for_city(city, spec)
     tile = grid.tiles()[5]
     r0, r1, c0, c1 = grid.tile_bounds(tile)
-    sinr, serv = compute_tile(city, spec, grid, horizon_heights(city)[:, r0:r1, c0:c1], tile)
+    sinr, serv = compute_tile(city, spec, grid, tile)
     a = city.meta.area
     top = city.dsm[a.row0 + r0 : a.row0 + r1, a.col0 + c0 : a.col0 + c1]
     inside = grid.z[:, None, None] < top[None]
@@ -73,7 +73,7 @@ def test_single_site_is_snr_by_hand() -> None:
     band = DEFAULT_BANDS["lte1800"]
     spec = MapSpec(city_id=city.city_id, bands=(band,), area=meta.area, tile=64)
     grid = VolumeGrid.for_city(city, spec)
-    sinr, _ = compute_tile(city, spec, grid, horizon_heights(city), (0, 0))
+    sinr, _ = compute_tile(city, spec, grid, (0, 0))
     # voxel at col 50, row 40, z = 60 m: d2D = 50, dz = 35, UMa-AV LoS
     d3 = math.sqrt(40**2 + 30**2 + 35**2)
     pl = 28.0 + 22.0 * math.log10(d3) + 20.0 * math.log10(1.8)
@@ -93,7 +93,7 @@ def test_disabled_band_override(city: City) -> None:
     grid = VolumeGrid.for_city(off, spec)
     tile = grid.tiles()[3]
     r0, r1, c0, c1 = grid.tile_bounds(tile)
-    _, serv = compute_tile(off, spec, grid, horizon_heights(off)[:, r0:r1, c0:c1], tile)
+    _, serv = compute_tile(off, spec, grid, tile)
     assert not (serv == 0).any()
 
 
@@ -114,7 +114,7 @@ def test_partial_tiles_of_odd_size_match_float64(city: City) -> None:
     hor = horizon_heights(city)
     for tile in (grid.tiles()[0], grid.tiles()[-1]):
         r0, r1, c0, c1 = grid.tile_bounds(tile)
-        sinr, serv = compute_tile(city, spec, grid, hor[:, r0:r1, c0:c1], tile)
+        sinr, serv = compute_tile(city, spec, grid, tile)
         assert sinr.dtype == np.float32 and serv.dtype == np.int16 and sinr.flags.c_contiguous
         rr, cc = np.meshgrid(np.arange(r0, r1), np.arange(c0, c1), indexing="ij")
         ref, _ = sinr_reference(city, spec, grid, hor, rr.ravel(), cc.ravel())
@@ -135,7 +135,7 @@ def test_band_sharing_rules(city: City) -> None:
         tile = grid.tiles()[1]
         r0, r1, c0, c1 = grid.tile_bounds(tile)
         hor = horizon_heights(c)
-        sinr, _ = compute_tile(c, spec, grid, hor[:, r0:r1, c0:c1], tile)
+        sinr, _ = compute_tile(c, spec, grid, tile)
         rr, cc = np.arange(r0, r1), np.arange(c0, c1)[: r1 - r0]
         ref, _ = sinr_reference(c, spec, grid, hor, rr, cc)
         got = sinr[:, :, rr - r0, cc - c0]
@@ -182,7 +182,7 @@ def test_breakpoint_region_near_the_ground() -> None:
     hor = horizon_heights(c)
     tile = (3, 5)
     r0, r1, c0, c1 = grid.tile_bounds(tile)
-    sinr, _ = compute_tile(c, spec, grid, hor[:, r0:r1, c0:c1], tile)
+    sinr, _ = compute_tile(c, spec, grid, tile)
     rr, cc = np.meshgrid(np.arange(r0, r1, 3), np.arange(c0, c1, 3), indexing="ij")
     ref, _ = sinr_reference(c, spec, grid, hor, rr.ravel(), cc.ravel())
     got = sinr[:, :, rr.ravel() - r0, cc.ravel() - c0]

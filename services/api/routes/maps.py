@@ -13,7 +13,7 @@ from covpath.antennas import AntennaModel
 from covpath.bands import resolve_bands
 from covpath.errors import InvalidInput, NotFound
 from covpath.planning import Position
-from covpath.volume import MapSpec
+from covpath.volume import FarField, MapSpec
 from services import keys
 from services.api.deps import Services, ServicesDep
 from services.api.errors import ServiceUnavailable, problem_from_record
@@ -62,7 +62,8 @@ async def build_map(body: MapRequest, svc: ServicesDep) -> JSONResponse:
     meta = await svc.city_meta(cid)
     area = meta.area if body.area is None else area_of(meta, body.area)
     spec = MapSpec(city_id=cid, bands=resolve_bands(body.bands), antenna=AntennaModel(kind=body.antenna),
-                   area=area, top_agl=body.top_agl, tile=body.tile)
+                   area=area, top_agl=body.top_agl, tile=body.tile,
+                   far_field=None if body.exact else FarField())
     map_id = spec.map_id
     if await svc.map_state(map_id) == "complete":
         info = await svc.map_info(map_id)
