@@ -27,18 +27,19 @@ from covpath.city import City
 from covpath.demo import demo_city
 from covpath.los import horizon_heights, horizon_heights_raymarch, los_agreement
 from covpath.store import Store
-from covpath.volume import MapSpec, VolumeGrid, compute_tile
+from covpath.volume import MapSpec, TileContext, VolumeGrid
 
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "## Map build (bench/build_map.py)"
 
 
-def compute_only(city: City, spec: MapSpec, hor: np.ndarray) -> float:
+def compute_only(city: City, spec: MapSpec) -> float:
     grid = VolumeGrid.for_city(city, spec)
+    ctx = TileContext(city, spec, grid)
     t0 = time.perf_counter()
     for tile in grid.tiles():
-        r0, r1, c0, c1 = grid.tile_bounds(tile)
-        compute_tile(city, spec, grid, hor[:, r0:r1, c0:c1], tile)
+        for _part in ctx.parts(tile):
+            pass
     return time.perf_counter() - t0
 
 
@@ -56,7 +57,6 @@ def build(city: City, antenna: str, root: Path) -> dict[str, float]:
     t = store.open_map(spec.map_id).info()["timings"]
     return {
         "total_s": total,
-        "horizon_s": t["horizon_s"],
         "create_s": t["create_s"],
         "compute_s": t["compute_s"],
         "write_s": total - t["create_s"] - t["compute_s"],
@@ -147,7 +147,7 @@ def main() -> int:
             small, MapSpec(city_id=small.city_id, bands=tuple(DEFAULT_BANDS.values()), area=small.meta.area)
         )
     t0 = time.perf_counter()
-    hor = horizon_heights(city)
+    horizon_heights(city)
     t_hor_area = time.perf_counter() - t0
     from covpath.city import Area
 
@@ -166,14 +166,15 @@ def main() -> int:
         for kind in kinds:
             r = build(city, kind, Path(d))
             target = {"omni": "<= 6", "sector3": "<= 15"}[kind]
-            say(f"| `{kind}` 3 bands: horizon + create | {r['create_s']:.2f} | |")
-            say(f"| `{kind}` 3 bands: volume compute | {r['compute_s']:.2f} | |")
+            say(f"| `{kind}` 3 bands: create (rasters, empty arrays) | {r['create_s']:.2f} | |")
+            say(f"| `{kind}` 3 bands: volume compute (horizons per tile included) | {r['compute_s']:.2f} | |")
             say(f"| `{kind}` 3 bands: zarr write + stats | {r['write_s']:.2f} | |")
             say(f"| **`{kind}` 3 bands: total** | **{r['total_s']:.2f}** | {target} |")
     if not args.quick:
         for bid, band in DEFAULT_BANDS.items():
             spec = MapSpec(city_id=city.city_id, bands=(band,), area=a)
-            say(f"| volume compute, `{bid}` alone (omni) | {compute_only(city, spec, hor):.2f} | ~1 |")
+            t_c = compute_only(city, spec)
+            say(f"| volume compute, `{bid}` alone (omni, horizons included) | {t_c:.2f} | ~1 |")
 
     # LoS accuracy and gdal_viewshed, against exact 1 m ray marching, on 3 sites
     say("")

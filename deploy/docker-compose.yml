@@ -67,7 +67,7 @@ services:
       <<: *covpath-env
       COVPATH_WORKER_CONCURRENCY: "1"
       COVPATH_WORKER_THREADS: "1"
-      COVPATH_WORKER_CACHE_BYTES: "4294967296"
+      COVPATH_WORKER_CACHE_BYTES: "1073741824"
       COVPATH_VISIBILITY_TIMEOUT_S: "3600"
     stop_grace_period: 60s
     healthcheck:

@@ -23,7 +23,7 @@ WORKERS = f"{PREFIX}:workers"
 """Sorted set of worker host names by the time of their last heartbeat."""
 
 STATS = f"{PREFIX}:stats"
-"""Hash of counters the workers increment (map opens, volume loads, plans, tiles)."""
+"""Hash of counters the workers increment (map opens, chunk loads, plans, tiles)."""
 
 BUILDS = f"{PREFIX}:builds"
 """Hash of the running map builds: job id -> JSON ``{"map_id", "tiles"}`` (the heartbeat's watch list)."""

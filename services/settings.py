@@ -58,7 +58,9 @@ class Settings(BaseSettings):
     worker_concurrency: Annotated[int, Field(ge=1, le=64, description="processes per worker")] = 1
     worker_threads: Annotated[int, Field(ge=1, le=256, description="numba threads per process")] = 1
     worker_queues: str = Field(default="plans,builds", description="queues a worker consumes")
-    worker_cache_bytes: Annotated[int, Field(ge=0, description="hot volumes kept per process")] = 4096 * MiB
+    worker_cache_bytes: Annotated[
+        int, Field(ge=0, description="bytes of decoded chunks kept per process")
+    ] = 1024 * MiB
     visibility_timeout_s: Annotated[int, Field(ge=5)] = 3600
     build_stall_s: Annotated[int, Field(ge=5, description="a build with no tile written for this long "
                                                            "gets its missing tiles enqueued again")] = 30

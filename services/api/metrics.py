@@ -2,7 +2,7 @@
 
 Request counts and latencies by route template and status (a pure ASGI middleware), path-cache hits
 and misses, jobs created; and, read from Redis at scrape time, live workers, queue lengths and the
-workers' counters (map opens, volume loads, tiles, plans). With ``COVPATH_API_WORKERS > 1`` each
+workers' counters (map opens, chunk loads, tiles, plans). With ``COVPATH_API_WORKERS > 1`` each
 uvicorn process keeps its own request counters.
 """
 

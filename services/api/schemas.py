@@ -66,8 +66,9 @@ class MapRequest(BaseModel):
         None, description="[xmin, ymin, xmax, ymax] in the city's CRS; default: the city's evaluation area"
     )
     top_agl: float = Field(120.0, gt=10.0, le=500.0, description="volume top above the highest ground, m")
-    tile: int = Field(128, ge=8, le=1024, description="tile edge (columns) of the build's fan-out and chunks "
-                      "(the CLI's default too, so both name the same map)")
+    tile: int = Field(512, ge=8, le=1024, description="tile edge (columns) of the build's fan-out: at most "
+                      "128 or a multiple of 128 (chunks are at most 128 columns); the CLI's default too, so "
+                      "both name the same map")
     exact: bool = Field(False, description="every cell computed exactly at every voxel (no far-field "
                         "aggregation beyond 1 km): the reference mode, for small cities")
 

@@ -1,9 +1,11 @@
-"""Hot maps: decoded band volumes kept in the worker process's memory, least recently used out.
+"""Hot maps: open maps and their decoded chunks kept in the worker process's memory, least recently used out.
 
-Opening a map reads its city rasters; the first use of a band decodes its whole volume from zarr (a few
-hundred MB for the demo city). Both stay here, so a repeat plan on a hot map touches no zarr. The bound
-is on the bytes of decoded volumes (``COVPATH_WORKER_CACHE_BYTES``); the map used last is never evicted,
-even when it alone exceeds the bound. Each process of a prefork worker has its own cache.
+Opening a map reads its city rasters; a plan, point or corridor then decodes only the chunks it touches
+(:class:`~covpath.store.CoverageMap`), which stay in the map's chunk cache, so a repeat plan on a hot map
+touches no zarr. The bound is on the bytes of decoded chunks of all maps together
+(``COVPATH_WORKER_CACHE_BYTES``): each map's cache is bounded by it, and least recently used maps are
+closed while the total exceeds it (the map used last stays). Each process of a prefork worker has its own
+cache.
 """
 
 from __future__ import annotations
@@ -18,8 +20,8 @@ from covpath.store import CoverageMap, Store
 class HotMaps:
     """A bounded LRU of :class:`~covpath.store.CoverageMap` by map id.
 
-    ``on_load(kind)`` is called with ``"map"`` when a map is opened from the store and ``"volume"``
-    when a band volume is decoded (the worker counts both in Redis).
+    ``on_load(kind)`` is called with ``"map"`` when a map is opened from the store and with ``"chunk"``
+    for each chunk decoded since the map's previous use (the worker counts both in Redis).
     """
 
     def __init__(self, store: Store, max_bytes: int, on_load: Callable[[str], None] | None = None) -> None:
@@ -27,32 +29,37 @@ class HotMaps:
         self.max_bytes = max_bytes
         self.on_load = on_load or (lambda kind: None)
         self._maps: OrderedDict[str, CoverageMap] = OrderedDict()
+        self._seen: dict[str, int] = {}
         self._lock = threading.Lock()
 
     def get(self, map_id: str, band: str | None = None) -> CoverageMap:
-        """The complete map ``map_id``, with ``band``'s volume decoded when given."""
+        """The complete map ``map_id`` (``band``: checked to exist on it)."""
         with self._lock:
+            for mid, m in self._maps.items():  # chunks decoded by the previous uses
+                for _ in range(m.loads - self._seen.get(mid, 0)):
+                    self.on_load("chunk")
+                self._seen[mid] = m.loads
             cmap = self._maps.get(map_id)
             if cmap is None:
                 cmap = self.store.open_map(map_id)
+                cmap.cache_bytes = self.max_bytes
                 self.on_load("map")
                 self._maps[map_id] = cmap
+                self._seen[map_id] = 0
             self._maps.move_to_end(map_id)
+            self._evict()
             if band is not None:
-                before = cmap.nbytes
-                cmap.volume(band)
-                if cmap.nbytes != before:
-                    self.on_load("volume")
-                    self._evict()
+                cmap.columns(band, [], [])  # NotFound for a band the map lacks
             return cmap
 
     def _evict(self) -> None:
         while len(self._maps) > 1 and self.nbytes > self.max_bytes:
-            self._maps.popitem(last=False)
+            mid, _m = self._maps.popitem(last=False)
+            self._seen.pop(mid, None)
 
     @property
     def nbytes(self) -> int:
-        """Bytes of decoded volumes held."""
+        """Bytes of decoded chunks held."""
         return sum(m.nbytes for m in self._maps.values())
 
     def __contains__(self, map_id: str) -> bool:

@@ -139,7 +139,7 @@ def _task(name: str, reports: str = "job", **kw: Any):  # noqa: ANN202
 # -- map builds ----------------------------------------------------------------------------------------
 @_task("covpath.build_map")
 def build_map(self: Task, job_id: str, spec: dict[str, Any]) -> str:
-    """Create the map of ``spec`` (rasters and empty arrays; horizons are per tile) and enqueue its missing tiles."""
+    """Create the map of ``spec`` (rasters, empty arrays; horizons come per tile), enqueue missing tiles."""
     from covpath.volume import MapSpec
 
     jobs = R.jobs

@@ -175,7 +175,8 @@ def _last_outside(sc, sr, c, r, d):
 @nb.njit(cache=True)
 def _ray_loc(k, klo, width, n):
     """Local index of ray ``k`` (of ``n``) in a level's window ``klo .. klo + width`` (-1: outside)."""
-    m = (k - klo) % n
+    m = k - klo
+    m = m + n if m < 0 else m
     return m if m < width else -1
 
 
@@ -576,7 +577,7 @@ def _gain_h(phi, phi3, a_m, kap):
 
 @nb.njit(**_FM)
 def _gain_v(th, tilt, th3, sla, kap):
-    """Linear vertical sector gain ``10^(A_V / 10)``, ``A_V = -min(12 ((theta - tilt) / theta3dB)^2, SLA_V)``."""
+    """Linear vertical sector gain ``10^(A_V / 10)``, ``A_V = -min(12 ((th - tilt) / th3dB)^2, SLA_V)``."""
     return _exp2f(-min(f32(12.0) * ((th - tilt) / th3) ** 2, sla) * kap)
 
 
@@ -930,6 +931,7 @@ def far_tile(
     phi3, a_m, th3, sla = f32(ant[0]), f32(ant[1]), f32(ant[2]), f32(ant[3])
     g_floor = f32(2.0 ** (-_KAPPA * ant[1]))
     c_los, c_nlos, c_g3, s_los, s_nlos = _band_consts(band_model, band_fc, band_par)
+    z0 = np.float64(z[0])
     for a in nb.prange(nbr):
         i0 = row_start[a]
         i1 = row_start[a + 1]
@@ -953,13 +955,8 @@ def far_tile(
             hbs = f32(site_hbs[s])
             for i in range(ni):
                 for j in range(tx):
-                    h = hor[s, i0 + i, j]
-                    q = min(max(int(math.ceil(h - z[0])), 0), nz) if h > -1e29 else 0
-                    while q > 0 and z[q - 1] >= h:
-                        q -= 1
-                    while q < nz and z[q] < h:
-                        q += 1
-                    kl[i, j] = q
+                    # z[k] = z0 + k exactly (float32 integers), so z[k] >= h  <=>  k >= ceil(h - z0)
+                    kl[i, j] = min(max(np.int64(math.ceil(np.float64(hor[s, i0 + i, j]) - z0)), 0), nz)
             for bc in range(nbc):
                 j0 = col_start[bc]
                 j1 = col_start[bc + 1]
@@ -1013,8 +1010,10 @@ def far_tile(
                                 hterm = f32(0.6 * _KAPPA) * (max(h, f32(1.5)) - f32(1.5))
                                 l2 = max(_log2f(d2sq + dz * dz), f32(0.0))
                                 lc = max(_log2f(max(d2sq, f32(100.0)) + dz * dz), f32(0.0))
-                                pl[k] = _exp2f(_q_exact(l2, lc, sln, h, hterm, True, cl, cn, g3, d2c, cbp, hbs)) * vg[k]
-                                pn[k] = _exp2f(_q_exact(l2, lc, sln, h, hterm, False, cl, cn, g3, d2c, cbp, hbs)) * vg[k]
+                                ql = _q_exact(l2, lc, sln, h, hterm, True, cl, cn, g3, d2c, cbp, hbs)
+                                qn = _q_exact(l2, lc, sln, h, hterm, False, cl, cn, g3, d2c, cbp, hbs)
+                                pl[k] = _exp2f(ql) * vg[k]
+                                pn[k] = _exp2f(qn) * vg[k]
                         for k in range(min(kmin, nz)):
                             bb[b, k, bc], bo[b, k, bc], ba[b, k, bc] = _acc(
                                 pn[k], f32(0.0), bb[b, k, bc], bo[b, k, bc], ba[b, k, bc], kc32)

@@ -549,8 +549,10 @@ def plan_space(
         (float(profile.cols[0]), float(profile.rows[0])), (float(profile.cols[-1]), float(profile.rows[-1])),
         width,
     )
-    sinr, serving = cmap.volume(band)
-    return Space(cor, sinr, serving)
+    sinr, serving = cmap.columns(band, cor.vol_r, cor.vol_c)  # the corridor's columns, from their chunks
+    n = cor.vol_r.shape[0]
+    cor = replace(cor, vol_r=np.zeros(n, np.int64), vol_c=np.arange(n, dtype=np.int64))
+    return Space(cor, sinr[None], serving[None])
 
 
 def plan(cmap: CoverageMap, req: PlanRequest) -> PlannedPath:

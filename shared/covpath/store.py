@@ -25,7 +25,9 @@ processes or machines over a shared store. A map whose
 from __future__ import annotations
 
 import asyncio
+import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -316,11 +318,13 @@ class Store:
 
 @dataclass
 class CoverageMap:
-    """A complete map: metadata plus lazily loaded, then memory-resident, band volumes.
+    """A complete map: metadata plus band volumes read chunk by chunk, on demand.
 
     Positions are grid coordinates ``(col, row)`` of the city (see :mod:`covpath.city`); altitudes are
-    metres in the city's vertical datum. Volumes load on first use and stay in memory, transposed to
-    ``(y, x, z)`` so that a column is contiguous.
+    metres in the city's vertical datum. A point, a column, a path profile or a corridor reads only the
+    chunks it touches; decoded chunks (transposed to ``(y, x, z)`` so that a column is contiguous) stay in
+    a least-recently-used cache of at most ``cache_bytes`` (the chunk used last always stays).
+    :meth:`volume` decodes a whole band at once, for work that reads all of it (the evaluation).
     """
 
     group: zarr.Group
@@ -329,7 +333,12 @@ class CoverageMap:
     spec: MapSpec
     z0: float
     nz: int
+    cache_bytes: int = 512 * 2**20
     _vol: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False)
+    _chunks: OrderedDict = field(default_factory=OrderedDict, repr=False)
+    _chunk_bytes: int = 0
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    loads: int = 0  # chunks decoded so far
 
     @property
     def area(self):  # noqa: ANN201 - Area
@@ -353,7 +362,7 @@ class CoverageMap:
         return band
 
     def volume(self, band: str) -> tuple[np.ndarray, np.ndarray]:
-        """``(sinr, serving)`` of ``band`` as in-memory ``(y, x, z)`` arrays (loaded once)."""
+        """``(sinr, serving)`` of ``band`` as whole in-memory ``(y, x, z)`` arrays (decoded once)."""
         band = self._band(band)
         if band not in self._vol:
             s = np.ascontiguousarray(np.transpose(self.group[f"{band}/sinr"][...], (1, 2, 0)))
@@ -364,9 +373,57 @@ class CoverageMap:
         return self._vol[band]
 
     @property
+    def chunk(self) -> int:
+        """Edge (columns) of the stored chunks."""
+        return int(self.group[f"{self.bands[0]}/sinr"].chunks[1])
+
+    def _chunk(self, band: str, ci: int, cj: int) -> tuple[np.ndarray, np.ndarray]:
+        key = (band, ci, cj)
+        with self._lock:
+            got = self._chunks.get(key)
+            if got is not None:
+                self._chunks.move_to_end(key)
+                return got
+        c = self.chunk
+        ny, nx = self.area.shape
+        sel = (slice(None), slice(ci * c, min(ci * c + c, ny)), slice(cj * c, min(cj * c + c, nx)))
+        s = np.ascontiguousarray(np.transpose(self.group[f"{band}/sinr"][sel], (1, 2, 0)))
+        v = np.ascontiguousarray(np.transpose(self.group[f"{band}/serving"][sel], (1, 2, 0)))
+        with self._lock:
+            self.loads += 1
+            if key not in self._chunks:
+                self._chunks[key] = (s, v)
+                self._chunk_bytes += s.nbytes + v.nbytes
+            while len(self._chunks) > 1 and self._chunk_bytes > self.cache_bytes:
+                _k, (os_, ov) = self._chunks.popitem(last=False)
+                self._chunk_bytes -= os_.nbytes + ov.nbytes
+        return s, v
+
+    def columns(self, band: str, ri: np.ndarray, ci: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """SINR and serving cell ``(n, nz)`` of the area-local columns ``(ri, ci)``, from their chunks."""
+        band = self._band(band)
+        ri = np.asarray(ri, np.int64)
+        ci = np.asarray(ci, np.int64)
+        if band in self._vol:
+            s, v = self._vol[band]
+            return s[ri, ci], v[ri, ci]
+        c = self.chunk
+        arr = self.group[f"{band}/serving"]
+        sinr = np.empty((ri.shape[0], self.nz), np.float16)
+        serv = np.empty((ri.shape[0], self.nz), arr.dtype)
+        key = (ri // c) * (1 << 20) + ci // c
+        for k in np.unique(key):
+            at = np.flatnonzero(key == k)
+            s, v = self._chunk(band, int(k >> 20), int(k & ((1 << 20) - 1)))
+            lr, lc = ri[at] % c, ci[at] % c
+            sinr[at] = s[lr, lc]
+            serv[at] = v[lr, lc]
+        return sinr, serv
+
+    @property
     def nbytes(self) -> int:
-        """Bytes held by the loaded volumes."""
-        return sum(s.nbytes + v.nbytes for s, v in self._vol.values())
+        """Bytes held by decoded volumes and chunks."""
+        return sum(s.nbytes + v.nbytes for s, v in self._vol.values()) + self._chunk_bytes
 
     def _local(self, cols: np.ndarray, rows: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
         a = self.area
@@ -403,40 +460,52 @@ class CoverageMap:
         constraints: FlightConstraints = DEFAULT_CONSTRAINTS,
     ) -> Profile:
         """The path profile of ``band`` from ``start`` to ``goal`` (grid coordinates ``(col, row)``)."""
-        sinr, serv = self.volume(band)
+        self._band(band)
         self._local(np.array([start[0]]), np.array([start[1]]), "start")
         self._local(np.array([goal[0]]), np.array([goal[1]]), "goal")
         cols, rows, step = sample_segment(start, goal)
         ri, ci = self._local(cols, rows, "goal")
         ground, surface, floor, ceiling = self.column_limits(cols, rows, constraints)
+        sinr, serv = self.columns(band, ri, ci)
         return Profile(
-            cols=cols, rows=rows, step=step, z=self.z, sinr=sinr[ri, ci], serving=serv[ri, ci],
+            cols=cols, rows=rows, step=step, z=self.z, sinr=sinr, serving=serv,
             ground=ground, surface=surface, floor=floor, ceiling=ceiling,
         )
 
     def point(self, band: str, col: float, row: float, z: float) -> tuple[float, int]:
         """SINR (dB; NaN inside the surface) and serving cell at the voxel nearest ``(col, row, z)``."""
-        sinr, serv = self.volume(band)
+        self._band(band)
         ri, ci = self._local(np.array([col]), np.array([row]), "position")
         k = int(round(float(z) - self.z0))
         if not 0 <= k < self.nz:
             top = self.z0 + self.nz - 1
             raise OutsideArea(f"altitude {z} m is outside the volume [{self.z0}, {top}]", "z")
-        return float(sinr[ri[0], ci[0], k]), int(serv[ri[0], ci[0], k])
+        sinr, serv = self.columns(band, ri, ci)
+        return float(sinr[0, k]), int(serv[0, k])
 
     def column(self, band: str, col: float, row: float) -> tuple[np.ndarray, np.ndarray]:
         """SINR and serving cell over all levels of the column nearest ``(col, row)``."""
-        sinr, serv = self.volume(band)
         ri, ci = self._local(np.array([col]), np.array([row]), "position")
-        return sinr[ri[0], ci[0]].copy(), serv[ri[0], ci[0]].copy()
+        sinr, serv = self.columns(band, ri, ci)
+        return sinr[0], serv[0]
 
     def horizontal_slice(self, band: str, agl: float) -> np.ndarray:
         """SINR (dB) over the area at ``agl`` m above the ground of each column (NaN inside surfaces)."""
-        sinr, _ = self.volume(band)
+        band = self._band(band)
         a = self.area
         g = self.city.ground[a.row0 : a.row1, a.col0 : a.col1]
         k = np.clip(np.rint(g + agl - self.z0).astype(np.int64), 0, self.nz - 1)
-        return np.take_along_axis(sinr, k[:, :, None], axis=2)[:, :, 0]
+        if band in self._vol:
+            return np.take_along_axis(self._vol[band][0], k[:, :, None], axis=2)[:, :, 0]
+        out = np.empty(a.shape, np.float16)
+        arr = self.group[f"{band}/sinr"]
+        c = self.chunk
+        for r0 in range(0, a.shape[0], c):  # chunk by chunk, through zarr only (the cache stays as it is)
+            for c0 in range(0, a.shape[1], c):
+                blk = arr[:, r0 : r0 + c, c0 : c0 + c]
+                kk = k[r0 : r0 + c, c0 : c0 + c]
+                out[r0 : r0 + c, c0 : c0 + c] = np.take_along_axis(blk, kk[None], axis=0)[0]
+        return out
 
     def height_summary(self, band: str) -> list[dict[str, float]]:
         """Per height above ground (1 m bins): voxel count, mean SINR (dB) and outage share."""

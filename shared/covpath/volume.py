@@ -332,7 +332,9 @@ class TileContext:
         )
         return best, oth, arg
 
-    def parts(self, tile: tuple[int, int]) -> Iterator[tuple[tuple[int, int, int, int], np.ndarray, np.ndarray]]:
+    def parts(
+        self, tile: tuple[int, int]
+    ) -> Iterator[tuple[tuple[int, int, int, int], np.ndarray, np.ndarray]]:
         """The tile chunk by chunk: ``(area-local (r0, r1, c0, c1), sinr, serving)``, ``(n_bands, nz, h, w)``.
 
         The horizons of every site a chunk of the tile needs exactly are computed once for the whole

@@ -74,3 +74,16 @@ def test_agreement_fractional_sites_whole_dsm() -> None:
     z = np.arange(np.floor(city.ground.min()), city.ground.max() + 121, dtype=np.float32)
     share = los_agreement(horizon_heights(city), horizon_heights_raymarch(city), city.dsm, z)
     assert share >= 0.995
+
+
+def test_a_box_gives_the_bits_of_the_whole_area() -> None:
+    # tiles compute their own horizons: the ray tree of a site does not depend on the box it serves
+    city = demo_city(360, n_sites=5, seed=4)
+    a = city.meta.area
+    whole = horizon_heights(city)
+    from covpath import _kernels
+
+    boxes = ((a.row0, a.col0, 37, 64), (a.row0 + 100, a.col0 + 150, 64, 29), (a.row1 - 8, a.col1 - 8, 8, 8))
+    for r0, c0, h, w in boxes:
+        box = _kernels.horizon_maps(city.dsm, city.site_grid(), r0, r0 + h, c0, c0 + w)
+        assert np.array_equal(box, whole[:, r0 - a.row0 : r0 - a.row0 + h, c0 - a.col0 : c0 - a.col0 + w])

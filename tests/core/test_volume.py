@@ -11,7 +11,7 @@ from covpath.city import Area, City, CityMeta, Site
 from covpath.demo import demo_city
 from covpath.los import horizon_heights
 from covpath.propagation import path_loss_db
-from covpath.volume import MapSpec, VolumeGrid, compute_tile, noise_mw, sinr_reference
+from covpath.volume import FarField, MapSpec, TileContext, VolumeGrid, compute_tile, noise_mw, sinr_reference
 
 BANDS = tuple(DEFAULT_BANDS.values())
 
@@ -24,7 +24,8 @@ def city() -> City:
 @pytest.mark.parametrize("kind", ["omni", "sector3"])
 def test_kernel_matches_float64(city: City, kind: str) -> None:
     spec = MapSpec(
-        city_id=city.city_id, bands=BANDS, area=city.meta.area, antenna=AntennaModel(kind=kind), tile=32
+        city_id=city.city_id, bands=BANDS, area=city.meta.area, antenna=AntennaModel(kind=kind), tile=32,
+        far_field=None,
     )
     grid = VolumeGrid.for_city(city, spec)
     hor = horizon_heights(city)
@@ -190,3 +191,91 @@ def test_breakpoint_region_near_the_ground() -> None:
     err = np.abs(ref - got)
     assert np.nanmax(err) <= 1e-3
     assert np.nanmax(err[:, low]) <= 1e-3
+
+
+def _pair(c: City, ff: FarField, kind: str = "omni", bands: tuple = BANDS, tile: int = 64) -> tuple:
+    exact = MapSpec(city_id=c.city_id, bands=bands, area=c.meta.area, antenna=AntennaModel(kind=kind),
+                    tile=tile, far_field=None)
+    approx = exact.model_copy(update={"far_field": ff})
+    grid = VolumeGrid.for_city(c, exact)
+    return TileContext(c, exact, grid), TileContext(c, approx, grid), grid
+
+
+@pytest.fixture(scope="module")
+def spread() -> City:
+    return demo_city(480, n_sites=7, seed=3)
+
+
+@pytest.mark.parametrize("kind", ["omni", "sector3"])
+def test_far_field_with_1_m_blocks_is_the_exact_model(spread: City, kind: str) -> None:
+    # far cells with their power at every pixel (block_m = 1) and every voxel's own LoS: the far kernel
+    # must then reproduce the exact computation (up to float32 summation order), serving cell included
+    ex, ap, grid = _pair(spread, FarField(radius_m=60.0, block_m=1, min_near=1), kind)
+    tiles = grid.tiles()
+    n_far = 0
+    for tile in (tiles[0], tiles[len(tiles) // 2], tiles[-1]):
+        near, far, _ = ap.split_sites(ap._tile_pixels(tile))
+        n_far += len(far)
+        se, ve = ex.compute(tile)
+        sa, va = ap.compute(tile)
+        assert np.array_equal(np.isnan(se), np.isnan(sa))
+        ok = np.isfinite(se)
+        assert np.abs(se[ok] - sa[ok]).max() <= 2e-3
+        assert np.mean(ve[ok] == va[ok]) >= 0.9999
+    assert n_far >= 10, "the test must exercise far cells"
+
+
+def test_far_field_error_against_the_exact_model(spread: City) -> None:
+    # 8 m blocks and a radius that leaves most cells far: powers at block centres only; the bar is the
+    # city-scale error budget (median 0.01, p99 0.1, max 1 dB, serving cell 99.9 %)
+    ex, ap, grid = _pair(spread, FarField(radius_m=200.0, block_m=8, min_near=2), bands=BANDS[1:2])
+    errs, same = [], []
+    assert sum(len(ap.split_sites(ap._tile_pixels(t))[1]) for t in grid.tiles()) >= 50
+    for tile in grid.tiles():
+        se, ve = ex.compute(tile)
+        sa, va = ap.compute(tile)
+        ok = np.isfinite(se)
+        errs.append(np.abs(se[ok] - sa[ok]))
+        same.append(ve[ok] == va[ok])
+    err = np.concatenate(errs)
+    assert np.median(err) <= 0.01 and np.percentile(err, 99) <= 0.1 and err.max() <= 1.0
+    assert np.mean(np.concatenate(same)) >= 0.999
+
+
+def test_coarse_tier_is_close_above_the_roofs(spread: City) -> None:
+    ex, ap, grid = _pair(spread, FarField(radius_m=60.0, block_m=4, min_near=1, coarse_radius_m=150.0),
+                         bands=BANDS[1:2])
+    tile = grid.tiles()[4]
+    assert len(ap.split_sites(ap._tile_pixels(tile))[2]) > 0, "the test must exercise coarse cells"
+    se, _ = ex.compute(tile)
+    sa, _ = ap.compute(tile)
+    r0, r1, c0, c1 = ap._tile_pixels(tile)
+    agl = grid.z[:, None, None] - spread.ground[r0:r1, c0:c1][None]
+    high = np.isfinite(se[0]) & (agl >= 40.0)
+    assert np.percentile(np.abs(se[0][high] - sa[0][high]), 99) <= 0.5
+
+
+def test_a_single_uma_band_takes_the_breakpoint() -> None:
+    # no band shares the representative's sums: the kernel must still use the 38.901 breakpoint formula
+    n = 400
+    ground = np.zeros((n, n), np.float32)
+    meta = CityMeta(name="bp1", shape=(n, n), area=Area(row0=0, row1=n, col0=0, col1=n),
+                    sites=(Site(id="a", x=10.5, y=-200.5, height_agl=3.0),))
+    c = City(meta, ground.copy(), ground)
+    spec = MapSpec(city_id=c.city_id, bands=(DEFAULT_BANDS["nr3500"],), area=meta.area, tile=64,
+                   far_field=None)
+    grid = VolumeGrid.for_city(c, spec)
+    tile = (3, 5)
+    r0, r1, c0, c1 = grid.tile_bounds(tile)
+    sinr, _ = compute_tile(c, spec, grid, tile)
+    rr, cc = np.meshgrid(np.arange(r0, r1, 4), np.arange(c0, c1, 4), indexing="ij")
+    ref, _ = sinr_reference(c, spec, grid, horizon_heights(c), rr.ravel(), cc.ravel())
+    got = sinr[:, :, rr.ravel() - r0, cc.ravel() - c0]
+    assert np.nanmax(np.abs(ref - got)) <= 1e-3
+
+
+def test_tiles_are_whole_chunks(city: City) -> None:
+    with pytest.raises(ValueError, match="multiple"):
+        MapSpec(city_id=city.city_id, bands=BANDS, area=city.meta.area, tile=200)
+    spec = MapSpec(city_id=city.city_id, bands=BANDS, area=city.meta.area, tile=256)
+    assert VolumeGrid.for_city(city, spec).chunk == 128
