@@ -892,6 +892,7 @@ def far_tile(
     blk_r: np.ndarray,
     blk_c: np.ndarray,
     blk_ground: np.ndarray,
+    ground: np.ndarray,
     z: np.ndarray,
     sites: np.ndarray,
     site_hbs: np.ndarray,
@@ -905,6 +906,7 @@ def far_tile(
     band_fc: np.ndarray,
     band_par: np.ndarray,
     site_eirp: np.ndarray,
+    init: bool,
     out_best: np.ndarray,
     out_oth: np.ndarray,
     out_arg: np.ndarray,
@@ -914,13 +916,17 @@ def far_tile(
     hor: (F, ty, tx) float32 horizon heights of the far sites over the tile (the same as the near ones:
     every voxel's LoS state is exact); the tile's pixels form blocks, block row ``a`` being the pixel rows
     ``row_start[a] .. row_start[a + 1] - 1`` and block column ``b`` the columns ``col_start[b] ..``;
-    blk_r, blk_c: grid coordinates of the block centres; blk_ground: (nbr, nbc) ground there. Each far
+    blk_r, blk_c: grid coordinates of the block centres; blk_ground: (nbr, nbc) ground there; ground:
+    (ty, tx) the pixels' own ground: at the levels where a block's columns lie on both sides of the
+    22.5 m switch between TR 38.901 and TR 36.777 (a metre or two), each column takes the formula of its
+    own height above ground, with the block centre's distance. Each far
     cell's LoS and NLoS received powers (the model of :func:`sinr_tile`, TR 38.901 breakpoint and d2D
     clamp included: :func:`_q_exact`; close-in: :func:`_q_close`; sector gain at the block centre) are
     evaluated once per block and level; the voxel takes the LoS or NLoS one by its own horizon. Levels
     where a site is LoS (or NLoS) at every column of a block are summed once for the block.
     Other parameters as :func:`sinr_tile`. out_best, out_oth: (B, nz, ty, tx) float32 (band units);
-    out_arg: int16 cell index (-1: no far cell)."""
+    out_arg: int16 cell index (-1: no far cell). ``init``: start from zero; otherwise the sites are added
+    to what the outputs hold (sites of another block size, from an earlier call)."""
     nb_ = band_fc.shape[0]
     nz = z.shape[0]
     nf = sites.shape[0]
@@ -940,16 +946,30 @@ def far_tile(
         pl = np.empty(nz, np.float32)
         pn = np.empty(nz, np.float32)
         vg = np.empty(nz, np.float32)
+        l2a = np.empty(nz, np.float32)
+        lca = np.empty(nz, np.float32)
+        sw0 = np.empty(nbc, np.int64)  # levels sw0 .. sw1 - 1 of a block straddle the 22.5 m switch
+        sw1 = np.empty(nbc, np.int64)
+        for bc in range(nbc):
+            gmin = np.inf
+            gmax = -np.inf
+            for i in range(i0, i1):
+                for j in range(col_start[bc], col_start[bc + 1]):
+                    gmin = min(gmin, np.float64(ground[i, j]))
+                    gmax = max(gmax, np.float64(ground[i, j]))
+            sw0[bc] = min(max(np.int64(math.floor(gmin + 22.5 - z0)), 0), nz)
+            sw1[bc] = min(max(np.int64(math.floor(gmax + 22.5 - z0)) + 2, 0), nz)
         bb = np.zeros((nb_, nz, nbc), np.float32)  # per block: strongest certain power, others, its cell
         bo = np.zeros((nb_, nz, nbc), np.float32)
         ba = np.full((nb_, nz, nbc), -1, np.int32)
-        for b in range(nb_):
-            for k in range(nz):
-                for i in range(i0, i1):
-                    for j in range(tx):
-                        out_best[b, k, i, j] = 0.0
-                        out_oth[b, k, i, j] = 0.0
-                        out_arg[b, k, i, j] = -1
+        if init:
+            for b in range(nb_):
+                for k in range(nz):
+                    for i in range(i0, i1):
+                        for j in range(tx):
+                            out_best[b, k, i, j] = 0.0
+                            out_oth[b, k, i, j] = 0.0
+                            out_arg[b, k, i, j] = -1
         for s in range(nf):
             zs = f32(sites[s, 2])
             hbs = f32(site_hbs[s])
@@ -991,6 +1011,9 @@ def far_tile(
                         cl = f32(c_los[b] + ce)
                         cn = f32(c_nlos[b] + ce)
                         g3 = f32(c_g3[b] + ce)
+                        cbp = f32(4.0 * (site_hbs[s] - 1.0) * band_fc[b] * 1e9 / _C_LIGHT)
+                        k0 = sw0[bc] if band_model[b] == 0 else 0
+                        k1 = sw1[bc] if band_model[b] == 0 else 0
                         if band_model[b] == 1:
                             sl = s_los[b]
                             sn = s_nlos[b]
@@ -1000,7 +1023,6 @@ def far_tile(
                                 pl[k] = _exp2f(_q_close(l2, True, cl, cn, sl, sn)) * vg[k]
                                 pn[k] = _exp2f(_q_close(l2, False, cl, cn, sl, sn)) * vg[k]
                         else:
-                            cbp = f32(4.0 * (site_hbs[s] - 1.0) * band_fc[b] * 1e9 / _C_LIGHT)
                             for k in range(nz):
                                 zk = z[k]
                                 dz = zs - zk
@@ -1010,20 +1032,44 @@ def far_tile(
                                 hterm = f32(0.6 * _KAPPA) * (max(h, f32(1.5)) - f32(1.5))
                                 l2 = max(_log2f(d2sq + dz * dz), f32(0.0))
                                 lc = max(_log2f(max(d2sq, f32(100.0)) + dz * dz), f32(0.0))
+                                l2a[k] = l2
+                                lca[k] = lc
                                 ql = _q_exact(l2, lc, sln, h, hterm, True, cl, cn, g3, d2c, cbp, hbs)
                                 qn = _q_exact(l2, lc, sln, h, hterm, False, cl, cn, g3, d2c, cbp, hbs)
                                 pl[k] = _exp2f(ql) * vg[k]
                                 pn[k] = _exp2f(qn) * vg[k]
                         for k in range(min(kmin, nz)):
+                            if k0 <= k < k1:
+                                continue
                             bb[b, k, bc], bo[b, k, bc], ba[b, k, bc] = _acc(
                                 pn[k], f32(0.0), bb[b, k, bc], bo[b, k, bc], ba[b, k, bc], kc32)
                         for k in range(kmax, nz):
+                            if k0 <= k < k1:
+                                continue
                             bb[b, k, bc], bo[b, k, bc], ba[b, k, bc] = _acc(
                                 pl[k], f32(0.0), bb[b, k, bc], bo[b, k, bc], ba[b, k, bc], kc32)
                         for k in range(kmin, kmax):
+                            if k0 <= k < k1:
+                                continue
                             for i in range(ni):
                                 for j in range(j0, j1):
                                     pw = pl[k] if k >= kl[i, j] else pn[k]
+                                    ob = out_best[b, k, i0 + i, j]
+                                    out_best[b, k, i0 + i, j] = max(pw, ob)
+                                    out_oth[b, k, i0 + i, j] += min(pw, ob)
+                                    if pw > ob:
+                                        out_arg[b, k, i0 + i, j] = np.int16(kc32)
+                        for k in range(k0, k1):  # the 22.5 m switch: each column by its own height
+                            for i in range(ni):
+                                for j in range(j0, j1):
+                                    h = z[k] - ground[i0 + i, j]
+                                    hn = min(max(h, f32(1.0)), f32(100.0))
+                                    sln = (f32(46.0) - f32(7.0 * math.log10(2.0)) * _log2f(hn)) * f32(0.05)
+                                    hterm = f32(0.6 * _KAPPA) * (max(h, f32(1.5)) - f32(1.5))
+                                    los = k >= kl[i, j]
+                                    q = _q_exact(l2a[k], lca[k], sln, h, hterm, los, cl, cn, g3, d2c, cbp,
+                                                 hbs)
+                                    pw = _exp2f(q) * vg[k]
                                     ob = out_best[b, k, i0 + i, j]
                                     out_best[b, k, i0 + i, j] = max(pw, ob)
                                     out_oth[b, k, i0 + i, j] += min(pw, ob)

@@ -43,13 +43,17 @@ CHUNK = 128
 class FarField(Frozen):
     """How cells far from a tile enter its SINR (see the module docstring): every cell stays in the sum.
 
-    Cells whose horizontal distance to the tile is within ``radius_m`` (and always the ``min_near``
+    Cells whose horizontal distance to a chunk is within ``radius_m`` (and always the ``min_near``
     nearest) are computed exactly at every voxel; the others ("far") keep every voxel's exact LoS state
-    but take their received power at the centre of the ``block_m`` x ``block_m`` m block the voxel is
-    in."""
+    but take their received power at the centre of the block the voxel is in: ``block_m`` m up to
+    ``2 radius_m``, doubling with every doubling of the distance, at most ``max_block_m``. Beyond
+    ``coarse_radius_m`` (off by default) a cell's LoS state comes from its horizon over the
+    ``coarse_block_m`` block-maximum DSM instead (the same for every voxel of a coarse block): cost that
+    stops growing with the city, at a measured price in accuracy near the ground (docs/scale.md)."""
 
     radius_m: Annotated[float, Field(ge=50.0, le=100_000.0)] = 500.0
-    block_m: Annotated[int, Field(ge=1, le=64)] = 4
+    block_m: Annotated[int, Field(ge=1, le=64)] = 8
+    max_block_m: Annotated[int, Field(ge=1, le=256)] = 64
     min_near: Annotated[int, Field(ge=1, le=64)] = 4
     coarse_radius_m: Annotated[float | None, Field(ge=100.0, le=100_000.0)] = None
     coarse_block_m: Annotated[int, Field(ge=2, le=64)] = 8
@@ -300,11 +304,29 @@ class TileContext:
         """The far sites' strongest power, the others' sum (mW) and the strongest cell, per band and voxel.
 
         ``hor``: the sites' horizon heights over the box. Each far cell's power is taken at the centre of
-        its ``block_m`` block (the grid of blocks is fixed by the city, not the tile) with the LoS state
-        of every voxel's own horizon."""
+        its block (grids of blocks fixed by the city, not the tile) with the LoS state of every voxel's own
+        horizon. The block edge grows with the distance: ``block_m`` up to ``2 radius_m``, twice that up
+        to ``4 radius_m``, and so on (at most ``max_block_m``), so a block is always about the same small
+        share of the distance (a half diagonal below 1.2 % of it by default)."""
         ff = self.spec.far_field
         assert ff is not None
-        B = ff.block_m
+        d = self._box_distance(box)[sel]
+        level = np.clip(np.floor(np.log2(np.maximum(d, ff.radius_m) / ff.radius_m)), 0, 6).astype(np.int64)
+        blocks = np.minimum(ff.block_m * 2**level, max(ff.max_block_m, ff.block_m))
+        R0, R1, C0, C1 = box
+        shape = (len(self.spec.bands), self.grid.nz, R1 - R0, C1 - C0)
+        best = np.empty(shape, np.float32)
+        oth = np.empty(shape, np.float32)
+        arg = np.empty(shape, np.int16)
+        for n, B in enumerate(np.unique(blocks)):
+            at = np.flatnonzero(blocks == B)
+            self._far_blocks(int(B), sel[at], hor[at], box, n == 0, best, oth, arg)
+        return best, oth, arg
+
+    def _far_blocks(
+        self, B: int, sel: np.ndarray, hor: np.ndarray, box: tuple[int, int, int, int], init: bool,
+        best: np.ndarray, oth: np.ndarray, arg: np.ndarray,
+    ) -> None:
         R0, R1, C0, C1 = box
         rb = np.arange(R0 // B, (R1 - 1) // B + 1)
         cb = np.arange(C0 // B, (C1 - 1) // B + 1)
@@ -319,18 +341,14 @@ class TileContext:
                      np.clip(np.rint(blk_c).astype(np.int64), 0, cols - 1))]
         )
         cell_ptr, order = self._cells_of_sites(sel)
-        shape = (len(self.spec.bands), self.grid.nz, R1 - R0, C1 - C0)
-        best = np.empty(shape, np.float32)
-        oth = np.empty(shape, np.float32)
-        arg = np.empty(shape, np.int16)
         _kernels.far_tile(
             np.ascontiguousarray(hor), row_start.astype(np.int64), col_start.astype(np.int64), blk_r, blk_c,
-            blk_ground, self.grid.z, np.ascontiguousarray(self.sites[sel]),
+            blk_ground, np.ascontiguousarray(self.city.ground[R0:R1, C0:C1]), self.grid.z,
+            np.ascontiguousarray(self.sites[sel]),
             np.ascontiguousarray(self.hbs[sel]), cell_ptr, order, self.cells.azimuth, self.cells.tilt,
             self.sectored, self.ant, self.band_model, self.band_fc, self.band_par,
-            np.ascontiguousarray(self.site_tx[:, sel]), best, oth, arg,
+            np.ascontiguousarray(self.site_tx[:, sel]), init, best, oth, arg,
         )
-        return best, oth, arg
 
     def parts(
         self, tile: tuple[int, int]

@@ -210,7 +210,7 @@ def spread() -> City:
 def test_far_field_with_1_m_blocks_is_the_exact_model(spread: City, kind: str) -> None:
     # far cells with their power at every pixel (block_m = 1) and every voxel's own LoS: the far kernel
     # must then reproduce the exact computation (up to float32 summation order), serving cell included
-    ex, ap, grid = _pair(spread, FarField(radius_m=60.0, block_m=1, min_near=1), kind)
+    ex, ap, grid = _pair(spread, FarField(radius_m=60.0, block_m=1, max_block_m=1, min_near=1), kind)
     tiles = grid.tiles()
     n_far = 0
     for tile in (tiles[0], tiles[len(tiles) // 2], tiles[-1]):

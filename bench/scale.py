@@ -1,0 +1,224 @@
+"""Benchmark: whole cities (issue 10 / docs/scale.md). Prints and writes ``bench/RESULTS.md`` ("City scale").
+
+- Builds of synthetic cities made by the demo generator at the demo's site density (1.5 km / 19 sites,
+  3 km / 76, 5 km / 210), one band (``nr3500``), ``omni``, in a fresh process each: wall time, peak RSS
+  and store size; the cost exponent in area; the 3 km city also in exact mode (every cell exactly) and the
+  5 km city also with the coarse tier beyond 1.5 km.
+- Accuracy of the default far field against exact mode on the 3 km city: every voxel of randomly chosen
+  128 x 128 chunks (both computed in float32, so the stored float16 rounding is not counted), all voxels
+  and flight levels (10 m AGL and up), serving cell, per-height outage share.
+- Planning on the 5 km map with warm chunks: a 4 km ``caastar`` and ``caa3d`` plan; a cold
+  ``covpath plan`` on the demo map (a new process: wall time and peak RSS).
+
+Run: ``.venv/bin/python bench/scale.py [--quick]`` (``--quick``: no 5 km city, 4 accuracy chunks).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from _results import machine, write_section  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+SECTION = "## City scale (bench/scale.py)"
+BAND = "nr3500"
+
+
+def one_build(size: int, sites: int, store: str, mode: str) -> dict:
+    """Build one city's map in this process (``mode``: default, exact or coarse); a JSON-ready record."""
+    from covpath.bands import resolve_bands
+    from covpath.demo import demo_city
+    from covpath.store import Store
+    from covpath.volume import FarField, MapSpec
+
+    city = demo_city(size, sites)
+    st = Store(store)
+    st.put_city(city)
+    ff = {"default": FarField(), "exact": None, "coarse": FarField(coarse_radius_m=1500.0)}[mode]
+    spec = MapSpec(city_id=city.city_id, bands=resolve_bands([BAND]), area=city.meta.area, far_field=ff)
+    t0 = time.perf_counter()
+    st.build_map(city, spec)
+    total = time.perf_counter() - t0
+    t = st.open_map(spec.map_id).info()["timings"]
+    files = (Path(store) / "maps" / spec.map_id / BAND).rglob("*")
+    size_b = sum(p.stat().st_size for p in files if p.is_file())
+    a = city.meta.area
+    return {"size": size, "sites": sites, "mode": mode, "map_id": spec.map_id, "total_s": total,
+            "create_s": t["create_s"], "compute_s": t["compute_s"], "area_km2": a.shape[0] * a.shape[1] / 1e6,
+            "voxels": a.shape[0] * a.shape[1] * st.open_map(spec.map_id).nz, "band_bytes": size_b,
+            "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}
+
+
+def child_build(size: int, sites: int, store: Path, mode: str) -> dict:
+    out = subprocess.run([sys.executable, __file__, "--one", str(size), str(sites), str(store), mode],
+                         capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def accuracy(n_chunks: int) -> dict:
+    """Default far field vs exact mode on the 3 km city, every voxel of ``n_chunks`` random chunks."""
+    from covpath.bands import resolve_bands
+    from covpath.demo import demo_city
+    from covpath.metrics import OUTAGE_DB
+    from covpath.volume import FarField, MapSpec, TileContext, VolumeGrid
+
+    city = demo_city(3000, 76)
+    ex = MapSpec(city_id=city.city_id, bands=resolve_bands([BAND]), area=city.meta.area, tile=128,
+                 far_field=None)
+    ap = ex.model_copy(update={"far_field": FarField()})
+    grid = VolumeGrid.for_city(city, ex)
+    ce, ca = TileContext(city, ex, grid), TileContext(city, ap, grid)
+    tiles = grid.tiles()
+    pick = np.random.default_rng(2026).choice(len(tiles), n_chunks, replace=False)
+    errs, flight, same = [], [], []
+    nz = grid.nz
+    out_e = np.zeros(nz + 200)
+    out_a = np.zeros(nz + 200)
+    cnt = np.zeros(nz + 200)
+    t_e = t_a = 0.0
+    for k in pick:
+        t0 = time.perf_counter()
+        se, ve = ce.compute(tiles[k])
+        t1 = time.perf_counter()
+        sa, va = ca.compute(tiles[k])
+        t_a += time.perf_counter() - t1
+        t_e += t1 - t0
+        r0, r1, c0, c1 = ca._tile_pixels(tiles[k])
+        agl = np.broadcast_to(grid.z[:, None, None] - city.ground[r0:r1, c0:c1][None], se.shape[1:])
+        ok = np.isfinite(se[0])
+        e = np.abs(se[0] - sa[0])[ok]
+        h = agl[ok]
+        errs.append(e)
+        flight.append(e[h >= 10.0])
+        same.append((ve[0] == va[0])[ok])
+        hb = np.clip(np.rint(h).astype(np.int64), 0, nz + 199)
+        np.add.at(cnt, hb, 1.0)
+        np.add.at(out_e, hb, (se[0][ok] <= OUTAGE_DB).astype(float))
+        np.add.at(out_a, hb, (sa[0][ok] <= OUTAGE_DB).astype(float))
+    e, f = np.concatenate(errs), np.concatenate(flight)
+    has = cnt > 1000
+    share = np.abs(out_e[has] - out_a[has]) / cnt[has] * 100.0
+    return {"chunks": int(n_chunks), "voxels": int(e.size), "median": float(np.median(e)),
+            "p99": float(np.percentile(e, 99)), "max": float(e.max()), "f_median": float(np.median(f)),
+            "f_p99": float(np.percentile(f, 99)), "f_max": float(f.max()), "f_voxels": int(f.size),
+            "serving": float(np.mean(np.concatenate(same))), "outage_share_pts": float(share.max()),
+            "exact_s_per_chunk": t_e / n_chunks, "far_s_per_chunk": t_a / n_chunks}
+
+
+def plans(store: str, map_id: str, length: float = 4000.0) -> dict:
+    """``length`` m caastar and caa3d plans on a built map, chunks warm (each run twice, the second timed)."""
+    from covpath.planning import PlanRequest, Position, plan
+    from covpath.store import Store
+
+    cmap = Store(store).open_map(map_id)
+    a = cmap.area
+    out: dict = {}
+    for planner in ("caastar", "caa3d"):
+        ts = []
+        for k in range(3):
+            r = a.row0 + int(length / 12) + int(length / 25) * k
+            x0, y0 = (float(v) for v in cmap.city.grid_to_xy(a.col0 + length / 20, r))
+            x1, y1 = x0 + length * math.cos(0.1 * k), y0 - length * math.sin(0.1 * k)
+            req = PlanRequest(band=BAND, planner=planner, start=Position(x=x0, y=y0),
+                              goal=Position(x=x1, y=y1))
+            plan(cmap, req)
+            t0 = time.perf_counter()
+            plan(cmap, req)
+            ts.append(time.perf_counter() - t0)
+        out[planner] = float(np.median(ts))
+    return out
+
+
+def cold_plan(store: Path) -> dict:
+    """``covpath plan`` in a new process on the demo map (3 bands), with /usr/bin/time's peak RSS."""
+    env_store = str(store)
+    run = [sys.executable, "-m", "covpath.cli", "--store", env_store]
+    subprocess.run([*run, "build-map", "--city", "demo"], check=True, capture_output=True)
+    map_id = subprocess.run([*run, "build-map", "--city", "demo"], check=True, capture_output=True,
+                            text=True).stdout.split()[-1]
+    args = [*run, "plan", "--map", map_id, "--band", BAND, "--planner", "caastar", "--from", "104300,196200",
+            "--to", "105200,195300", "--out", str(store / "p.geojson")]
+    subprocess.run(args, check=True, capture_output=True)  # JIT caches and OS file cache warm
+    t0 = time.perf_counter()
+    r = subprocess.run(["/usr/bin/time", "-f", "%M", *args], check=True, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    return {"wall_s": wall, "rss_mb": int(r.stderr.strip().splitlines()[-1]) / 1024}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--one", nargs=4, metavar=("SIZE", "SITES", "STORE", "MODE"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.one:
+        print(json.dumps(one_build(int(args.one[0]), int(args.one[1]), args.one[2], args.one[3])))
+        return 0
+    lines: list[str] = []
+
+    def say(s: str = "") -> None:
+        print(s, flush=True)
+        lines.append(s)
+
+    say(f"Machine: {machine()}")
+    say()
+    cities = [(1500, 19), (3000, 76)] + ([] if args.quick else [(5000, 210)])
+    with tempfile.TemporaryDirectory(prefix="covpath-scale-") as tmp:
+        root = Path(tmp)
+        child_build(300, 4, root / "warm", "default")  # JIT caches loaded once before timing
+        runs = [child_build(s, n, root / f"s{s}", "default") for s, n in cities]
+        extra = [child_build(3000, 76, root / "exact3", "exact")]
+        if not args.quick:
+            extra.append(child_build(5000, 210, root / "s5000c", "coarse"))
+        say("| city | sites | mode | area km² | voxels | build s | peak RSS GB | store MB (nr3500) "
+            "| MB / km² |")
+        say("|---|---|---|---|---|---|---|---|---|")
+        for r in runs + extra:
+            say(f"| {r['size'] / 1000:g} km | {r['sites']} | {r['mode']} | {r['area_km2']:.2f} | "
+                f"{r['voxels']:.3g} | {r['total_s']:.1f} | {r['peak_rss_gb']:.2f} | "
+                f"{r['band_bytes'] / 1e6:.0f} | "
+                f"{r['band_bytes'] / 1e6 / r['area_km2']:.0f} |")
+        xs = np.log([r["area_km2"] for r in runs])
+        ys = np.log([r["total_s"] for r in runs])
+        slope = float(np.polyfit(xs, ys, 1)[0])
+        say()
+        say(f"Cost exponent in area (least squares over {len(runs)} default builds): **{slope:.2f}**.")
+        ex, de = extra[0]["total_s"], runs[1]["total_s"]
+        say(f"Exact mode / default on the 3 km city: {ex:.1f} s / {de:.1f} s = {ex / de:.2f}x.")
+        acc = accuracy(4 if args.quick else 12)
+        say()
+        say(f"Accuracy of the default far field on the 3 km city against exact mode: every voxel of "
+            f"{acc['chunks']} random 128 x 128 chunks ({acc['voxels']:.3g} voxels, float32 on both sides):")
+        say()
+        say("| voxels | median dB | p99 dB | max dB |")
+        say("|---|---|---|---|")
+        say(f"| all | {acc['median']:.4f} | {acc['p99']:.4f} | {acc['max']:.3f} |")
+        say(f"| 10 m AGL and up ({acc['f_voxels']:.3g}) | {acc['f_median']:.4f} | {acc['f_p99']:.4f} | "
+            f"{acc['f_max']:.3f} |")
+        say()
+        say(f"Serving cell identical at {acc['serving']:.4%} of voxels; per-height outage share "
+            f"(SINR <= -6 dB) differs by at most {acc['outage_share_pts']:.3f} points. Per chunk: exact "
+            f"{acc['exact_s_per_chunk']:.2f} s, default {acc['far_s_per_chunk']:.2f} s.")
+        if not args.quick:
+            p = plans(str(root / "s5000"), runs[2]["map_id"])
+            say()
+            say(f"4 km path on the 5 km map, chunks warm, `plan()` median of 3: caastar "
+                f"{p['caastar'] * 1e3:.0f} ms, caa3d {p['caa3d'] * 1e3:.0f} ms.")
+        c = cold_plan(root / "demo")
+        say()
+        say(f"Cold `covpath plan` (caastar, 1.3 km, a new process) on the demo map: {c['wall_s']:.2f} s "
+            f"wall, {c['rss_mb']:.0f} MB peak RSS.")
+    write_section(SECTION, "\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
