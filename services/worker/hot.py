@@ -21,7 +21,7 @@ class HotMaps:
     """A bounded LRU of :class:`~covpath.store.CoverageMap` by map id.
 
     ``on_load(kind)`` is called with ``"map"`` when a map is opened from the store and with ``"chunk"``
-    for each chunk decoded since the map's previous use (the worker counts both in Redis).
+    when one of its chunks is decoded (the worker counts both in Redis).
     """
 
     def __init__(self, store: Store, max_bytes: int, on_load: Callable[[str], None] | None = None) -> None:
@@ -29,33 +29,32 @@ class HotMaps:
         self.max_bytes = max_bytes
         self.on_load = on_load or (lambda kind: None)
         self._maps: OrderedDict[str, CoverageMap] = OrderedDict()
-        self._seen: dict[str, int] = {}
         self._lock = threading.Lock()
 
     def get(self, map_id: str, band: str | None = None) -> CoverageMap:
         """The complete map ``map_id`` (``band``: checked to exist on it)."""
         with self._lock:
-            for mid, m in self._maps.items():  # chunks decoded by the previous uses
-                for _ in range(m.loads - self._seen.get(mid, 0)):
-                    self.on_load("chunk")
-                self._seen[mid] = m.loads
             cmap = self._maps.get(map_id)
             if cmap is None:
                 cmap = self.store.open_map(map_id)
                 cmap.cache_bytes = self.max_bytes
+                cmap.on_load = self._chunk_loaded
                 self.on_load("map")
                 self._maps[map_id] = cmap
-                self._seen[map_id] = 0
             self._maps.move_to_end(map_id)
             self._evict()
             if band is not None:
                 cmap.columns(band, [], [])  # NotFound for a band the map lacks
             return cmap
 
+    def _chunk_loaded(self) -> None:
+        self.on_load("chunk")
+        with self._lock:
+            self._evict()
+
     def _evict(self) -> None:
         while len(self._maps) > 1 and self.nbytes > self.max_bytes:
-            mid, _m = self._maps.popitem(last=False)
-            self._seen.pop(mid, None)
+            self._maps.popitem(last=False)
 
     @property
     def nbytes(self) -> int:

@@ -339,6 +339,7 @@ class CoverageMap:
     _chunk_bytes: int = 0
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
     loads: int = 0  # chunks decoded so far
+    on_load: Callable[[], None] | None = field(default=None, repr=False)  # called per chunk decoded
 
     @property
     def area(self):  # noqa: ANN201 - Area
@@ -389,6 +390,8 @@ class CoverageMap:
         sel = (slice(None), slice(ci * c, min(ci * c + c, ny)), slice(cj * c, min(cj * c + c, nx)))
         s = np.ascontiguousarray(np.transpose(self.group[f"{band}/sinr"][sel], (1, 2, 0)))
         v = np.ascontiguousarray(np.transpose(self.group[f"{band}/serving"][sel], (1, 2, 0)))
+        if self.on_load is not None:
+            self.on_load()
         with self._lock:
             self.loads += 1
             if key not in self._chunks:

@@ -1,5 +1,6 @@
-"""The store on S3 (moto's standalone server on loopback, through fsspec/s3fs): a map built by the service
-there is read back identically to a local in-process build."""
+"""The store on S3 (moto's standalone server on loopback, through fsspec/s3fs): a map built there by the
+service with two worker processes (standing for two machines: they share nothing but Redis and the bucket)
+is read back bit for bit identical to a local single-process build."""
 
 from __future__ import annotations
 
@@ -46,9 +47,9 @@ def s3(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
         p.stop()
 
 
-def test_map_built_on_s3_reads_back_identically(tmp_path: Path, s3: dict) -> None:
+def test_map_built_on_s3_by_two_workers_reads_back_identically(tmp_path: Path, s3: dict) -> None:
     url = "s3://covpath-test/store"
-    stack = procs.Stack(tmp_path / "s3", workers=1, store=url, store_options=json.dumps(s3), path_wait_s=30,
+    stack = procs.Stack(tmp_path / "s3", workers=2, store=url, store_options=json.dumps(s3), path_wait_s=30,
                         **SMALL)
     try:
         stack.start()

@@ -75,12 +75,13 @@ def test_repeat_plan_on_hot_map_touches_no_zarr(client: httpx.Client, built: dic
     base = {"map": built["map_id"], "band": "lte1800", "planner": "caastar", "start": start, "goal": goal}
     assert client.post("/v1/paths", json=base).status_code == 200
     before = stats(stack)
-    other = {**base, "goal": {"x": goal["x"] - 7.0, "y": goal["y"] - 3.0}}
+    other = {**base, "start": goal, "goal": start}  # a new path along the same columns (the same chunks)
     r = client.post("/v1/paths", json=other)
     assert r.status_code == 200 and r.headers["x-covpath-cache"] == "miss"
     after = stats(stack)
     assert after["plans"] == before["plans"] + 1
-    assert after["map_loads"] == before["map_loads"] and after["volume_loads"] == before["volume_loads"]
+    assert before.get("chunk_loads", 0) > 0, "the first plan decoded the chunks along its line"
+    assert after["map_loads"] == before["map_loads"] and after.get("chunk_loads") == before.get("chunk_loads")
 
 
 def test_path_matches_the_core(client: httpx.Client, built: dict, store_of) -> None:

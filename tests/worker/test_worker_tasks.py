@@ -8,6 +8,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 import redis
 
@@ -142,12 +143,16 @@ def test_hot_maps_lru(tmp_path: Path) -> None:
         ids.append(store.build_map(city, spec))
     loads: list[str] = []
     one = store.open_map(ids[0])
-    one.volume("mmw28")
+    a = one.area
+    rows, cols = np.meshgrid(np.arange(a.shape[0]), np.arange(a.shape[1]), indexing="ij")
+    one.columns("mmw28", rows.ravel(), cols.ravel())  # every chunk: 2 x 2 of 64 columns
+    assert one.loads == 4
     hot = HotMaps(store, max_bytes=int(one.nbytes * 1.5), on_load=loads.append)
-    hot.get(ids[0], "mmw28")
-    hot.get(ids[0], "mmw28")
-    assert loads == ["map", "volume"]  # the repeat touches no zarr
-    hot.get(ids[1], "mmw28")
+    m = hot.get(ids[0], "mmw28")
+    m.columns("mmw28", rows.ravel(), cols.ravel())
+    hot.get(ids[0], "mmw28").columns("mmw28", rows.ravel(), cols.ravel())
+    assert loads == ["map"] + ["chunk"] * 4  # the repeat touches no zarr
+    hot.get(ids[1], "mmw28").columns("mmw28", rows.ravel(), cols.ravel())
     assert ids[0] not in hot and ids[1] in hot and hot.nbytes <= hot.max_bytes
     hot.get(ids[1], "mmw28")
-    assert loads == ["map", "volume", "map", "volume"]
+    assert loads == ["map"] + ["chunk"] * 4 + ["map"] + ["chunk"] * 4
