@@ -140,8 +140,7 @@ def plans(store: str, map_id: str, length: float = 4000.0) -> dict:
 
 def cold_plan(store: Path) -> dict:
     """``covpath plan`` in a new process on the demo map (3 bands), with /usr/bin/time's peak RSS."""
-    env_store = str(store)
-    run = [sys.executable, "-m", "covpath.cli", "--store", env_store]
+    run = [str(Path(sys.executable).parent / "covpath"), "--store", str(store)]
     subprocess.run([*run, "build-map", "--city", "demo"], check=True, capture_output=True)
     map_id = subprocess.run([*run, "build-map", "--city", "demo"], check=True, capture_output=True,
                             text=True).stdout.split()[-1]

@@ -70,7 +70,9 @@ class MapRequest(BaseModel):
                       "128 or a multiple of 128 (chunks are at most 128 columns); the CLI's default too, so "
                       "both name the same map")
     exact: bool = Field(False, description="every cell computed exactly at every voxel (no far-field "
-                        "aggregation beyond 1 km): the reference mode, for small cities")
+                        "aggregation beyond 500 m): the reference mode, for small cities")
+    resolution_m: Literal[1, 2, 5] = Field(1, description="horizontal voxel size, m; a voxel column keeps "
+                                           "the highest surface it covers (obstacles stay conservative)")
 
 
 class PathRequest(PlanRequest):

@@ -60,6 +60,8 @@ def _cfg_build(p: argparse.ArgumentParser) -> None:
     p.add_argument("--top-agl", type=float, default=120.0, help="volume top above the highest ground, m")
     p.add_argument("--exact", action="store_true",
                    help="every cell exactly at every voxel (no far-field aggregation; the reference)")
+    p.add_argument("--resolution", type=int, choices=[1, 2, 5], default=1,
+                   help="horizontal voxel size, m (default 1; obstacles kept as the maximum they cover)")
 
 
 @command("build-map", _cfg_build)
@@ -67,7 +69,7 @@ def _build_map(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from covpath.antennas import AntennaModel
-    from covpath.volume import FarField, MapSpec
+    from covpath.volume import FarField, MapSpec, snap_area
 
     store = open_store(args)
     city = resolve_city(store, args.city)
@@ -75,9 +77,10 @@ def _build_map(args: argparse.Namespace) -> int:
         city_id=city.city_id,
         bands=parse_bands(args.bands),
         antenna=AntennaModel(kind=args.antenna),
-        area=city.meta.area,
+        area=snap_area(city.meta.area, args.resolution),
         top_agl=args.top_agl,
         far_field=None if args.exact else FarField(),
+        resolution_m=args.resolution,
     )
     if store.map_state(spec.map_id) == "complete":
         print(f"map {spec.map_id} is already built")

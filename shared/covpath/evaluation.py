@@ -30,7 +30,7 @@ import os
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -336,6 +336,7 @@ def evaluate(
     fns = [PLANNERS[v.planner] for v in variants]
     a = cmap.area
     z = cmap.z
+    res = cmap.res
     widths = sorted({float(v.params.corridor_width_m) for v in variants if getattr(PLANNERS[v.planner],
                                                                                     "needs_space", False)})
     if widths:
@@ -355,12 +356,16 @@ def evaluate(
             for bi, (svol, vvol) in enumerate(vols):
                 prof = Profile(
                     cols=pg.cols, rows=pg.rows, step=pg.step, z=z,
-                    sinr=svol[ri, ci].astype(np.float32), serving=vvol[ri, ci],
+                    sinr=svol[ri // res, ci // res].astype(np.float32),
+                    serving=vvol[ri // res, ci // res],
                     ground=pg.ground, surface=pg.surface, floor=pg.floor, ceiling=pg.ceiling,
                 )
                 for vi, (var, fn) in enumerate(zip(variants, fns, strict=True)):
                     if getattr(fn, "needs_space", False):
-                        space = Space(cors[float(var.params.corridor_width_m)], svol, vvol)
+                        cor = cors[float(var.params.corridor_width_m)]
+                        if res > 1:
+                            cor = replace(cor, vol_r=cor.vol_r // res, vol_c=cor.vol_c // res)
+                        space = Space(cor, svol, vvol)
                         path = fn(prof, ks, kg, var.params, space=space)
                     else:
                         path = fn(prof, ks, kg, var.params)

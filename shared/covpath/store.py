@@ -43,7 +43,7 @@ from covpath.city import City, CityMeta
 from covpath.errors import InvalidInput, MapNotReady, NotFound, OutsideArea
 from covpath.metrics import OUTAGE_DB
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile, guard_surface, sample_segment
-from covpath.volume import MapSpec, TileContext, VolumeGrid, cells_of
+from covpath.volume import MapSpec, TileContext, VolumeGrid, cells_of, coarse_rasters
 
 _CODEC = BloscCodec(cname="lz4", clevel=5, shuffle="shuffle")
 _ARRAY_CONFIG = {"write_empty_chunks": True}
@@ -136,7 +136,7 @@ class Store:
                 name, shape=arr.shape, dtype="float32", chunks=(512, 512), compressors=_CODEC, overwrite=True
             )
             za[...] = arr
-        ny, nx = a.shape
+        ny, nx = grid.columns_shape
         t = grid.chunk
         n_tiles = len(grid.tiles())
         cells = cells_of(city, spec.antenna)
@@ -167,6 +167,7 @@ class Store:
                 "z0": grid.z0,
                 "nz": grid.nz,
                 "dz": 1.0,
+                "resolution_m": spec.resolution_m,
                 "transform": list(city.meta.transform),
                 "crs_epsg": city.meta.crs_epsg,
                 "area": a.model_dump(),
@@ -193,7 +194,8 @@ class Store:
         """Tile indices of a created map."""
         g = self._map_group(map_id)
         spec = MapSpec.model_validate(g.attrs["spec"])
-        return VolumeGrid(area=spec.area, z0=g.attrs["z0"], nz=g.attrs["nz"], tile=spec.tile).tiles()
+        return VolumeGrid(area=spec.area, z0=g.attrs["z0"], nz=g.attrs["nz"], tile=spec.tile,
+                          res=spec.resolution_m).tiles()
 
     def _tile_context(self, map_id: str, city: City | None) -> tuple:
         ctx = self._build_ctx.get(map_id)
@@ -201,7 +203,8 @@ class Store:
             g = self._map_group(map_id)
             spec = MapSpec.model_validate(g.attrs["spec"])
             city = city if city is not None else self._city_of_map(g)
-            grid = VolumeGrid(area=spec.area, z0=g.attrs["z0"], nz=g.attrs["nz"], tile=spec.tile)
+            grid = VolumeGrid(area=spec.area, z0=g.attrs["z0"], nz=g.attrs["nz"], tile=spec.tile,
+                              res=spec.resolution_m)
             arrays = {
                 (b.id, name): g[f"{b.id}/{name}"] for b in spec.bands for name in ("sinr", "serving", "stats")
             }
@@ -236,10 +239,9 @@ class Store:
         self, map_id: str, bounds: tuple[int, int, int, int], sinr: np.ndarray, serv: np.ndarray
     ) -> np.ndarray:
         """Write one chunk's volumes of every band; returns its per-height sums ``(n_bands, nz, 3)``."""
-        _g, spec, grid, city, arrays, _tiles, _ctx = self._tile_context(map_id, None)
+        _g, spec, grid, _city, arrays, _tiles, ctx = self._tile_context(map_id, None)
         r0, r1, c0, c1 = bounds
-        a = spec.area
-        ground = city.ground[a.row0 + r0 : a.row0 + r1, a.col0 + c0 : a.col0 + c1]
+        ground = ctx.area_ground(bounds)
         # level k of a column is round(z0 + k - ground) = k + round(z0 - ground) m above its ground
         offsets = np.ascontiguousarray(np.rint(grid.z0 - ground).astype(np.int64))
         writes = []
@@ -374,6 +376,11 @@ class CoverageMap:
         return self._vol[band]
 
     @property
+    def res(self) -> int:
+        """Horizontal voxel size (m): a voxel column covers ``res`` x ``res`` pixels of the city."""
+        return int(self.spec.resolution_m)
+
+    @property
     def chunk(self) -> int:
         """Edge (columns) of the stored chunks."""
         return int(self.group[f"{self.bands[0]}/sinr"].chunks[1])
@@ -386,7 +393,7 @@ class CoverageMap:
                 self._chunks.move_to_end(key)
                 return got
         c = self.chunk
-        ny, nx = self.area.shape
+        _nz, ny, nx = self.group[f"{band}/sinr"].shape
         sel = (slice(None), slice(ci * c, min(ci * c + c, ny)), slice(cj * c, min(cj * c + c, nx)))
         s = np.ascontiguousarray(np.transpose(self.group[f"{band}/sinr"][sel], (1, 2, 0)))
         v = np.ascontiguousarray(np.transpose(self.group[f"{band}/serving"][sel], (1, 2, 0)))
@@ -403,10 +410,12 @@ class CoverageMap:
         return s, v
 
     def columns(self, band: str, ri: np.ndarray, ci: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """SINR and serving cell ``(n, nz)`` of the area-local columns ``(ri, ci)``, from their chunks."""
+        """SINR and serving cell ``(n, nz)`` at area-local pixels ``(ri, ci)`` (1 m), from their chunks.
+
+        With ``resolution_m`` > 1 a pixel reads the voxel column that covers it."""
         band = self._band(band)
-        ri = np.asarray(ri, np.int64)
-        ci = np.asarray(ci, np.int64)
+        ri = np.asarray(ri, np.int64) // self.res
+        ci = np.asarray(ci, np.int64) // self.res
         if band in self._vol:
             s, v = self._vol[band]
             return s[ri, ci], v[ri, ci]
@@ -495,16 +504,21 @@ class CoverageMap:
     def horizontal_slice(self, band: str, agl: float) -> np.ndarray:
         """SINR (dB) over the area at ``agl`` m above the ground of each column (NaN inside surfaces)."""
         band = self._band(band)
-        a = self.area
-        g = self.city.ground[a.row0 : a.row1, a.col0 : a.col1]
+        a, r = self.area, self.res
+        if r == 1:
+            g = self.city.ground[a.row0 : a.row1, a.col0 : a.col1]
+        else:  # the columns' own (mean) ground
+            _nz, ny, nx = self.group[f"{band}/sinr"].shape
+            g = coarse_rasters(self.city, r)[1]
+            g = g[a.row0 // r : a.row0 // r + ny, a.col0 // r : a.col0 // r + nx]
         k = np.clip(np.rint(g + agl - self.z0).astype(np.int64), 0, self.nz - 1)
         if band in self._vol:
             return np.take_along_axis(self._vol[band][0], k[:, :, None], axis=2)[:, :, 0]
-        out = np.empty(a.shape, np.float16)
+        out = np.empty(g.shape, np.float16)
         arr = self.group[f"{band}/sinr"]
         c = self.chunk
-        for r0 in range(0, a.shape[0], c):  # chunk by chunk, through zarr only (the cache stays as it is)
-            for c0 in range(0, a.shape[1], c):
+        for r0 in range(0, g.shape[0], c):  # chunk by chunk, through zarr only (the cache stays as it is)
+            for c0 in range(0, g.shape[1], c):
                 blk = arr[:, r0 : r0 + c, c0 : c0 + c]
                 kk = k[r0 : r0 + c, c0 : c0 + c]
                 out[r0 : r0 + c, c0 : c0 + c] = np.take_along_axis(blk, kk[None], axis=0)[0]
@@ -531,7 +545,8 @@ class CoverageMap:
             "bands": [b.model_dump(mode="json") for b in self.spec.bands],
             "antenna": self.spec.antenna.model_dump(mode="json"),
             "area": self.area.model_dump(),
-            "grid": {"z0": self.z0, "nz": self.nz, "dz": 1.0, "shape": [self.nz, *self.area.shape],
+            "grid": {"z0": self.z0, "nz": self.nz, "dz": 1.0, "resolution_m": self.res,
+                     "shape": list(self.group[f"{self.bands[0]}/sinr"].shape),
                      "transform": at["transform"], "crs_epsg": at["crs_epsg"]},
             "cells": at.get("cells", []),
             "model_version": self.spec.model_version,

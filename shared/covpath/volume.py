@@ -23,7 +23,7 @@ import json
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -69,12 +69,16 @@ class MapSpec(Frozen):
     top_agl: Annotated[float, Field(gt=10.0, le=500.0)] = 120.0
     tile: Annotated[int, Field(ge=8, le=1024)] = 512
     far_field: FarField | None = FarField()
+    resolution_m: Literal[1, 2, 5] = 1
     model_version: str = MODEL_VERSION
 
     @model_validator(mode="after")
     def _tile_of_chunks(self) -> MapSpec:
         if self.tile > CHUNK and self.tile % CHUNK:
             raise ValueError(f"tile must be at most {CHUNK} or a multiple of it, got {self.tile}")
+        r = self.resolution_m
+        if self.area.row0 % r or self.area.col0 % r:
+            raise ValueError(f"the area must start on a multiple of resolution_m ({r} m): use snap_area")
         return self
 
     @property
@@ -91,14 +95,41 @@ class MapSpec(Frozen):
         raise KeyError(band_id)
 
 
+def snap_area(area: Area, resolution_m: int) -> Area:
+    """``area`` widened to start on multiples of ``resolution_m`` (what :class:`MapSpec` requires)."""
+    r = int(resolution_m)
+    return Area(row0=area.row0 - area.row0 % r, row1=area.row1, col0=area.col0 - area.col0 % r,
+                col1=area.col1)
+
+
+def coarse_rasters(city: City, resolution_m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Surface and ground of ``resolution_m`` x ``resolution_m`` m columns over the whole city grid.
+
+    Column ``(a, b)`` covers the city pixels ``[a r, (a + 1) r) x [b r, (b + 1) r)`` (partial at the far
+    edges). Obstacles are kept conservative: the surface is the maximum of the pixels' DSM; the ground
+    (the reference of heights above ground) is their mean. ``resolution_m = 1``: the city's rasters."""
+    r = int(resolution_m)
+    if r == 1:
+        return city.dsm, city.ground
+    rows, cols = city.ground.shape
+    nr, nc = -(-rows // r), -(-cols // r)
+    pad = np.full((nr * r, nc * r), np.nan, np.float32)
+    pad[:rows, :cols] = city.ground
+    ground = np.nanmean(pad.reshape(nr, r, nc, r), axis=(1, 3)).astype(np.float32)
+    return _kernels.max_pool(city.dsm, r), ground
+
+
 @dataclass(frozen=True)
 class VolumeGrid:
-    """Voxel grid of a map: the area's columns and ``nz`` 1 m levels from ``z0``."""
+    """Voxel grid of a map: the area's columns (``res`` m square) and ``nz`` 1 m levels from ``z0``.
+
+    Tiles and their bounds are in columns of the grid, local to the area."""
 
     area: Area
     z0: float
     nz: int
     tile: int
+    res: int = 1
 
     @classmethod
     def for_city(cls, city: City, spec: MapSpec) -> VolumeGrid:
@@ -107,7 +138,13 @@ class VolumeGrid:
         g = city.ground[a.row0 : a.row1, a.col0 : a.col1]
         z0 = float(math.floor(float(g.min())))
         nz = int(math.ceil(float(g.max()) + spec.top_agl - z0)) + 1
-        return cls(area=a, z0=z0, nz=nz, tile=spec.tile)
+        return cls(area=a, z0=z0, nz=nz, tile=spec.tile, res=spec.resolution_m)
+
+    @property
+    def columns_shape(self) -> tuple[int, int]:
+        """``(rows, cols)`` of voxel columns over the area."""
+        ny, nx = self.area.shape
+        return -(-ny // self.res), -(-nx // self.res)
 
     @property
     def chunk(self) -> int:
@@ -121,16 +158,16 @@ class VolumeGrid:
 
     @property
     def shape(self) -> tuple[int, int, int]:
-        return (self.nz, *self.area.shape)
+        return (self.nz, *self.columns_shape)
 
     def tiles(self) -> list[tuple[int, int]]:
         """Tile indices ``(ti, tj)`` in row-major order."""
-        ny, nx = self.area.shape
+        ny, nx = self.columns_shape
         return [(i, j) for i in range(-(-ny // self.tile)) for j in range(-(-nx // self.tile))]
 
     def tile_bounds(self, tile: tuple[int, int]) -> tuple[int, int, int, int]:
-        """Area-local ``(r0, r1, c0, c1)`` of a tile."""
-        ny, nx = self.area.shape
+        """Area-local ``(r0, r1, c0, c1)`` of a tile, in columns."""
+        ny, nx = self.columns_shape
         ti, tj = tile
         r0, c0 = ti * self.tile, tj * self.tile
         if not (0 <= r0 < ny and 0 <= c0 < nx):
@@ -227,6 +264,18 @@ class TileContext:
         self.band_fc = np.array([b.fc_ghz for b in bands], np.float64)
         self.band_par = np.array([[b.n_los, b.n_nlos, b.g_max_dbi, 0.0] for b in bands], np.float64)
         self._coarse: np.ndarray | None = None  # block-maximum DSM of the coarse tier, made on first use
+        self.res = spec.resolution_m
+        self.dsm, self.ground = coarse_rasters(city, self.res)
+
+    def area_ground(self, bounds: tuple[int, int, int, int]) -> np.ndarray:
+        """Ground (m) of the voxel columns of area-local column bounds ``(r0, r1, c0, c1)``."""
+        a, r = self.grid.area, self.res
+        r0, r1, c0, c1 = bounds
+        return self.ground[a.row0 // r + r0 : a.row0 // r + r1, a.col0 // r + c0 : a.col0 // r + c1]
+
+    def centre(self, idx: np.ndarray) -> np.ndarray:
+        """Grid coordinate (metres) of the centre of voxel columns of index ``idx`` (whole columns)."""
+        return np.asarray(idx, np.float64) * self.res + (self.res - 1) / 2.0
 
     # -- site selection ------------------------------------------------------------------------------
     def split_sites(self, box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -245,16 +294,20 @@ class TileContext:
         return np.flatnonzero(near), np.flatnonzero(~near & ~coarse), np.flatnonzero(coarse)
 
     def _box_distance(self, box: tuple[int, int, int, int]) -> np.ndarray:
-        r0, r1, c0, c1 = box
+        """Horizontal distance (m) from every site to the nearest column centre of a box of columns."""
+        R0, R1, C0, C1 = box
+        y0, y1 = (float(v) for v in self.centre(np.array([R0, R1 - 1])))
+        x0, x1 = (float(v) for v in self.centre(np.array([C0, C1 - 1])))
         sc, sr = self.sites[:, 0], self.sites[:, 1]
-        dx = np.maximum(np.maximum(c0 - sc, sc - (c1 - 1)), 0.0)
-        dy = np.maximum(np.maximum(r0 - sr, sr - (r1 - 1)), 0.0)
+        dx = np.maximum(np.maximum(x0 - sc, sc - x1), 0.0)
+        dy = np.maximum(np.maximum(y0 - sr, sr - y1), 0.0)
         return np.hypot(dx, dy)
 
     def _tile_pixels(self, tile: tuple[int, int]) -> tuple[int, int, int, int]:
+        """The tile's ``(R0, R1, C0, C1)`` in columns of the whole city grid (pixels at 1 m)."""
         r0, r1, c0, c1 = self.grid.tile_bounds(tile)
-        a = self.grid.area
-        return a.row0 + r0, a.row0 + r1, a.col0 + c0, a.col0 + c1
+        a, r = self.grid.area, self.res
+        return a.row0 // r + r0, a.row0 // r + r1, a.col0 // r + c0, a.col0 // r + c1
 
     # -- kernels ---------------------------------------------------------------------------------------
     def _cells_of_sites(self, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -272,7 +325,15 @@ class TileContext:
         marched. (Coordinates are not shifted into a DSM window: that would move sample positions by
         rounding and change a few LoS states.)"""
         R0, R1, C0, C1 = box
-        return _kernels.horizon_maps(self.city.dsm, np.ascontiguousarray(self.sites[sel]), R0, R1, C0, C1)
+        r = self.res
+        if r == 1:
+            return _kernels.horizon_maps(self.city.dsm, np.ascontiguousarray(self.sites[sel]), R0, R1, C0, C1)
+        # coarse columns: the ray tree on the column grid, heights and distances in column units
+        st = self.sites[sel].copy()
+        st[:, :2] = (st[:, :2] - (r - 1) / 2.0) / r
+        st[:, 2] /= r
+        hc = _kernels.horizon_maps(self.dsm / np.float32(r), np.ascontiguousarray(st), R0, R1, C0, C1)
+        return np.where(hc < -1e29, np.float32(-1e30), hc * np.float32(r))
 
     def coarse_horizon(self, sel: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
         """Horizon heights of sites ``sel`` over a pixel box from the ``coarse_block_m`` block-maximum DSM.
@@ -290,12 +351,14 @@ class TileContext:
         st[:, 0] = (st[:, 0] - half) / Bc
         st[:, 1] = (st[:, 1] - half) / Bc
         st[:, 2] /= Bc
-        a0, a1 = R0 // Bc, (R1 - 1) // Bc + 1
-        b0, b1 = C0 // Bc, (C1 - 1) // Bc + 1
+        rr = np.floor(self.centre(np.arange(R0, R1))).astype(np.int64) // Bc  # coarse cell of each column
+        cc = np.floor(self.centre(np.arange(C0, C1))).astype(np.int64) // Bc
+        a0, a1 = int(rr[0]), int(rr[-1]) + 1
+        b0, b1 = int(cc[0]), int(cc[-1]) + 1
         hc = _kernels.horizon_maps(self._coarse, np.ascontiguousarray(st), a0, a1, b0, b1) * np.float32(Bc)
         hc[hc < -1e29] = -1e30
-        ri = np.arange(R0, R1) // Bc - a0
-        ci = np.arange(C0, C1) // Bc - b0
+        ri = rr - a0
+        ci = cc - b0
         return np.ascontiguousarray(hc[:, ri][:, :, ci])
 
     def far_field(
@@ -324,26 +387,27 @@ class TileContext:
         return best, oth, arg
 
     def _far_blocks(
-        self, B: int, sel: np.ndarray, hor: np.ndarray, box: tuple[int, int, int, int], init: bool,
+        self, B_m: int, sel: np.ndarray, hor: np.ndarray, box: tuple[int, int, int, int], init: bool,
         best: np.ndarray, oth: np.ndarray, arg: np.ndarray,
     ) -> None:
         R0, R1, C0, C1 = box
+        B = max(1, B_m // self.res)  # block edge in columns
         rb = np.arange(R0 // B, (R1 - 1) // B + 1)
         cb = np.arange(C0 // B, (C1 - 1) // B + 1)
         row_start = np.clip(np.concatenate([rb * B, [R1]]), R0, R1) - R0
         col_start = np.clip(np.concatenate([cb * B, [C1]]), C0, C1) - C0
-        rows, cols = self.city.dsm.shape
-        blk_r = (np.minimum(rb * B + B, rows) + rb * B - 1) / 2.0
-        blk_c = (np.minimum(cb * B + B, cols) + cb * B - 1) / 2.0
-        g = self.city.ground
+        rows, cols = self.dsm.shape
+        mid_r = (np.minimum(rb * B + B, rows) + rb * B - 1) / 2.0  # block centres, in columns
+        mid_c = (np.minimum(cb * B + B, cols) + cb * B - 1) / 2.0
+        blk_r, blk_c = self.centre(mid_r), self.centre(mid_c)
         blk_ground = np.ascontiguousarray(
-            g[np.ix_(np.clip(np.rint(blk_r).astype(np.int64), 0, rows - 1),
-                     np.clip(np.rint(blk_c).astype(np.int64), 0, cols - 1))]
+            self.ground[np.ix_(np.clip(np.rint(mid_r).astype(np.int64), 0, rows - 1),
+                               np.clip(np.rint(mid_c).astype(np.int64), 0, cols - 1))]
         )
         cell_ptr, order = self._cells_of_sites(sel)
         _kernels.far_tile(
             np.ascontiguousarray(hor), row_start.astype(np.int64), col_start.astype(np.int64), blk_r, blk_c,
-            blk_ground, np.ascontiguousarray(self.city.ground[R0:R1, C0:C1]), self.grid.z,
+            blk_ground, np.ascontiguousarray(self.ground[R0:R1, C0:C1]), self.grid.z,
             np.ascontiguousarray(self.sites[sel]),
             np.ascontiguousarray(self.hbs[sel]), cell_ptr, order, self.cells.azimuth, self.cells.tilt,
             self.sectored, self.ant, self.band_model, self.band_fc, self.band_par,
@@ -402,10 +466,10 @@ class TileContext:
         out_sinr = np.empty((nb, nz, R1 - R0, C1 - C0), np.float32)
         out_serv = np.empty((nb, nz, R1 - R0, C1 - C0), np.int16)
         _kernels.sinr_tile(
-            np.ascontiguousarray(self.city.dsm[R0:R1, C0:C1]),
-            np.ascontiguousarray(self.city.ground[R0:R1, C0:C1]),
-            np.ascontiguousarray(hor_near), np.arange(R0, R1, dtype=np.float64),
-            np.arange(C0, C1, dtype=np.float64), self.grid.z,
+            np.ascontiguousarray(self.dsm[R0:R1, C0:C1]),
+            np.ascontiguousarray(self.ground[R0:R1, C0:C1]),
+            np.ascontiguousarray(hor_near), self.centre(np.arange(R0, R1)),
+            self.centre(np.arange(C0, C1)), self.grid.z,
             np.ascontiguousarray(self.sites[near]), np.ascontiguousarray(self.hbs[near]), cell_ptr, order,
             self.cells.azimuth, self.cells.tilt, self.sectored, self.ant, self.band_model, self.band_fc,
             self.band_par, np.ascontiguousarray(self.site_tx[:, near]), self.noise, self.rep, self.noise_eff,

@@ -124,3 +124,20 @@ def test_read_api(built, city: City) -> None:
         m.volume("lte900")
     with pytest.raises(NotFound):
         store.open_map("ffffffffffffffff")
+
+
+def test_a_2_m_map_reads_by_its_columns(tmp_path, city: City) -> None:
+    store = Store(str(tmp_path))
+    spec = MapSpec(city_id=city.city_id, bands=BANDS[:1], area=city.meta.area, tile=32, resolution_m=2)
+    store.build_map(city, spec)
+    m = store.open_map(spec.map_id)
+    a = city.meta.area
+    assert m.group[f"{BANDS[0].id}/sinr"].shape == (m.nz, -(-a.shape[0] // 2), -(-a.shape[1] // 2))
+    assert m.info()["grid"]["resolution_m"] == 2
+    col, row = a.col0 + 41, a.row0 + 51  # both pixels of a 2 m column read the same voxel column
+    z = float(city.ground[row, col]) + 60.0
+    assert m.point(BANDS[0].id, col, row, z) == m.point(BANDS[0].id, col - 1, row - 1, z)
+    p = m.profile(BANDS[0].id, (a.col0 + 5.0, a.row0 + 5.0), (a.col1 - 6.0, a.row1 - 9.0))
+    assert p.sinr.shape == (p.n, m.nz)
+    assert m.horizontal_slice(BANDS[0].id, 30.0).shape == (-(-a.shape[0] // 2), -(-a.shape[1] // 2))
+    assert len(m.height_summary(BANDS[0].id)) > 100

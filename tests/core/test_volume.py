@@ -279,3 +279,44 @@ def test_tiles_are_whole_chunks(city: City) -> None:
         MapSpec(city_id=city.city_id, bands=BANDS, area=city.meta.area, tile=200)
     spec = MapSpec(city_id=city.city_id, bands=BANDS, area=city.meta.area, tile=256)
     assert VolumeGrid.for_city(city, spec).chunk == 128
+
+
+@pytest.mark.parametrize("res", [2, 5])
+def test_coarse_columns_by_hand(res: int) -> None:
+    # one site over a flat city: the SNR of a res x res m column is the formula at the column's centre
+    n = 60
+    dsm = np.zeros((n, n), np.float32)
+    dsm[20:23, 31:34] = 15.0  # a 3 m block: the columns it touches keep its top (conservative)
+    meta = CityMeta(name="one", shape=(n, n), area=Area(row0=0, row1=n, col0=0, col1=n),
+                    sites=(Site(id="a", x=10.5, y=-10.5, height_agl=25.0),))
+    city = City(meta, dsm, np.zeros_like(dsm))
+    band = DEFAULT_BANDS["lte1800"]
+    spec = MapSpec(city_id=city.city_id, bands=(band,), area=meta.area, tile=64, resolution_m=res)
+    grid = VolumeGrid.for_city(city, spec)
+    assert grid.shape == (grid.nz, -(-n // res), -(-n // res))
+    sinr, _ = compute_tile(city, spec, grid, (0, 0))
+    i, j = 40 // res, 50 // res
+    row, col = i * res + (res - 1) / 2, j * res + (res - 1) / 2
+    d3 = math.sqrt((col - 10) ** 2 + (row - 10) ** 2 + 35.0**2)
+    pl = 28.0 + 22.0 * math.log10(d3) + 20.0 * math.log10(1.8)
+    assert float(sinr[0, 60, i, j]) == pytest.approx(46.0 - pl - band.noise_dbm, abs=0.01)
+    for r in range(20 // res, 22 // res + 1):
+        for c in range(31 // res, 33 // res + 1):
+            assert np.isnan(sinr[0, :15, r, c]).all() and np.isfinite(sinr[0, 15:, r, c]).all()
+    with pytest.raises(ValueError, match="multiple of resolution_m"):
+        MapSpec(city_id=city.city_id, bands=(band,), area=Area(row0=1, row1=n, col0=0, col1=n),
+                resolution_m=2)
+
+
+def test_coarse_map_is_close_to_the_1_m_map_above_the_roofs(city: City) -> None:
+    one = MapSpec(city_id=city.city_id, bands=BANDS[1:2], area=city.meta.area, tile=64)
+    two = one.model_copy(update={"resolution_m": 2})
+    g1, g2 = VolumeGrid.for_city(city, one), VolumeGrid.for_city(city, two)
+    s1, _ = TileContext(city, one, g1).compute((0, 0))
+    s2, _ = TileContext(city, two, g2).compute((0, 0))
+    a = city.meta.area
+    agl = g1.z[:, None, None] - city.ground[a.row0 : a.row0 + 64, a.col0 : a.col0 + 64][None]
+    up = s1[0][:, 0:64:2, 0:64:2]  # the pixel at each 2 m column's first corner, 0.7 m from its centre
+    high = (agl[:, 0:64:2, 0:64:2] >= 40.0) & np.isfinite(up)
+    diff = np.abs(up - s2[0][:, :32, :32])[high]
+    assert np.median(diff) <= 0.2

@@ -13,7 +13,7 @@ from covpath.antennas import AntennaModel
 from covpath.bands import resolve_bands
 from covpath.errors import InvalidInput, NotFound
 from covpath.planning import Position
-from covpath.volume import FarField, MapSpec
+from covpath.volume import FarField, MapSpec, snap_area
 from services import keys
 from services.api.deps import Services, ServicesDep
 from services.api.errors import ServiceUnavailable, problem_from_record
@@ -60,10 +60,10 @@ def area_of(meta: Any, bbox: tuple[float, float, float, float]):  # noqa: ANN201
 async def build_map(body: MapRequest, svc: ServicesDep) -> JSONResponse:
     cid = await svc.city_id(body.city)
     meta = await svc.city_meta(cid)
-    area = meta.area if body.area is None else area_of(meta, body.area)
+    area = snap_area(meta.area if body.area is None else area_of(meta, body.area), body.resolution_m)
     spec = MapSpec(city_id=cid, bands=resolve_bands(body.bands), antenna=AntennaModel(kind=body.antenna),
                    area=area, top_agl=body.top_agl, tile=body.tile,
-                   far_field=None if body.exact else FarField())
+                   far_field=None if body.exact else FarField(), resolution_m=body.resolution_m)
     map_id = spec.map_id
     if await svc.map_state(map_id) == "complete":
         info = await svc.map_info(map_id)
