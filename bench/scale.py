@@ -30,6 +30,7 @@ from _results import machine, write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "## City scale (bench/scale.py)"
+SECTION_RES = "## City scale, coarser voxels (bench/scale.py --resolutions)"
 BAND = "nr3500"
 
 
@@ -38,13 +39,15 @@ def one_build(size: int, sites: int, store: str, mode: str) -> dict:
     from covpath.bands import resolve_bands
     from covpath.demo import demo_city
     from covpath.store import Store
-    from covpath.volume import FarField, MapSpec
+    from covpath.volume import FarField, MapSpec, snap_area
 
     city = demo_city(size, sites)
     st = Store(store)
     st.put_city(city)
-    ff = {"default": FarField(), "exact": None, "coarse": FarField(coarse_radius_m=1500.0)}[mode]
-    spec = MapSpec(city_id=city.city_id, bands=resolve_bands([BAND]), area=city.meta.area, far_field=ff)
+    ff = {"exact": None, "coarse": FarField(coarse_radius_m=1500.0)}.get(mode, FarField())
+    res = int(mode[3:]) if mode.startswith("res") else 1
+    spec = MapSpec(city_id=city.city_id, bands=resolve_bands([BAND]), area=snap_area(city.meta.area, res),
+                   far_field=ff, resolution_m=res)
     t0 = time.perf_counter()
     st.build_map(city, spec)
     total = time.perf_counter() - t0
@@ -54,7 +57,8 @@ def one_build(size: int, sites: int, store: str, mode: str) -> dict:
     a = city.meta.area
     return {"size": size, "sites": sites, "mode": mode, "map_id": spec.map_id, "total_s": total,
             "create_s": t["create_s"], "compute_s": t["compute_s"], "area_km2": a.shape[0] * a.shape[1] / 1e6,
-            "voxels": a.shape[0] * a.shape[1] * st.open_map(spec.map_id).nz, "band_bytes": size_b,
+            "voxels": int(np.prod(st.open_map(spec.map_id).group[f"{BAND}/sinr"].shape)),
+            "band_bytes": size_b,
             "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20}
 
 
@@ -156,6 +160,7 @@ def cold_plan(store: Path) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--resolutions", action="store_true", help="only the 5 km city at 2 m and 5 m voxels")
     ap.add_argument("--one", nargs=4, metavar=("SIZE", "SITES", "STORE", "MODE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
@@ -169,6 +174,17 @@ def main() -> int:
 
     say(f"Machine: {machine()}")
     say()
+    if args.resolutions:
+        with tempfile.TemporaryDirectory(prefix="covpath-scale-") as tmp:
+            child_build(300, 4, Path(tmp) / "warm", "res2")
+            say("| city | sites | voxels | voxel columns | build s | peak RSS GB | store MB (nr3500) |")
+            say("|---|---|---|---|---|---|---|")
+            for mode in ("res2", "res5"):
+                r = child_build(5000, 210, Path(tmp) / mode, mode)
+                say(f"| 5 km | 210 | {r['voxels']:.3g} | {mode[3:]} m | {r['total_s']:.1f} | "
+                    f"{r['peak_rss_gb']:.2f} | {r['band_bytes'] / 1e6:.0f} |")
+        write_section(SECTION_RES, "\n".join(lines))
+        return 0
     cities = [(1500, 19), (3000, 76)] + ([] if args.quick else [(5000, 210)])
     with tempfile.TemporaryDirectory(prefix="covpath-scale-") as tmp:
         root = Path(tmp)
