@@ -62,3 +62,21 @@ def test_errors_exit_2_with_a_message(tmp_path: Path) -> None:
     assert r.returncode == 2 and "no map" in r.stderr
     r = run("import-city", "--dsm", str(tmp_path / "missing.tif"), "--sites", "x.csv", store=tmp_path)
     assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def test_demo_city_of_any_size_and_coarse_or_exact_builds(tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    r = run("demo-city", "--size", "320", "--sites", "4", "--seed", "3", store=store)
+    assert r.returncode == 0, r.stderr
+    cid = r.stdout.strip().splitlines()[-1]
+    assert cid == demo_city(320, 4, seed=3).city_id
+    ids = []
+    for extra in (["--resolution", "2"], ["--exact"]):
+        r = run("build-map", "--city", cid, "--bands", "nr3500", *extra, store=store)
+        assert r.returncode == 0, r.stderr
+        ids.append(r.stdout.strip().splitlines()[-1])
+    assert ids[0] != ids[1]
+    info = json.loads(run("info", ids[0], store=store).stdout)
+    assert info["grid"]["resolution_m"] == 2
+    r = run("demo-city", "--size", "50", store=store)
+    assert r.returncode == 2 and "size" in r.stderr and "Traceback" not in r.stderr
