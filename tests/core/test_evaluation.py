@@ -164,3 +164,29 @@ def test_cli_pareto_sweep(small_store: Store, small_map: CoverageMap, tmp_path, 
         reached = op <= ref["outage_probability"] and (ol or 0) <= (ref["mean_outage_length_m"] or 0) \
             and ln <= ref["length_normalised"]
         assert rows[name].rstrip(" |").endswith("yes" if reached else "no")
+
+
+def test_evaluation_on_2_m_columns_agrees_with_plan(small_store: Store, small_map: CoverageMap,
+                                                    tmp_path) -> None:
+    # a pixel reads the column that covers it in the evaluation (whole volumes) as in plan() (chunks)
+    from covpath.bands import resolve_bands
+    from covpath.evaluation import Variant
+    from covpath.planners import Caa3dParams
+    from covpath.volume import MapSpec
+
+    city = small_map.city
+    spec = MapSpec(city_id=city.city_id, bands=resolve_bands(["mmw28"]), area=city.meta.area, resolution_m=2)
+    store = Store(str(tmp_path))
+    store.build_map(city, spec)
+    coarse = store.open_map(spec.map_id)
+    variants = (VARIANTS[2], Variant("caa3d", "caa3d", Caa3dParams(corridor_width_m=60.0), "caa3d"))
+    ev2 = evaluate(coarse, 4, seed=3, variants=variants, workers=1)
+    fresh = store.open_map(spec.map_id)  # plan() reads chunks, the evaluation decoded whole volumes
+    for p in range(4):
+        x0, y0, x1, y1 = ev2.pairs_xy[p]
+        for vi, var in enumerate(variants):
+            req = PlanRequest(band="mmw28", planner=var.planner, start={"x": x0, "y": y0},
+                              goal={"x": x1, "y": y1}, params=var.params.model_dump())
+            m = plan(fresh, req).metrics
+            assert ev2.nodes[vi, 0, p] == m["n_nodes"]
+            assert ev2.sinr_sum[vi, 0, p] / m["n_nodes"] == pytest.approx(m["mean_sinr_db"])
