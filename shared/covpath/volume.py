@@ -7,13 +7,23 @@ serving cell is the one with the highest ``P_c``; with every cell transmitting a
 
     SINR = P_serv / (sum_{c != serv} P_c + N),      N = -174 dBm/Hz + 10 log10(BW) + NF     (linear mW).
 
-The grid: 1 m voxels over the evaluation area, altitudes ``z0 + k`` for ``k = 0 .. nz-1`` with
+The grid: voxels of ``resolution_m`` (1 m by default; 2 or 5 m columns keep the highest surface they
+cover) over the evaluation area, altitudes ``z0 + k`` (1 m apart) for ``k = 0 .. nz-1`` with
 ``z0 = floor(lowest ground in the area)`` and the top at least ``top_agl`` (120 m) above the highest
 ground. Voxels below the surface are NaN with serving cell -1. The volume is cut into tiles of
-``tile x tile`` columns (whole zarr chunks): each tile is computed independently of the others.
+``tile x tile`` columns (512 by default; whole zarr chunks of at most 128): each tile is computed
+independently of the others, horizons included.
 
-:func:`compute_tile` is the fast float32 kernel; :func:`sinr_reference` is the same model in float64
-numpy, against which the tests measure the kernel (bar: 0.05 dB).
+City scale (docs/scale.md): cells whose site is within ``FarField.radius_m`` (500 m) of a chunk are
+summed exactly at every voxel; the others keep every voxel's own LoS state but take their power at the
+centre of a block whose edge grows with the distance (8 m up to 1 km, about 1 % of it), which costs far
+less per voxel. Every cell stays in the sum and may serve. Measured against the exact mode
+(``far_field=None``) on a 3 km city with 76 sites: median 0.0022 dB, p99 0.014 dB, max 0.31 dB, serving
+cell identical at 99.9986 % of voxels.
+
+:class:`TileContext` runs the fast float32 kernels (:func:`compute_tile` for one tile);
+:func:`sinr_reference` is the same model in float64 numpy, against which the tests measure the kernel
+(bar: 0.05 dB).
 """
 
 from __future__ import annotations
