@@ -268,8 +268,9 @@ def report(res: dict[str, Any]) -> str:
         "Notes. At saturation (closed loop) latency is queueing: 32 requests in flight / throughput; the "
         "latency targets are for the offered load of the throughput target. p99 and the 2-worker speed-up "
         "are sensitive to anything else on the two cores (the load average before the run is above). A "
-        "build's first step -- `Store.create_map`: the city rasters and the horizon maps (~1 s for the "
-        "demo) -- runs on one worker while the others wait, which bounds the 2-worker speed-up below 2x.",
+        "build's first step -- `Store.create_map`: the city rasters and empty arrays (~0.2 s for the "
+        "demo) -- runs on one worker while the others wait; with 512-column tiles the demo has 4 tiles, "
+        "whose uneven sizes also bound the 2-worker speed-up below 2x.",
         "New-path answers other than 200 are requests the planner refuses (e.g. a start in the guard zone "
         "of a building): 422 problem+json, by design.",
         "",

@@ -73,7 +73,8 @@ class Store:
         else:
             self._store = zarr.storage.LocalStore(self.url)
         self.root = zarr.open_group(store=self._store, mode="a", zarr_format=3)
-        self._build_ctx: dict[str, tuple] = {}  # map id -> (group, spec, grid, city, arrays) for tiles
+        # map id -> (group, spec, grid, city, arrays, tiles, TileContext) of the map being built
+        self._build_ctx: dict[str, tuple] = {}
 
     # -- cities --------------------------------------------------------------------------------------
     def put_city(self, city: City) -> str:

@@ -451,10 +451,10 @@ class TileContext:
         for cr in range(R0, R1, ch):
             for cc in range(C0, C1, ch):
                 sub = (cr, min(cr + ch, R1), cc, min(cc + ch, C1))
-                sl = (slice(None), slice(sub[0] - R0, sub[1] - R0), slice(sub[2] - C0, sub[3] - C0))
+                rs, cs = slice(sub[0] - R0, sub[1] - R0), slice(sub[2] - C0, sub[3] - C0)
                 near, far, coarse = self.split_sites(sub)
-                hor_near = hor_all[(row_of[near], *sl[1:])]
-                sinr, serv = self._chunk(sub, near, hor_near, far, hor_all[(row_of[far], *sl[1:])], coarse)
+                sinr, serv = self._chunk(sub, near, hor_all[row_of[near], rs, cs], far,
+                                         hor_all[row_of[far], rs, cs], coarse)
                 local = (sub[0] - R0 + r0t, sub[1] - R0 + r0t, sub[2] - C0 + c0t, sub[3] - C0 + c0t)
                 yield local, sinr, serv
 
