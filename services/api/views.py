@@ -1,13 +1,14 @@
 """JSON documents the API returns: maps, cities, OGC job status.
 
 Built from the core's own metadata (``CoverageMap.info``, ``height_summary``, ``CityMeta``); only the
-bounding boxes are converted here (map CRS -> WGS 84 with pyproj), so the API stays free of numerics.
+bounding boxes are converted here (map CRS -> WGS 84, :mod:`covpath.crs`), so the API stays free of numerics.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from covpath.crs import lonlat_bbox
 from services.jobs import JobRecord
 
 PROCESS_TITLES = {
@@ -15,16 +16,6 @@ PROCESS_TITLES = {
     "plan-path": "Plan one coverage-aware UAV path",
     "plan-batch": "Plan a batch of paths",
 }
-
-
-def _lonlat_bbox(bbox: list[float], epsg: int | None) -> list[float] | None:
-    if epsg is None:
-        return None
-    from pyproj import Transformer
-
-    tr = Transformer.from_crs(epsg, 4326, always_xy=True)
-    w, s, e, n = tr.transform_bounds(*bbox)
-    return [round(w, 7), round(s, 7), round(e, 7), round(n, 7)]
 
 
 def area_bbox(transform: list[float] | tuple, row0: int, row1: int, col0: int, col1: int) -> list[float]:
@@ -42,7 +33,7 @@ def map_document(cmap: Any) -> dict[str, Any]:
     mid = f"/v1/maps/{info['map_id']}"
     info["state"] = "complete"
     info["bounds"] = {"crs_epsg": g["crs_epsg"], "bbox": bbox,
-                      "bbox_lonlat": _lonlat_bbox(bbox, g["crs_epsg"])}
+                      "bbox_lonlat": lonlat_bbox(bbox, g["crs_epsg"])}
     info["vertical"] = {"z_min_amsl": g["z0"], "z_max_amsl": g["z0"] + g["nz"] - 1,
                         "top_agl": cmap.spec.top_agl, "datum": "heights in the city's vertical datum (AMSL)"}
     info["height_summary"] = {b: cmap.height_summary(b) for b in cmap.bands}
@@ -69,7 +60,7 @@ def city_document(city_id: str, meta: Any, builtin: bool = False) -> dict[str, A
         "crs_epsg": meta.crs_epsg,
         "shape": list(meta.shape),
         "transform": list(meta.transform),
-        "bounds": {"bbox": bbox, "bbox_lonlat": _lonlat_bbox(bbox, meta.crs_epsg)},
+        "bounds": {"bbox": bbox, "bbox_lonlat": lonlat_bbox(bbox, meta.crs_epsg)},
         "area": {**a.model_dump(), "bbox": area_bbox(meta.transform, a.row0, a.row1, a.col0, a.col1)},
         "ground_source": meta.ground_source,
         "sites": [{"id": s.id, "x": s.x, "y": s.y, "height_agl": s.height_agl, "sectors": len(s.sectors)}

@@ -1,0 +1,45 @@
+"""Coordinate conversions between a map's CRS and WGS 84 (lon/lat), with one cache of pyproj transformers.
+
+A map's CRS is a projected CRS in metres named by its EPSG code (:attr:`covpath.city.CityMeta.crs_epsg`);
+``None`` is a local grid without CRS, which has no lon/lat. Every conversion of the project goes through
+:func:`transformer` (``always_xy``: x/lon first), so a transformer is built once per process and pair.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from pyproj import Transformer
+
+WGS84 = 4326
+"""EPSG code of WGS 84 lon/lat."""
+
+
+@lru_cache(maxsize=32)
+def transformer(src: int, dst: int) -> Transformer:
+    """The cached pyproj transformer EPSG:``src`` -> EPSG:``dst``, x/lon first."""
+    return Transformer.from_crs(f"EPSG:{int(src)}", f"EPSG:{int(dst)}", always_xy=True)
+
+
+def to_lonlat(epsg: int | None, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """WGS 84 lon/lat of map coordinates (``None`` for a local grid without CRS)."""
+    if epsg is None:
+        return None
+    lon, lat = transformer(int(epsg), WGS84).transform(np.asarray(x, float), np.asarray(y, float))
+    return np.asarray(lon), np.asarray(lat)
+
+
+def from_lonlat(epsg: int, lon: np.ndarray | float, lat: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """Map coordinates (EPSG:``epsg``) of WGS 84 lon/lat."""
+    x, y = transformer(WGS84, int(epsg)).transform(np.asarray(lon, float), np.asarray(lat, float))
+    return np.asarray(x), np.asarray(y)
+
+
+def lonlat_bbox(bbox: list[float] | tuple[float, ...], epsg: int | None) -> list[float] | None:
+    """``[west, south, east, north]`` (WGS 84, 7 decimals) of a map-CRS ``[xmin, ymin, xmax, ymax]``, its
+    edges densified so that the box contains the projected rectangle; ``None`` without CRS."""
+    if epsg is None:
+        return None
+    w, s, e, n = transformer(int(epsg), WGS84).transform_bounds(*bbox)
+    return [round(w, 7), round(s, 7), round(e, 7), round(n, 7)]
