@@ -41,9 +41,10 @@ from covpath.bands import DEFAULT_BANDS
 from covpath.demo import demo_city
 from covpath.evaluation import VARIANTS, evaluate, write_report
 from covpath.planners import PLANNERS, feasible_band
-from covpath.planning import PlanRequest, plan
+from covpath.planning import plan
 from covpath.profile import guard_surface as profile_guard_surface
 from covpath.profile import sample_segment
+from covpath.request import PlanRequest
 from covpath.store import Store
 from covpath.volume import MapSpec
 
@@ -235,7 +236,7 @@ def bench_caa3d(cmap, segs: list[Segment], n_pairs: int, lines: list[str]) -> No
 
     from covpath.evaluation import Variant
     from covpath.planners import Caa3dParams
-    from covpath.planners.caa3d import search
+    from covpath.planners._search import search
     from covpath.planning import plan_profile, plan_space
 
     def say(s: str = "") -> None:

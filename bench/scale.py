@@ -120,7 +120,8 @@ def accuracy(n_chunks: int) -> dict:
 
 def plans(store: str, map_id: str, length: float = 4000.0) -> dict:
     """``length`` m caastar and caa3d plans on a built map, chunks warm (each run twice, the second timed)."""
-    from covpath.planning import PlanRequest, Position, plan
+    from covpath.planning import plan
+    from covpath.request import PlanRequest, Position
     from covpath.store import Store
 
     cmap = Store(store).open_map(map_id)

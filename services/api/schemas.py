@@ -1,6 +1,6 @@
 """Request bodies and the documented error responses of the API.
 
-Path requests are covpath's own :class:`~covpath.planning.PlanRequest` plus the map they are planned
+Path requests are covpath's own :class:`~covpath.request.PlanRequest` plus the map they are planned
 on: the API validates exactly what the workers will plan.
 """
 
@@ -11,7 +11,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from covpath.bands import DEFAULT_BANDS
-from covpath.planning import PlanRequest
+from covpath.request import PlanRequest
 from services.api.errors import PROBLEM_JSON
 
 MapId = Annotated[str, Field(pattern=r"^[0-9a-f]{16}$", description="a map's content-addressed id")]
@@ -76,7 +76,7 @@ class MapRequest(BaseModel):
 
 
 class PathRequest(PlanRequest):
-    """One path: a :class:`~covpath.planning.PlanRequest` and the map to plan it on."""
+    """One path: a :class:`~covpath.request.PlanRequest` and the map to plan it on."""
 
     map: MapId
 

@@ -264,7 +264,9 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str) -> tupl
     is a property of the request); other exceptions propagate. A format the map cannot give (a .plan or
     KML needs a CRS) is cached as ``<format>_error``.
     """
-    from covpath.planning import PlanRequest, plan
+    from covpath.formats import FORMATS
+    from covpath.planning import plan
+    from covpath.request import PlanRequest
 
     s = get_settings()
     fields: dict[str, bytes] = {}
@@ -272,13 +274,12 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str) -> tupl
         req = PlanRequest.model_validate(request)
         cmap = R.hot.get(map_id, req.band)
         path = plan(cmap, req)
-        gj = json.dumps(path.to_geojson(), separators=(",", ":")).encode()
-        fields["geojson"] = gj
-        for fmt, render in (("plan", lambda: json.dumps(path.to_qgc_plan(), indent=2)), ("kml", path.to_kml)):
+        gj = FORMATS["geojson"].render(path)
+        for name, fmt in FORMATS.items():
             try:
-                fields[fmt] = render().encode()
+                fields[name] = gj if name == "geojson" else fmt.render(path)
             except CovpathError as e:
-                fields[f"{fmt}_error"] = json.dumps(problem_of(e)).encode()
+                fields[f"{name}_error"] = json.dumps(problem_of(e)).encode()
         err = None
     except CovpathError as e:
         err = problem_of(e)
@@ -293,7 +294,7 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str) -> tupl
 
 @_task("covpath.plan_path")
 def plan_path(self: Task, job_id: str, map_id: str, request: dict[str, Any], cache_key: str) -> str:
-    """Plan one path (``request``: a :class:`covpath.planning.PlanRequest` as JSON) on ``map_id``."""
+    """Plan one path (``request``: a :class:`covpath.request.PlanRequest` as JSON) on ``map_id``."""
     jobs = R.jobs
     if not jobs.is_live(job_id):
         return "skipped"
@@ -360,7 +361,8 @@ def query_point(self: Task, query_key: str, map_id: str, band: str, position: di
     """SINR, serving cell and flight feasibility at one voxel (``agl`` above the ground there)."""
     import numpy as np
 
-    from covpath.planning import Position, locate
+    from covpath.planning import locate
+    from covpath.request import Position
 
     try:
         cmap = R.hot.get(map_id, band)

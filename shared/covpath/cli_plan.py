@@ -80,7 +80,9 @@ def _cfg_plan(p: argparse.ArgumentParser) -> None:
 @command("plan", _cfg_plan)
 def _plan(args: argparse.Namespace) -> int:
     """Plan one path; print its metrics and write it as GeoJSON."""
-    from covpath.planning import PlanRequest, plan
+    from covpath.formats import FORMATS
+    from covpath.planning import plan
+    from covpath.request import PlanRequest
 
     params = _params(args.param)
     if args.allow_backward:
@@ -112,13 +114,13 @@ def _plan(args: argparse.Namespace) -> int:
           f"{path.amsl.min():.1f}-{path.amsl.max():.1f} m AMSL")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(path.to_geojson()))
+    out.write_bytes(FORMATS["geojson"].render(path))
     print(f"wrote {out}")
     if args.qgc:
-        Path(args.qgc).write_text(json.dumps(path.to_qgc_plan(), indent=2))
+        Path(args.qgc).write_bytes(FORMATS["plan"].render(path))
         print(f"wrote {args.qgc}")
     if args.kml:
-        Path(args.kml).write_text(path.to_kml())
+        Path(args.kml).write_bytes(FORMATS["kml"].render(path))
         print(f"wrote {args.kml}")
     return 0
 
@@ -201,8 +203,9 @@ def _profile_figure(args: argparse.Namespace) -> int:
     from covpath.evaluation import VARIANTS
     from covpath.metrics import path_metrics
     from covpath.planners import PLANNERS, straight
-    from covpath.planning import PlanRequest, plan_profile
+    from covpath.planning import plan_profile
     from covpath.plots import profile_figure
+    from covpath.request import PlanRequest
 
     req = PlanRequest.parse(
         {

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from covpath.planners._kernels import outage_runs as _outage_runs
+from covpath._path_kernels import outage_runs as _outage_runs
 
 OUTAGE_DB = -6.0
 """Outage threshold: a node is in outage when its SINR is at or below this, dB."""

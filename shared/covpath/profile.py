@@ -113,7 +113,7 @@ def guard_surface(dsm: np.ndarray, rows: np.ndarray, cols: np.ndarray, guard: fl
     >>> guard_surface(dsm, np.array([4.0, 4.0]), np.array([4.0, 3.5]), 3.0).tolist()
     [20.0, 0.0]
     """
-    from covpath.planners._kernels import guard_surface as _compiled
+    from covpath._path_kernels import guard_surface as _compiled
 
     return _compiled(
         np.ascontiguousarray(dsm, dtype=np.float32),

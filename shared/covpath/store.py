@@ -25,6 +25,7 @@ processes or machines over a shared store. A map whose
 from __future__ import annotations
 
 import asyncio
+import functools
 import threading
 import time
 from collections import OrderedDict
@@ -359,6 +360,11 @@ class CoverageMap:
     @property
     def attrs(self) -> dict[str, Any]:
         return dict(self.group.attrs)
+
+    @functools.cached_property
+    def cells(self) -> tuple[str, ...]:
+        """The cell ids, in the order of the ``serving`` indices."""
+        return tuple(str(c) for c in self.group.attrs.get("cells", []))
 
     def _band(self, band: str) -> str:
         if band not in self.bands:

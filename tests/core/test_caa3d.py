@@ -13,6 +13,8 @@ from scipy.sparse.csgraph import dijkstra
 from test_planning import ends, request  # noqa: F401 - the fixture
 
 from covpath.errors import NoFeasiblePath
+from covpath.formats import geojson
+from covpath.path import PlannedPath
 from covpath.planners import (
     PLANNERS,
     Caa3dParams,
@@ -22,8 +24,9 @@ from covpath.planners import (
     caastar_safe,
     hand_profile,
 )
-from covpath.planners.caa3d import SHAPES, Corridor, Space, corridor, profile_corridor, search
-from covpath.planning import PlannedPath, PlanRequest, plan
+from covpath.planners._search import SHAPES, Corridor, Space, corridor, profile_corridor, search
+from covpath.planning import plan
+from covpath.request import PlanRequest
 from covpath.store import CoverageMap
 
 
@@ -335,7 +338,7 @@ def test_plan_on_a_built_map(small_map: CoverageMap, ends, planner: str) -> None
             assert p.sinr_db[k] == pytest.approx(s, abs=1e-6) and p.serving[k] == c
         assert p.metrics["length_m"] == pytest.approx(
             float(np.sum(np.sqrt(np.diff(p.x) ** 2 + np.diff(p.y) ** 2 + np.diff(p.amsl) ** 2))))
-        g = p.to_geojson()
+        g = geojson.feature(p)
         assert len(g["geometry"]["coordinates"]) == m
         assert p.waypoints()[0] == 0 and p.waypoints()[-1] == m - 1
 

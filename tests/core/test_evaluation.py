@@ -16,8 +16,9 @@ from covpath.evaluation import (
     sample_pairs,
     write_report,
 )
-from covpath.planning import PlanRequest, plan
+from covpath.planning import plan
 from covpath.profile import guard_surface
+from covpath.request import PlanRequest
 from covpath.store import CoverageMap, Store
 
 N = 12

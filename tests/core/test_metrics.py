@@ -10,9 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import covpath.metrics as metrics_module
+from covpath._path_kernels import path_summary
 from covpath.metrics import OUTAGE_DB, handovers, node_shares, outage_runs, path_metrics
 from covpath.planners import ProfilePath, hand_profile
-from covpath.planners._kernels import path_summary
 
 R2 = float(np.sqrt(2.0))
 

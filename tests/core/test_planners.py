@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 
 from covpath.errors import InfeasiblePosition, NoFeasiblePath
 from covpath.planners import (
-    PLANNER_PARAMS,
     PLANNERS,
     Agl22Params,
     CaaStarParams,
@@ -68,9 +67,22 @@ def test_docstring_examples(name: str) -> None:
 
 
 def test_registry() -> None:
-    assert set(PLANNERS) == set(PLANNER_PARAMS) == {"straight", "agl22", "och", "caastar", "caastar_safe",
-                                                    "caa3d"}
+    from typing import get_args
+
+    from covpath.planners import register
+    from covpath.request import PlannerName
+
+    assert list(PLANNERS) == ["straight", "agl22", "och", "caastar", "caastar_safe", "caa3d"]
+    assert get_args(PlannerName) == tuple(PLANNERS)  # the request's choices come from the registry
+    assert [n for n, p in PLANNERS.items() if p.in_paper] == ["straight", "agl22", "och", "caastar"]
+    assert [n for n, p in PLANNERS.items() if p.needs_space] == ["caa3d"]
+    assert PLANNERS["caastar"].params is CaaStarParams
     assert CaaStarParams() == CaaStarParams(sinr_threshold_db=-3.0, c_norm=1.5, allow_backward=False)
+    for name, spec in PLANNERS.items():
+        d = spec.describe()
+        assert d["name"] == name and d["label"] and d["summary"] and d["params"]["type"] == "object"
+    with pytest.raises(ValueError, match="twice"):
+        register(PLANNERS["och"])
 
 
 # -- straight -----------------------------------------------------------------------------------------
@@ -253,9 +265,3 @@ def test_every_planner_gives_a_feasible_connected_path_or_says_none_exists(case)
                 assert name == "straight" and lo.max() > hi.min()
                 continue
             assert_valid(p, prof, ks, kg, forward_only=params is not BACKWARD, simple=name == "caastar")
-
-
-def test_warm_up_runs_every_kernel() -> None:
-    from covpath.planners import warm_up
-
-    warm_up()

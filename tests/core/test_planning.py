@@ -16,9 +16,12 @@ from covpath.bands import DEFAULT_BANDS
 from covpath.city import Area, City, CityMeta, Site
 from covpath.cli import main
 from covpath.errors import InfeasiblePosition, InvalidInput, NoFeasiblePath, NotFound, OutsideArea
-from covpath.planners import check_passable, feasible_band
-from covpath.planning import PLANNERS, PlannedPath, PlanRequest, Position, locate, plan
+from covpath.formats import geojson, kml, qgc
+from covpath.path import PlannedPath
+from covpath.planners import PLANNERS, check_passable, feasible_band
+from covpath.planning import locate, plan
 from covpath.profile import FlightConstraints
+from covpath.request import PlanRequest, Position
 from covpath.store import CoverageMap, Store
 from covpath.volume import MapSpec
 
@@ -143,7 +146,7 @@ def test_plan_on_a_built_map(small_map: CoverageMap, ends, planner: str) -> None
         assert met["length_normalised"] == 1.0
     else:  # may be a little below 1: diagonal climbs are shorter than the straight path's vertical ones
         assert met["length_normalised"] >= 0.9
-    json.dumps(p.to_geojson())
+    json.dumps(geojson.feature(p))
 
 
 def test_lonlat_and_altitudes(small_map: CoverageMap, ends) -> None:
@@ -216,7 +219,7 @@ def test_no_feasible_path_is_an_error_not_an_empty_path(small_map: CoverageMap) 
         pytest.fail("no blocked line found")
     for planner in PLANNER_NAMES:
         with pytest.raises(NoFeasiblePath, match="no feasible altitude"):
-            plan(small_map, req.model_copy(update={"planner": planner}))
+            plan(small_map, request(req.start, req.goal, planner, constraints=low))
 
 
 # -- outputs -------------------------------------------------------------------------------------------------
@@ -236,7 +239,7 @@ def test_waypoints_describe_the_same_flight(planned: PlannedPath) -> None:
 
 
 def test_geojson(planned: PlannedPath) -> None:
-    g = json.loads(json.dumps(planned.to_geojson()))
+    g = json.loads(json.dumps(geojson.feature(planned)))
     assert g["type"] == "Feature" and g["geometry"]["type"] == "LineString"
     coords = np.array(g["geometry"]["coordinates"])
     assert coords.shape == (planned.n_nodes, 3)
@@ -252,7 +255,7 @@ def test_geojson(planned: PlannedPath) -> None:
 
 
 def test_qgc_plan(planned: PlannedPath) -> None:
-    q = json.loads(json.dumps(planned.to_qgc_plan()))
+    q = json.loads(json.dumps(qgc.mission(planned)))
     assert q["fileType"] == "Plan" and q["mission"]["version"] == 2
     items = q["mission"]["items"]
     w = planned.waypoints()
@@ -264,13 +267,13 @@ def test_qgc_plan(planned: PlannedPath) -> None:
         assert it["params"][4] == pytest.approx(planned.lat[k])
         assert it["params"][5] == pytest.approx(planned.lon[k])
         assert it["Altitude"] == pytest.approx(planned.amsl[k] - home[2], abs=0.02) == it["params"][6]
-    amsl = planned.to_qgc_plan(altitude="amsl")["mission"]["items"]
+    amsl = qgc.mission(planned, altitude="amsl")["mission"]["items"]
     assert all(it["frame"] == 0 for it in amsl)
     assert amsl[0]["Altitude"] == pytest.approx(planned.amsl[0], abs=0.01)
 
 
 def test_kml(planned: PlannedPath) -> None:
-    root = ET.fromstring(planned.to_kml())
+    root = ET.fromstring(kml.document(planned))
     ns = {"k": "http://www.opengis.net/kml/2.2"}
     ls = root.find(".//k:LineString", ns)
     assert ls.find("k:altitudeMode", ns).text == "absolute"

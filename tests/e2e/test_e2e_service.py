@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 from e2e_support import MAP_REQUEST, pair, redis_client, wait_job
 
-from covpath.planning import PlanRequest, plan
+from covpath.formats import geojson
+from covpath.planning import plan
+from covpath.request import PlanRequest
 from services import keys
 
 PLANNERS = ["straight", "agl22", "och", "caastar", "caastar_safe", "caa3d"]
@@ -91,7 +93,7 @@ def test_path_matches_the_core(client: httpx.Client, built: dict, store_of) -> N
     req = PlanRequest.model_validate({k: v for k, v in body.items() if k != "map"})
     path = plan(store_of.open_map(built["map_id"]), req)
     assert f["properties"]["metrics"] == json.loads(json.dumps(path.metrics))
-    assert f["geometry"]["coordinates"] == path.to_geojson()["geometry"]["coordinates"]
+    assert f["geometry"]["coordinates"] == geojson.feature(path)["geometry"]["coordinates"]
 
 
 def test_formats_plan_and_kml(client: httpx.Client, built: dict) -> None:

@@ -12,7 +12,7 @@ from fastapi.responses import JSONResponse, Response
 from covpath.antennas import AntennaModel
 from covpath.bands import resolve_bands
 from covpath.errors import InvalidInput, NotFound
-from covpath.planning import Position
+from covpath.request import Position
 from covpath.volume import FarField, MapSpec, snap_area
 from services import keys
 from services.api.deps import Services, ServicesDep

@@ -18,23 +18,34 @@ caastar_safe  A*, ``g += d (1 + w penalty(SINR_n))`` (exact)         :class:`Caa
 caa3d         the same cost in a 3D corridor, 26 neighbours         :class:`Caa3dParams`
 ============  ====================================================  =====================
 
-``caa3d`` leaves the profile: it takes an extra ``space`` (:class:`~covpath.planners.caa3d.Space`, the
-corridor of the map's volume; :func:`covpath.planning.plan` builds it) and returns a
+``caa3d`` leaves the profile: it takes an extra ``space`` (:class:`~covpath.planners._search.Space`,
+the corridor of the map's volume; :func:`covpath.planning.plan` builds it) and returns a
 :class:`VolumePath`; planners with ``needs_space`` set are called that way.
+
+The registry :data:`PLANNERS` is the one list of planners: the API's and the CLI's choices,
+``GET /v1/planners``, the evaluation's labels and the page's checkboxes come from it. A new planner is a
+module that ends with ``PLANNER = PlannerSpec(name, fn, Params, label, summary)`` and one line in
+:data:`_MODULES` below (docs/planners.md shows a worked example).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
-from covpath.city import Frozen
+from covpath.planners import agl22 as _agl22
+from covpath.planners import caa3d as _caa3d
+from covpath.planners import caastar as _caastar
+from covpath.planners import caastar_safe as _caastar_safe
+from covpath.planners import och as _och
+from covpath.planners import straight as _straight
 from covpath.planners._base import (
+    PlannerSpec,
     ProfilePath,
     VolumePath,
     check_endpoints,
     check_passable,
     feasible_band,
+    feasible_levels,
     hand_profile,
+    passable,
 )
 from covpath.planners.agl22 import Agl22Params, agl22
 from covpath.planners.caa3d import Caa3dParams, caa3d
@@ -43,33 +54,30 @@ from covpath.planners.caastar_safe import CaaStarSafeParams, caastar_safe
 from covpath.planners.och import OchParams, och
 from covpath.planners.straight import StraightParams, straight
 
-Planner = Callable[..., ProfilePath | VolumePath]
+PLANNERS: dict[str, PlannerSpec] = {}
+"""The planners by name, in registration order (the paper's first)."""
 
-PLANNERS: dict[str, Planner] = {
-    "straight": straight, "agl22": agl22, "och": och, "caastar": caastar, "caastar_safe": caastar_safe,
-    "caa3d": caa3d,
-}
-"""The planners by name."""
 
-PLANNER_PARAMS: dict[str, type[Frozen]] = {
-    "straight": StraightParams,
-    "agl22": Agl22Params,
-    "och": OchParams,
-    "caastar": CaaStarParams,
-    "caastar_safe": CaaStarSafeParams,
-    "caa3d": Caa3dParams,
-}
-"""The parameter model of each planner."""
+def register(spec: PlannerSpec) -> PlannerSpec:
+    """Add a planner to :data:`PLANNERS` (a name may be registered once)."""
+    if spec.name in PLANNERS:
+        raise ValueError(f"planner {spec.name!r} is registered twice")
+    PLANNERS[spec.name] = spec
+    return spec
+
+
+_MODULES = (_straight, _agl22, _och, _caastar, _caastar_safe, _caa3d)
+for _m in _MODULES:
+    register(_m.PLANNER)
 
 __all__ = [
     "PLANNERS",
-    "PLANNER_PARAMS",
     "Agl22Params",
     "Caa3dParams",
     "CaaStarParams",
     "CaaStarSafeParams",
     "OchParams",
-    "Planner",
+    "PlannerSpec",
     "ProfilePath",
     "StraightParams",
     "VolumePath",
@@ -80,33 +88,10 @@ __all__ = [
     "check_endpoints",
     "check_passable",
     "feasible_band",
+    "feasible_levels",
     "hand_profile",
     "och",
+    "passable",
+    "register",
     "straight",
-    "warm_up",
 ]
-
-
-def warm_up() -> None:
-    """Run every planner once on a tiny profile, so that numba loads (or compiles) its kernels now
-    rather than on the first request (about 0.5 s from the on-disk cache, longer the first time)."""
-    import numpy as np
-
-    from covpath.metrics import path_metrics
-    from covpath.planners._kernels import guard_surface, path_summary
-
-    prof = hand_profile(np.zeros((3, 4)))
-    for name, fn in PLANNERS.items():
-        p = fn(prof, 0, 0, PLANNER_PARAMS[name]())
-    # caa3d on a map volume: float16 SINR, int8 cells, the lattice heuristic
-    from dataclasses import replace
-
-    from covpath.planners.caa3d import Space, profile_corridor, search
-
-    sp = profile_corridor(prof)
-    lattice = replace(sp.corridor, lattice=True)
-    for cells in (np.int8, np.int16):
-        search(Space(lattice, sp.sinr.astype(np.float16), sp.serving.astype(cells)), 0, 0, Caa3dParams())
-    path_metrics(np.zeros(p.n_nodes), np.zeros(p.n_nodes, np.int16), p.segment_lengths(prof.step))
-    path_summary(prof.sinr, prof.serving, p.sample, p.level, 1.0, -6.0, np.zeros(2, np.int64), 0.0, 1.0)
-    guard_surface(np.zeros((2, 2), np.float32), np.zeros(1), np.zeros(1), 1.0)

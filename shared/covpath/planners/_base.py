@@ -1,11 +1,15 @@
-"""What every planner shares: the path type, the feasible band of a profile, its checks, toy profiles."""
+"""What every planner shares: the path types, the planner registration, the feasible band of a profile,
+its checks, toy profiles."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from covpath.city import Frozen
 from covpath.errors import InfeasiblePosition, NoFeasiblePath
 from covpath.profile import Profile
 
@@ -83,18 +87,42 @@ class VolumePath:
                 self.serving.astype(np.int16))
 
 
+def feasible_levels(z: np.ndarray, floor: np.ndarray, ceiling: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The lowest and highest level of ``z`` within ``[floor, ceiling]``, per column (int64; ``lo > hi``
+    when none)."""
+    lo = np.searchsorted(z, floor, side="left").astype(np.int64)
+    hi = (np.searchsorted(z, ceiling, side="right") - 1).astype(np.int64)
+    return lo, hi
+
+
 def feasible_band(profile: Profile) -> tuple[np.ndarray, np.ndarray]:
     """Per sample, the lowest and highest feasible level ``(lo, hi)`` (int64; ``lo > hi`` when none).
 
     Level ``k`` of sample ``i`` is feasible exactly when ``profile.feasible()[i, k]`` is true.
     """
-    lo = np.searchsorted(profile.z, profile.floor, side="left").astype(np.int64)
-    hi = (np.searchsorted(profile.z, profile.ceiling, side="right") - 1).astype(np.int64)
-    return lo, hi
+    return feasible_levels(profile.z, profile.floor, profile.ceiling)
 
 
 def _where(profile: Profile, i: int) -> str:
     return f"{i * profile.step:.0f} m from the start along the line"
+
+
+def _blocked(lo: np.ndarray, hi: np.ndarray) -> tuple[str, int] | None:
+    """``("empty", i)`` for the first sample without a feasible level, ``("cut", i)`` for the first pair
+    ``i, i + 1`` whose feasible intervals neither overlap nor touch, or ``None``."""
+    empty = np.flatnonzero(lo > hi)
+    if empty.size:
+        return "empty", int(empty[0])
+    if lo.shape[0] > 1:
+        cut = np.flatnonzero((lo[1:] > hi[:-1] + 1) | (lo[:-1] > hi[1:] + 1))
+        if cut.size:
+            return "cut", int(cut[0])
+    return None
+
+
+def passable(lo: np.ndarray, hi: np.ndarray) -> bool:
+    """Whether feasible nodes connect the first sample to the last (see :func:`check_passable`)."""
+    return _blocked(lo, hi) is None
 
 
 def check_passable(profile: Profile, lo: np.ndarray, hi: np.ndarray) -> None:
@@ -103,18 +131,17 @@ def check_passable(profile: Profile, lo: np.ndarray, hi: np.ndarray) -> None:
     The feasible nodes of each sample are one interval; consecutive intervals connect when they overlap
     or touch (a diagonal move), and then every feasible node reaches every other one.
     """
-    empty = np.flatnonzero(lo > hi)
-    if empty.size:
-        i = int(empty[0])
+    blocked = _blocked(lo, hi)
+    if blocked is None:
+        return
+    kind, i = blocked
+    if kind == "empty":
         raise NoFeasiblePath(
             f"no feasible altitude {_where(profile, i)}: the lowest allowed "
             f"({float(profile.floor[i]):.1f} m, obstacle clearance) is above the ceiling "
             f"({float(profile.ceiling[i]):.1f} m)"
         )
-    if lo.shape[0] > 1:
-        cut = np.flatnonzero((lo[1:] > hi[:-1] + 1) | (lo[:-1] > hi[1:] + 1))
-        if cut.size:
-            raise NoFeasiblePath(f"the feasible corridor is cut {_where(profile, int(cut[0]))}")
+    raise NoFeasiblePath(f"the feasible corridor is cut {_where(profile, i)}")
 
 
 def check_endpoints(lo: np.ndarray, hi: np.ndarray, start_level: int, goal_level: int) -> None:
@@ -163,3 +190,35 @@ def hand_profile(
 def sinr32(profile: Profile) -> np.ndarray:
     """The profile's SINR as C-contiguous float32 (a no-op when it already is)."""
     return np.ascontiguousarray(profile.sinr, dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """A planner as the registry (:data:`covpath.planners.PLANNERS`) knows it.
+
+    ``fn(profile, start_level, goal_level, params)`` returns a :class:`ProfilePath`; with ``needs_space``
+    it takes a ``space=`` keyword too (:class:`~covpath.planners._search.Space`, the 3D corridor of
+    ``params.corridor_width_m`` that :func:`covpath.planning.plan` builds) and returns a
+    :class:`VolumePath`. ``params`` is its parameter model (every field with a default); ``label`` the
+    name in tables and figures; ``summary`` one line for ``GET /v1/planners`` and the CLI; ``in_paper``
+    whether the paper has it (the page ticks those by default).
+    """
+
+    name: str
+    fn: Callable[..., ProfilePath | VolumePath]
+    params: type[Frozen]
+    label: str
+    summary: str
+    needs_space: bool = False
+    in_paper: bool = False
+
+    def __call__(self, profile: Profile, start_level: int, goal_level: int, params: Frozen | None = None,
+                 **kw: Any) -> ProfilePath | VolumePath:
+        """Run the planner (``params`` default: the model's defaults)."""
+        return self.fn(profile, start_level, goal_level, params or self.params(), **kw)
+
+    def describe(self) -> dict[str, Any]:
+        """The planner as JSON: name, label, summary, flags and the JSON schema of its parameters."""
+        return {"name": self.name, "label": self.label, "summary": self.summary,
+                "needs_space": self.needs_space, "in_paper": self.in_paper,
+                "params": self.params.model_json_schema()}

@@ -29,7 +29,7 @@ import numpy as np
 from pydantic import Field
 
 from covpath.city import Frozen
-from covpath.planners._base import ProfilePath, check_endpoints, check_passable, feasible_band
+from covpath.planners._base import PlannerSpec, ProfilePath, check_endpoints, check_passable, feasible_band
 from covpath.planners._kernels import follow_targets
 from covpath.profile import Profile
 
@@ -53,3 +53,8 @@ def agl22(
     levels = np.clip(levels, lo, hi)
     si, lv, _ = follow_targets(levels, int(start_level), int(goal_level), lo, hi)
     return ProfilePath(si, lv)
+
+
+PLANNER = PlannerSpec("agl22", agl22, Agl22Params, "22 m AGL",
+                      "22 m above ground, 3 m above the buildings it meets", in_paper=True)
+"""The registration of ``agl22`` (:data:`covpath.planners.PLANNERS`)."""

@@ -42,7 +42,14 @@ from pydantic import Field
 
 from covpath.city import Frozen
 from covpath.errors import NoFeasiblePath
-from covpath.planners._base import ProfilePath, check_endpoints, check_passable, feasible_band, sinr32
+from covpath.planners._base import (
+    PlannerSpec,
+    ProfilePath,
+    check_endpoints,
+    check_passable,
+    feasible_band,
+    sinr32,
+)
 from covpath.planners._kernels import caastar_search
 from covpath.profile import Profile
 
@@ -72,3 +79,8 @@ def caastar(
     if si.shape[0] == 0:
         raise NoFeasiblePath("caastar: the search exhausted the feasible nodes without reaching the goal")
     return ProfilePath(si, lv, int(expanded))
+
+
+PLANNER = PlannerSpec("caastar", caastar, CaaStarParams, "CAA*",
+                      "coverage-aware A* in the profile (the paper's cost)", in_paper=True)
+"""The registration of ``caastar`` (:data:`covpath.planners.PLANNERS`)."""

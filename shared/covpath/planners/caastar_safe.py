@@ -11,8 +11,8 @@ the fair 2D comparison for ``caa3d``: the same cost, only the search space diffe
 
 from __future__ import annotations
 
-from covpath.planners._base import ProfilePath, check_endpoints, check_passable, feasible_band
-from covpath.planners.caa3d import SafeCostParams, profile_corridor, search
+from covpath.planners._base import PlannerSpec, ProfilePath, check_endpoints, check_passable, feasible_band
+from covpath.planners._search import SafeCostParams, profile_corridor, search
 from covpath.profile import Profile
 
 
@@ -33,3 +33,8 @@ def caastar_safe(
     cj, lv, expanded, _ = search(profile_corridor(profile), start_level, goal_level, params,
                                  not params.allow_backward)
     return ProfilePath(cj, lv, int(expanded))
+
+
+PLANNER = PlannerSpec("caastar_safe", caastar_safe, CaaStarSafeParams, "CAA* safe (non-negative cost)",
+                      "A* in the profile with the non-negative cost of caa3d (exact optimum)")
+"""The registration of ``caastar_safe`` (:data:`covpath.planners.PLANNERS`)."""

@@ -23,7 +23,14 @@ Example: the best SINR is at level 3, then level 1:
 from __future__ import annotations
 
 from covpath.city import Frozen
-from covpath.planners._base import ProfilePath, check_endpoints, check_passable, feasible_band, sinr32
+from covpath.planners._base import (
+    PlannerSpec,
+    ProfilePath,
+    check_endpoints,
+    check_passable,
+    feasible_band,
+    sinr32,
+)
 from covpath.planners._kernels import best_levels, follow_targets
 from covpath.profile import Profile
 
@@ -40,3 +47,9 @@ def och(profile: Profile, start_level: int, goal_level: int, params: OchParams |
     levels = best_levels(sinr32(profile), lo, hi)
     si, lv, _ = follow_targets(levels, int(start_level), int(goal_level), lo, hi)
     return ProfilePath(si, lv)
+
+
+PLANNER = PlannerSpec("och", och, OchParams, "OCH",
+                      "the feasible altitude of highest SINR at every sample (optimal coverage height)",
+                      in_paper=True)
+"""The registration of ``och`` (:data:`covpath.planners.PLANNERS`)."""

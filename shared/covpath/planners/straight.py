@@ -28,7 +28,7 @@ import numpy as np
 
 from covpath.city import Frozen
 from covpath.errors import NoFeasiblePath
-from covpath.planners._base import ProfilePath, check_endpoints, check_passable, feasible_band
+from covpath.planners._base import PlannerSpec, ProfilePath, check_endpoints, check_passable, feasible_band
 from covpath.planners._kernels import follow_targets
 from covpath.profile import Profile
 
@@ -60,3 +60,8 @@ def straight(
     targets = np.full(profile.n, cruise_level(profile, lo, hi), np.int64)
     si, lv, _ = follow_targets(targets, int(start_level), int(goal_level), lo, hi)
     return ProfilePath(si, lv)
+
+
+PLANNER = PlannerSpec("straight", straight, StraightParams, "Straight path",
+                      "the lowest altitude that clears the whole line, flown level", in_paper=True)
+"""The registration of ``straight`` (:data:`covpath.planners.PLANNERS`)."""

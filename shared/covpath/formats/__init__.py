@@ -1,0 +1,79 @@
+"""Output formats of a planned path: one registry, one module per format.
+
+A :class:`Format` names a renderer ``render(path) -> bytes`` of a :class:`~covpath.path.PlannedPath`
+with its media type and file extension. :data:`FORMATS` is the one list: the API's ``?format=`` choices,
+``GET /v1/formats``, the CLI's ``plan --out FILE.<ext>`` and the worker's cache come from it. A renderer
+that cannot give the format for a path (a mission needs lon/lat, which a map without CRS lacks) raises
+:class:`~covpath.errors.InvalidInput` with field ``format``.
+
+A new format is a module ending with ``FORMAT = Format(name, media_type, extension, label, render)``
+plus one line in :data:`_MODULES` (docs/planners.md shows a worked example).
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from covpath.errors import InvalidInput
+
+if TYPE_CHECKING:
+    from covpath.path import PlannedPath
+
+
+@dataclass(frozen=True)
+class Format:
+    """One output format: ``name`` (the ``?format=`` value), ``media_type``, ``extension`` (with the dot),
+    ``label`` and ``render(path) -> bytes``; ``attachment``: served as a download."""
+
+    name: str
+    media_type: str
+    extension: str
+    label: str
+    render: Callable[[PlannedPath], bytes]
+    attachment: bool = True
+
+    def describe(self) -> dict[str, Any]:
+        """The format as JSON (``GET /v1/formats``)."""
+        return {"name": self.name, "media_type": self.media_type, "extension": self.extension,
+                "label": self.label}
+
+
+FORMATS: dict[str, Format] = {}
+"""The formats by name, in registration order (the default, GeoJSON, first)."""
+
+
+def register(fmt: Format) -> Format:
+    """Add a format to :data:`FORMATS` (a name or an extension may be registered once)."""
+    if fmt.name in FORMATS or any(f.extension == fmt.extension for f in FORMATS.values()):
+        raise ValueError(f"format {fmt.name!r} ({fmt.extension}) is registered twice")
+    FORMATS[fmt.name] = fmt
+    return fmt
+
+
+def by_extension(filename: str) -> Format:
+    """The format whose extension ends ``filename``; :class:`InvalidInput` (field ``out``) otherwise."""
+    for f in FORMATS.values():
+        if filename.lower().endswith(f.extension):
+            return f
+    known = ", ".join(f.extension for f in FORMATS.values())
+    raise InvalidInput(f"{filename!r} has none of the known extensions ({known})", "out")
+
+
+def render(path: PlannedPath, name: str) -> bytes:
+    """``path`` in format ``name``."""
+    fmt = FORMATS.get(name)
+    if fmt is None:
+        raise InvalidInput(f"unknown format {name!r}; known: {', '.join(FORMATS)}", "format")
+    return fmt.render(path)
+
+
+_MODULES = ("geojson", "qgc", "kml")
+"""The format modules (``covpath.formats.<name>``), registered in this order on import."""
+
+for _name in _MODULES:
+    register(importlib.import_module(f"covpath.formats.{_name}").FORMAT)
+
+__all__ = ["FORMATS", "Format", "by_extension", "register", "render"]

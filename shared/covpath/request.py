@@ -1,0 +1,137 @@
+"""What a path request is: :class:`Position` (a start or goal) and :class:`PlanRequest` (band, planner,
+parameters, endpoints, flight constraints), parsed at the boundary (HTTP, queue, CLI) into frozen models.
+
+``PlanRequest.planner`` takes the names of the planner registry (:data:`covpath.planners.PLANNERS`);
+``params`` are checked against that planner's parameter model and stored with every default filled in,
+so equal requests have equal JSON and an equal :meth:`PlanRequest.cache_key`. Validation errors become
+:class:`~covpath.errors.InvalidInput` naming the field (``start.lon``, ``params.c_norm``, ...).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, ValidationError, model_validator
+from pydantic_core import PydanticCustomError
+
+from covpath.city import Frozen
+from covpath.errors import InvalidInput
+from covpath.planners import PLANNERS, PlannerSpec
+from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints
+
+PLAN_VERSION = "2"
+"""Bumped whenever a change alters planned paths; part of every cache key."""
+
+PlannerName = Literal[tuple(PLANNERS)]  # type: ignore[valid-type]
+"""The registered planner names (:data:`covpath.planners.PLANNERS`)."""
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+__all__ = ["PLAN_VERSION", "PlanRequest", "PlannerName", "Position"]
+
+
+def _error(field_name: str, message: str) -> PydanticCustomError:
+    return PydanticCustomError("covpath", "{field}: {reason}", {"field": field_name, "reason": message})
+
+
+class Position(Frozen):
+    """A start or goal: ``x``, ``y`` in the map's CRS or ``lon``, ``lat`` (WGS84), and optionally an
+    altitude, ``agl`` (m above ground) or ``z`` (m AMSL, the map's vertical datum). Without one the
+    lowest feasible altitude is used."""
+
+    x: Finite | None = None
+    y: Finite | None = None
+    lon: Annotated[float, Field(ge=-180.0, le=180.0)] | None = None
+    lat: Annotated[float, Field(ge=-90.0, le=90.0)] | None = None
+    agl: Annotated[float, Field(ge=0.0, le=10_000.0)] | None = None
+    z: Annotated[float, Field(ge=-1_000.0, le=20_000.0)] | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> Position:
+        xy = (self.x is not None, self.y is not None)
+        ll = (self.lon is not None, self.lat is not None)
+        if any(xy) and any(ll):
+            raise _error("lon", "give either x, y (map CRS) or lon, lat (WGS84), not both")
+        if not any(xy) and not any(ll):
+            raise _error("x", "a position needs x, y (map CRS) or lon, lat (WGS84)")
+        if any(xy) and not all(xy):
+            raise _error("y" if xy[0] else "x", "x and y go together")
+        if any(ll) and not all(ll):
+            raise _error("lat" if ll[0] else "lon", "lon and lat go together")
+        if self.agl is not None and self.z is not None:
+            raise _error("z", "give at most one altitude: agl (above ground) or z (AMSL)")
+        return self
+
+
+class PlanRequest(Frozen):
+    """One path request: band, planner and its parameters, start, goal, flight constraints.
+
+    ``params`` is validated against the planner's parameter model (``PLANNERS[planner].params``, e.g.
+    ``caastar``: ``sinr_threshold_db=-3``, ``c_norm=1.5``, ``allow_backward=False``) and stored with every
+    default filled in, so equal requests have equal JSON and equal :meth:`cache_key`.
+    """
+
+    band: Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[a-z0-9_]+$")]
+    planner: PlannerName = "caastar"
+    start: Position
+    goal: Position
+    params: dict[str, Any] = Field(default_factory=dict)
+    constraints: FlightConstraints = DEFAULT_CONSTRAINTS
+
+    @model_validator(mode="before")
+    @classmethod
+    def _normalise_params(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        spec = PLANNERS.get(data.get("planner", "caastar"))
+        if not isinstance(spec, PlannerSpec):
+            return data  # the planner field reports it
+        raw = data.get("params") or {}
+        if isinstance(raw, Frozen):
+            raw = raw.model_dump()
+        try:
+            params = spec.params.model_validate(raw).model_dump(mode="json")
+        except ValidationError as e:
+            err = e.errors()[0]
+            where = ".".join(str(p) for p in ("params", *err["loc"]))
+            raise _error(where, err["msg"]) from None
+        return {**data, "params": params}
+
+    @property
+    def planner_params(self) -> Frozen:
+        """``params`` as the planner's typed model."""
+        return PLANNERS[self.planner].params.model_validate(self.params)
+
+    def cache_key(self, map_id: str) -> str:
+        """SHA-256 (hex) of the map id, band, planner, params, start, goal, constraints and versions."""
+        blob = json.dumps(
+            {
+                "plan_version": PLAN_VERSION,
+                "map_id": map_id,
+                # PlanRequest's own fields only: a subclass's extra fields do not change the key
+                **self.model_dump(mode="json", include=set(PlanRequest.model_fields)),
+            },
+            sort_keys=True,
+            separators=(",", ":"),
+        )
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    @classmethod
+    def parse(cls, data: str | bytes | dict[str, Any]) -> PlanRequest:
+        """Validate JSON text or a dict; errors become :class:`InvalidInput` naming the field."""
+        try:
+            if isinstance(data, str | bytes):
+                return cls.model_validate_json(data)
+            return cls.model_validate(data)
+        except ValidationError as e:
+            err = e.errors()[0]
+            loc = [str(p) for p in err["loc"]]
+            ctx = err.get("ctx") or {}
+            if err["type"] == "covpath":
+                loc.append(str(ctx["field"]))
+                reason = str(ctx["reason"])
+            else:
+                reason = err["msg"]
+            raise InvalidInput(reason, ".".join(loc) or None) from None
