@@ -1,4 +1,4 @@
-"""Benchmark: the demo map build (DESIGN 5), and horizon maps against gdal_viewshed.
+"""Benchmark: the demo map build (docs/design.md 5), and horizon maps against gdal_viewshed.
 
 Prints and writes to ``bench/RESULTS.md`` (section "Map build"): horizon maps for all sites, volume
 compute per band and for all bands at once, zarr write, total, for ``omni`` and ``sector3``; and one

@@ -1,4 +1,4 @@
-"""Benchmark: planning on the demo map (DESIGN 5), and the paper's evaluation.
+"""Benchmark: planning on the demo map (docs/design.md 5), and the paper's evaluation.
 
 On 1 km profiles of the built demo map (seeded, all three bands), in process and warm:
 

@@ -50,7 +50,7 @@ whole 128 x 128 tiles of the demo city: max |dSINR| 4e-5 dB (omni) and 7e-5 dB (
 
 Horizon maps (:func:`horizon_maps`)
 -----------------------------------
-:func:`horizon_raymarch` is the reference of DESIGN 2.2: 1 m samples along the exact ray to every
+:func:`horizon_raymarch` is the reference of docs/design.md 2.2: 1 m samples along the exact ray to every
 target cell, the nearest cell's DSM height, the target's own cell excluded. :func:`horizon_maps`
 shares the marching between targets with a binary tree of rays per site (:func:`_horizon_one`): every
 tree ray stays within ~``HORIZON_EPS`` m sideways of the exact rays it stands for, so its samples mostly

@@ -1,6 +1,6 @@
 """Numba kernels of the path metrics and the path profile. Private: use :mod:`covpath.metrics` and
 :mod:`covpath.profile`, which state the rules (outage runs, the node summary of the evaluation, the guard
-surface of DESIGN 2.7).
+surface of docs/design.md 2.7).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Base-station antenna models (DESIGN 2.4).
+"""Base-station antenna models (docs/design.md 2.4).
 
 ``omni`` (default): one cell per site, 0 dBi, the setting whose numbers match the paper's regime.
 ``sector3``: one cell per sector of each site, with the TR 36.814 / TR 38.901 pattern (dB)

@@ -1,4 +1,4 @@
-"""Radio bands as data (DESIGN 2.3, 2.5).
+"""Radio bands as data (docs/design.md 2.3, 2.5).
 
 A :class:`BandConfig` carries every parameter of a band; adding a band or changing a parameter needs no
 code change, only a new config. The defaults are covpath's (the paper's radio parameters are in

@@ -1,4 +1,4 @@
-"""Cities: the surface model, the terrain, the base-station sites and the evaluation area (DESIGN 2.1).
+"""Cities: surface model, terrain, base-station sites and the evaluation area (docs/design.md 2.1).
 
 Conventions used throughout covpath:
 

@@ -1,4 +1,4 @@
-"""The built-in ``demo`` city (DESIGN 2.1): deterministic, synthetic, mid-size European city.
+"""The built-in ``demo`` city (docs/design.md 2.1): deterministic, synthetic, mid-size European city.
 
 1.5 km x 1.5 km at 1 m (by default): an irregular street grid (blocks 40-120 m, streets 10-20 m),
 perimeter blocks with courtyards whose buildings are 6-30 m tall (a few metres' variation per facade

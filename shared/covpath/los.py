@@ -1,4 +1,4 @@
-"""Line of sight from the surface model (DESIGN 2.2).
+"""Line of sight from the surface model (docs/design.md 2.2).
 
 For a site antenna at ``(xs, ys, zs)`` and a voxel at horizontal distance ``D``, the link is LoS when the
 straight segment between them clears the surface everywhere. LoS is monotone in the voxel's height, so

@@ -1,4 +1,4 @@
-"""Per-path link metrics (the paper, section III; DESIGN 2.9).
+"""Per-path link metrics (the paper, section III; docs/design.md 2.9).
 
 A path is a sequence of nodes with an SINR (dB) and a serving cell each, and the lengths (m) of the
 segments between consecutive nodes.
@@ -81,7 +81,7 @@ def path_metrics(
     reference_length_m: float | None = None,
     threshold_db: float = OUTAGE_DB,
 ) -> dict[str, Any]:
-    """The metrics of DESIGN 2.9 as a JSON-ready dict.
+    """The metrics of docs/design.md 2.9 as a JSON-ready dict.
 
     Keys: ``mean_sinr_db``, ``outage_probability``, ``outage_lengths_m`` (list, in path order),
     ``mean_outage_length_m`` (``None`` without outages), ``length_m``, ``length_normalised``

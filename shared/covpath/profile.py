@@ -1,4 +1,4 @@
-"""The path profile and the flight constraints (DESIGN 2.7, 2.8; the paper, section II-C/D).
+"""The path profile and the flight constraints (docs/design.md 2.7, 2.8; the paper, section II-C/D).
 
 All planners plan in the *path profile*: the vertical slice of a map's volume along the straight
 segment start -> goal, sampled every ~1 m along the segment (``n = round(L) + 1`` evenly spaced samples,
@@ -28,7 +28,7 @@ from covpath.city import Frozen
 
 
 class FlightConstraints(Frozen):
-    """Where a UAV may fly (DESIGN 2.7)."""
+    """Where a UAV may fly (docs/design.md 2.7)."""
 
     min_agl: Annotated[float, Field(ge=0.0, le=500.0)] = 10.0
     guard: Annotated[float, Field(ge=0.0, le=50.0)] = 3.0

@@ -1,4 +1,4 @@
-"""Path loss per band (DESIGN 2.3), the float64 reference implementation.
+"""Path loss per band (docs/design.md 2.3), the float64 reference implementation.
 
 All distances in metres, ``fc`` in GHz, heights above ground in metres, results in dB.
 

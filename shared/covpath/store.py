@@ -1,4 +1,4 @@
-"""The zarr v3 store of cities and maps (DESIGN 3), and the read API of built maps.
+"""The zarr v3 store of cities and maps (docs/design.md 3), and the read API of built maps.
 
 Layout under the store root (a local folder, or any fsspec URL such as ``s3://bucket/prefix``)::
 
@@ -12,7 +12,7 @@ Layout under the store root (a local folder, or any fsspec URL such as ``s3://bu
 
 SINR is stored as float16: its rounding error is at most 2^-11 relative, i.e. <= 0.016 dB below
 32 dB and <= 0.031 dB below 64 dB (SINR above 64 dB occurs only within metres of an antenna), which
-with the kernel's < 0.001 dB keeps the stored volume within DESIGN 2.6's 0.05 dB of float64. It halves
+with the kernel's < 0.001 dB keeps the stored volume within docs/design.md 2.6's 0.05 dB of float64. It halves
 the bytes to write, to move and to hold in memory. Compression: Blosc lz4 with byte shuffle.
 
 Volumes are chunked ``(nz, c, c)`` with ``c = min(tile, 128)``: a chunk holds whole columns, which is
@@ -106,7 +106,17 @@ class Store:
         return City(CityMeta.model_validate(g.attrs["meta"]), g["dsm"][...], g["ground"][...])
 
     def list_cities(self) -> list[str]:
+        """The ids of the stored cities (complete or not), sorted."""
         return sorted(k for k in self.root.require_group("cities").group_keys())
+
+    def city_summary(self, city_id: str) -> dict[str, Any]:
+        """``id``, ``name``, ``crs_epsg``, ``shape`` (rows, cols) and ``sites`` of a stored city, without
+        reading its rasters."""
+        g = self.root[f"cities/{city_id}"]
+        meta = g.attrs.get("meta", {})
+        return {"city_id": city_id, "name": meta.get("name"), "crs_epsg": meta.get("crs_epsg"),
+                "shape": meta.get("shape"), "sites": len(meta.get("sites", [])),
+                "complete": bool(g.attrs.get("complete"))}
 
     # -- maps: build ---------------------------------------------------------------------------------
     def map_state(self, map_id: str) -> str:
@@ -305,7 +315,18 @@ class Store:
 
     # -- maps: read ----------------------------------------------------------------------------------
     def list_maps(self) -> list[str]:
+        """The ids of the stored maps (in any state), sorted."""
         return sorted(k for k in self.root.require_group("maps").group_keys())
+
+    def map_summary(self, map_id: str) -> dict[str, Any]:
+        """``map_id``, ``state``, ``city_id``, ``city``, ``bands``, ``antenna`` and ``resolution_m`` of a
+        stored map, from its attributes only."""
+        at = self.root[f"maps/{map_id}"].attrs
+        spec = at.get("spec", {})
+        return {"map_id": map_id, "state": self.map_state(map_id), "city_id": spec.get("city_id"),
+                "city": (at.get("city") or {}).get("name"),
+                "bands": [b.get("id") for b in spec.get("bands", [])],
+                "antenna": spec.get("antenna", {}).get("kind"), "resolution_m": at.get("resolution_m", 1)}
 
     def open_map(self, map_id: str) -> CoverageMap:
         """The complete map ``map_id`` (``NotFound`` when absent, ``MapNotReady`` while building)."""
@@ -459,7 +480,7 @@ class CoverageMap:
     def column_limits(
         self, cols: np.ndarray, rows: np.ndarray, constraints: FlightConstraints = DEFAULT_CONSTRAINTS
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(ground, surface, floor, ceiling)`` at grid points (DESIGN 2.7; see :mod:`covpath.profile`)."""
+        """``(ground, surface, floor, ceiling)`` at grid points (docs/design.md 2.7, covpath.profile)."""
         cols = np.atleast_1d(np.asarray(cols, dtype=np.float64))
         rows = np.atleast_1d(np.asarray(rows, dtype=np.float64))
         ri = np.rint(rows).astype(np.int64)

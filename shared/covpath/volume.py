@@ -1,4 +1,4 @@
-"""SINR volumes (DESIGN 2.5, 2.6): the map spec, its voxel grid, and the per-tile computation.
+"""SINR volumes (docs/design.md 2.5, 2.6): the map spec, its voxel grid, and the per-tile computation.
 
 For every voxel and cell ``c`` (one per site with ``omni`` antennas, one per sector with ``sector3``),
 the received power is ``P_c = P_tx + G_c - PL_c`` (dBm; ``PL`` from :mod:`covpath.propagation` with

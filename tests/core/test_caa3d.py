@@ -330,7 +330,7 @@ def test_plan_on_a_built_map(small_map: CoverageMap, ends, planner: str) -> None
         assert (p.x[-1], p.y[-1]) == pytest.approx((goal["x"], goal["y"]))
         cols, rows = small_map.city.xy_to_grid(p.x, p.y)
         _, _, floor, ceiling = small_map.column_limits(cols, rows)
-        # every node feasible (DESIGN 2.7): between its column's floor (snapped up to a level) and ceiling
+        # every node feasible (docs/design.md 2.7): between its column's floor (snapped up), ceiling
         assert (p.amsl >= floor - 1.0 + 1e-6).all() and (p.amsl <= ceiling + 1e-6).all()
         assert (p.amsl[1:-1] >= floor[1:-1] - 1e-4).all()
         for k in np.linspace(0, m - 1, 9).astype(int):

@@ -80,3 +80,53 @@ def test_demo_city_of_any_size_and_coarse_or_exact_builds(tmp_path: Path) -> Non
     assert info["grid"]["resolution_m"] == 2
     r = run("demo-city", "--size", "50", store=store)
     assert r.returncode == 2 and "size" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_help_version_and_every_option_documented() -> None:
+    from covpath.cli import COMMANDS, build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    assert set(sub.choices) == set(COMMANDS) >= {"maps", "cities", "planners", "plan", "evaluate"}
+    for name, p in sub.choices.items():
+        text = p.format_help()
+        assert ":func:" not in text and "``" not in text, name  # no raw markup
+        for action in p._actions:
+            assert action.help, f"{name} {action.option_strings or action.dest} has no help"
+    assert "(default: caastar)" in sub.choices["plan"].format_help()
+    r = subprocess.run([sys.executable, "-m", "covpath.cli", "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.startswith("covpath ")
+
+
+def test_maps_and_cities_list_the_store(tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    assert run("demo-city", "--size", "240", "--sites", "2", store=store).returncode == 0
+    cid = demo_city(240, 2).city_id
+    r = run("build-map", "--city", cid, "--bands", "nr3500", "--resolution", "5", store=store)
+    map_id = r.stdout.strip().splitlines()[-1]
+    cities = json.loads(run("cities", "--json", store=store).stdout)
+    assert [(c["city_id"], c["sites"], c["complete"]) for c in cities] == [(cid, 2, True)]
+    maps = json.loads(run("maps", "--json", store=store).stdout)
+    assert maps == [{"map_id": map_id, "state": "complete", "city_id": cid, "city": "demo-240",
+                     "bands": ["nr3500"], "antenna": "omni", "resolution_m": 5}]
+    table = run("maps", store=store).stdout.splitlines()
+    assert table[0].split()[:2] == ["map_id", "state"] and table[1].split()[:2] == [map_id, "complete"]
+
+
+def test_closed_pipe_ends_quietly(tmp_path: Path) -> None:
+    # the reader closes the pipe after one line; the command must neither hang nor print a traceback
+    env = {**os.environ, "COVPATH_STORE": str(tmp_path)}
+    r = subprocess.run(f"{sys.executable} -m covpath.cli planners --json | head -c 1", shell=True, env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.stdout == "{" and "Traceback" not in r.stderr and "Broken" not in r.stderr
+
+
+def test_figures_go_to_the_current_directory(tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    run("demo-city", "--size", "240", "--sites", "2", store=store)
+    cid = demo_city(240, 2).city_id
+    env = {**os.environ, "COVPATH_STORE": str(store)}
+    r = subprocess.run([sys.executable, "-m", "covpath.cli", "city-figure", "--city", cid], cwd=tmp_path,
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / f"city-{cid}.png").stat().st_size > 1000

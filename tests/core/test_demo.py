@@ -1,4 +1,4 @@
-"""The built-in demo city (DESIGN 2.1)."""
+"""The built-in demo city (docs/design.md 2.1)."""
 
 import hashlib
 

@@ -1,4 +1,4 @@
-"""The paper's evaluation on a small map: pairs, agreement with plan(), tables, figures, CLI (DESIGN 2.9)."""
+"""The paper's evaluation on a small map: pairs, plan() agreement, tables, figures (docs/design.md 2.9)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Horizon maps against hand-made cases and exact 1 m ray marching (DESIGN 2.2)."""
+"""Horizon maps against hand-made cases and exact 1 m ray marching (docs/design.md 2.2)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Path metrics on hand-made SINR sequences (DESIGN 2.9)."""
+"""Path metrics on hand-made SINR sequences (docs/design.md 2.9)."""
 
 from __future__ import annotations
 

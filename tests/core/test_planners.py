@@ -1,4 +1,4 @@
-"""Planners on hand-made profiles with known answers, and their invariants (DESIGN 2.8)."""
+"""Planners on hand-made profiles with known answers, and their invariants (docs/design.md 2.8)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Planning on built maps: requests, validation errors, per-node data, outputs, CLI (DESIGN 2.7-2.9, 4)."""
+"""Planning on built maps: requests, validation errors, per-node data, outputs (docs/design.md 2.7-2.9, 4)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,6 @@ from pyproj import Transformer
 
 from covpath.bands import DEFAULT_BANDS
 from covpath.city import Area, City, CityMeta, Site
-from covpath.cli import main
 from covpath.errors import InfeasiblePosition, InvalidInput, NoFeasiblePath, NotFound, OutsideArea
 from covpath.formats import geojson, kml, qgc
 from covpath.path import PlannedPath
@@ -281,43 +280,6 @@ def test_kml(planned: PlannedPath) -> None:
     w = planned.waypoints()
     assert len(pts) == len(w)
     assert pts[0] == pytest.approx((planned.lon[0], planned.lat[0], planned.amsl[0]), abs=1e-6)
-
-
-# -- CLI -----------------------------------------------------------------------------------------------------
-def test_cli_plan(small_store: Store, small_map: CoverageMap, ends, tmp_path, capsys) -> None:
-    start, goal = ends
-    out = tmp_path / "p.geojson"
-    args = ["--store", small_store.url, "plan", "--map", small_map.map_id, "--band", "mmw28", "--planner",
-            "caastar", "--from", f"{start['x']},{start['y']}", "--to", f"{goal['x']},{goal['y']},30",
-            "--param", "c_norm=2.0", "--out", str(out), "--qgc", str(tmp_path / "p.plan"),
-            "--kml", str(tmp_path / "p.kml")]
-    assert main(args) == 0
-    text = capsys.readouterr().out
-    assert "mean SINR" in text and "outage probability" in text and "handovers" in text
-    g = json.loads(out.read_text())
-    assert g["properties"]["params"]["c_norm"] == 2.0 and g["properties"]["band"] == "mmw28"
-    assert g["properties"]["agl"][-1] == pytest.approx(30.0, abs=0.5)
-    assert json.loads((tmp_path / "p.plan").read_text())["fileType"] == "Plan"
-    bad = args.copy()
-    bad[bad.index("--from") + 1] = "0,0"
-    assert main(bad) == 2
-    assert "error: start:" in capsys.readouterr().err
-
-
-def test_cli_plan_caa3d(small_store: Store, small_map: CoverageMap, ends, tmp_path, capsys) -> None:
-    start, goal = ends
-    out = tmp_path / "c.geojson"
-    args = ["--store", small_store.url, "plan", "--map", small_map.map_id, "--band", "mmw28", "--planner",
-            "caa3d", "--from", f"{start['x']},{start['y']}", "--to", f"{goal['x']},{goal['y']}",
-            "--param", "w=0.5", "--param", "lattice_m=2", "--out", str(out)]
-    assert main(args) == 0
-    capsys.readouterr()
-    props = json.loads(out.read_text())["properties"]
-    assert props["planner"] == "caa3d" and props["params"]["lattice_m"] == 2 and props["params"]["w"] == 0.5
-    assert props["metrics"]["length_normalised"] > 0.5
-    bad = [*args[:-4], "--param", "lattice_m=9"]
-    assert main(bad) == 2
-    assert "params.lattice_m" in capsys.readouterr().err
 
 
 # -- properties on random small cities -----------------------------------------------------------------------

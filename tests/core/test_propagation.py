@@ -1,4 +1,4 @@
-"""Path loss against values computed by hand from the formulas of DESIGN 2.3."""
+"""Path loss against values computed by hand from the formulas of docs/design.md 2.3."""
 
 import math
 

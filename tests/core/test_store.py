@@ -1,4 +1,4 @@
-"""The zarr store: ids, idempotent tiles, complete flag, read API (DESIGN 3)."""
+"""The zarr store: ids, idempotent tiles, complete flag, read API (docs/design.md 3)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""SINR volumes: the fast kernel against the float64 model (DESIGN 2.5, 2.6)."""
+"""SINR volumes: the fast kernel against the float64 model (docs/design.md 2.5, 2.6)."""
 
 import math
 

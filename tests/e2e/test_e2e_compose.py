@@ -1,5 +1,5 @@
 """docker-compose and the Dockerfile, without a Docker engine: every command resolves to code that exists,
-every environment variable is a known setting, the topology is what DESIGN 1 asks for."""
+every environment variable is a known setting, the topology is what docs/design.md 1 asks for."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The paper's evaluation (section III; DESIGN 2.9): every planner x band on the same random pairs.
+"""The paper's evaluation (section III; docs/design.md 2.9): every planner x band on the same random pairs.
 
 Pairs: seeded (``numpy.random.default_rng(seed)``), start and goal uniform over the map's area (grid
 coordinates between the first and last pixel centres), both feasible at their lowest feasible

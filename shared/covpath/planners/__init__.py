@@ -1,4 +1,4 @@
-"""Path planners in the path profile (the paper, section II-D; DESIGN 2.8).
+"""Path planners in the path profile (the paper, section II-D; docs/design.md 2.8).
 
 Every planner is a pure function ``planner(profile, start_level, goal_level, params) -> ProfilePath``
 of a :class:`~covpath.profile.Profile`: it uses only the profile's feasible voxels (``floor <= z <=

@@ -1,8 +1,8 @@
 """Numba kernels of the planners. Private: use :mod:`covpath.planners`, whose modules state the rules.
 
 Nodes of a profile are ``(i, k)``: sample ``i`` along start -> goal, level ``k`` (1 m apart). A node is
-feasible when ``lo[i] <= k <= hi[i]`` (the per-sample feasible interval of DESIGN 2.7). Moves go to the
-8 neighbours: vertical (1 m), horizontal (``step`` m) and diagonal (``sqrt(step^2 + 1)`` m).
+feasible when ``lo[i] <= k <= hi[i]`` (the per-sample feasible interval, docs/design.md 2.7). Moves go to
+the 8 neighbours: vertical (1 m), horizontal (``step`` m) and diagonal (``sqrt(step^2 + 1)`` m).
 
 Speed notes: the A* open set is an *indexed* binary heap (a node sits in it at most once and its key
 is decreased in place, so it never holds stale entries) whose keys ``(f, g)`` are stored inline in the

@@ -1,8 +1,8 @@
-"""The ``agl22`` planner: fly 22 m above ground level (the paper, section II-D 2; DESIGN 2.8).
+"""The ``agl22`` planner: fly 22 m above ground level (the paper, section II-D 2; docs/design.md 2.8).
 
 Rule: at each sample the target altitude is ``max(ground + agl, floor)`` with ``agl = 22`` m, so the
 UAV keeps 22 m above the terrain and, over a building higher than ``agl - guard = 19`` m, the 3 m
-guard clearance above it (``floor`` is the lowest feasible altitude of DESIGN 2.7: the surface within
+guard clearance above it (``floor`` is the lowest feasible altitude of docs/design.md 2.7: the surface within
 3 m plus 3 m, and 10 m above ground). The target level is the lowest level at or above the target
 altitude, clipped to the ceiling. Consecutive target levels are joined by neighbour moves, climbing
 before an obstacle and descending after it ("climb early, descend late": vertical moves at the

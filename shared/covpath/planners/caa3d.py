@@ -1,7 +1,7 @@
 """The ``caa3d`` planner: coverage-aware search in the full 3D volume (beyond the paper).
 
 The paper's planners only change altitude along the straight line. ``caa3d`` searches the feasible voxels
-(DESIGN 2.7) of a *corridor*: the map columns whose centre lies within ``corridor_width_m / 2`` of the
+(docs/design.md 2.7) of a *corridor*: the map columns whose centre lies within ``corridor_width_m / 2`` of the
 segment start -> goal (horizontally), each between its floor and ceiling. A path is a chain of unit
 steps to one of the 26 neighbours (1 m, 1.41 m or 1.73 m), each step ``a -> b`` costing
 

@@ -1,4 +1,4 @@
-"""The ``caastar`` planner: Coverage-Aware A* (the paper, section II-D 4; DESIGN 2.8).
+"""The ``caastar`` planner: Coverage-Aware A* (the paper, section II-D 4; docs/design.md 2.8).
 
 Cost model. Nodes are the feasible voxels ``(i, k)`` of the profile (sample ``i``, level ``k``); a move
 goes to one of the 8 neighbours and has length ``d`` = 1 m (vertical), ``step`` (horizontal, ~1 m) or
@@ -20,7 +20,7 @@ most once and the search ends even where rewards would make cycles of negative c
 ``allow_backward`` (default False): whether moves may go back along the profile (``di = -1``). With
 False the UAV only moves forward or vertically (5 moves), as the paper's +7-8 % path lengths imply;
 with True all 8 moves are allowed and the reward makes paths wander back and forth through high-SINR
-regions (DESIGN 2.8: ~2.3x the straight length on a prototype). The evaluation reports both.
+regions (docs/design.md 2.8: ~2.3x the straight length on a prototype). The evaluation reports both.
 
 Example: level 3 has SINR 12 dB (``c = -10``), the rest -3 dB (``c = 0``); the path climbs to the
 rewarded level at once, stays on it to the goal's sample, and descends there:

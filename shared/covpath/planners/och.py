@@ -1,4 +1,4 @@
-"""The ``och`` planner: Optimal Coverage Height (the paper, section II-D 3; DESIGN 2.8).
+"""The ``och`` planner: Optimal Coverage Height (the paper, section II-D 3; docs/design.md 2.8).
 
 Rule: at each sample the UAV flies at the feasible level of highest SINR (``argmax_k SINR[i, k]`` over
 ``lo[i] <= k <= hi[i]``; the lowest such level on ties). Consecutive levels are joined by neighbour

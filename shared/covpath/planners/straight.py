@@ -1,4 +1,4 @@
-"""The ``straight`` planner (the paper, section II-D 1; DESIGN 2.8).
+"""The ``straight`` planner (the paper, section II-D 1; docs/design.md 2.8).
 
 Rule: the UAV flies the straight line start -> goal at the *cruise level*, the lowest level that is
 feasible at every sample of the profile (``max_i lo[i]``: it clears every obstacle and its guard zone

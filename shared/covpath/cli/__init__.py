@@ -1,0 +1,80 @@
+"""The ``covpath`` command line.
+
+Commands register themselves in :data:`~covpath.cli._common.COMMANDS` with
+:func:`~covpath.cli._common.command` (:mod:`.maps`: cities and maps; :mod:`.plan`: planning and the
+evaluation); each gets the parsed arguments and returns an exit code. Domain errors print
+``error: <field>: <reason>`` and exit with status 2; a closed output pipe (``covpath maps | head -1``)
+ends quietly. The store root comes from ``--store`` or ``$COVPATH_STORE`` (default ``./data/store``);
+files are written to the current directory unless an option names another place.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import os
+import sys
+from importlib.metadata import PackageNotFoundError, version
+
+from covpath.cli import maps as _maps  # noqa: F401 - registers its commands
+from covpath.cli import plan as _plan  # noqa: F401 - registers its commands
+from covpath.cli._common import COMMANDS, HelpFormatter
+from covpath.errors import CovpathError
+
+DEFAULT_STORE = "data/store"
+
+DESCRIPTION = """\
+covpath: 3D SINR coverage maps of a city (4G 1.8 GHz, 5G 3.5 GHz, 5G 28 GHz) and coverage-aware UAV
+path planning on them.
+
+Start with the built-in demo city:
+  covpath build-map --city demo
+  covpath plan --map demo --from 104300,196200 --to 105200,195300
+  covpath evaluate --map demo --pairs 300
+"""
+
+
+def _version() -> str:
+    try:
+        return version("covpath")
+    except PackageNotFoundError:  # a source tree on sys.path, not installed
+        return "unknown"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every registered command."""
+    parser = argparse.ArgumentParser(prog="covpath", description=DESCRIPTION, formatter_class=HelpFormatter)
+    parser.add_argument("--store", default=os.environ.get("COVPATH_STORE", DEFAULT_STORE),
+                        help="store root: a folder or an fsspec URL such as s3://bucket/covpath "
+                        "(env COVPATH_STORE)")
+    parser.add_argument("--version", action="version", version=f"covpath {_version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (configure, fn) in COMMANDS.items():
+        doc = inspect.cleandoc(fn.__doc__ or "")
+        p = sub.add_parser(name, help=doc.splitlines()[0], description=doc, formatter_class=HelpFormatter)
+        configure(p)
+        p.set_defaults(_fn=fn)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``covpath`` script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args._fn(args))
+    except CovpathError as e:
+        where = f"{e.field}: " if e.field else ""
+        print(f"error: {where}{e.reason}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        # the reader went away (`covpath maps | head -1`): stop quietly; point stdout at devnull so the
+        # interpreter's final flush does not raise again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+__all__ = ["COMMANDS", "build_parser", "main"]

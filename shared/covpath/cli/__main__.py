@@ -1,0 +1,5 @@
+"""``python -m covpath.cli``: the ``covpath`` command."""
+
+from covpath.cli import main
+
+raise SystemExit(main())
