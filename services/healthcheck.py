@@ -1,7 +1,7 @@
 """``python -m services.healthcheck api|worker``: container health checks (exit 0 when healthy).
 
 ``api``: ``GET /healthz`` on this container's port answers 200. ``worker``: a worker on this host sent a
-heartbeat to Redis within the last 15 s.
+heartbeat to Redis within the last ``keys.WORKER_FRESH_S`` (15 s).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def check_worker() -> bool:
 
     client = redis.Redis.from_url(get_settings().redis_url, socket_connect_timeout=2, socket_timeout=3)
     host = socket.gethostname()
-    fresh = client.zrangebyscore(keys.WORKERS, time.time() - 15, "+inf")
+    fresh = client.zrangebyscore(keys.WORKERS, time.time() - keys.WORKER_FRESH_S, "+inf")
     return any(m.decode().split("@", 1)[-1].startswith(host) for m in fresh)
 
 

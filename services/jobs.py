@@ -65,10 +65,6 @@ class JobRecord(BaseModel):
                 d[k] = None
         return cls.model_validate(d)
 
-    @property
-    def final(self) -> bool:
-        return self.status in FINAL
-
 
 def now_iso() -> str:
     return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
@@ -194,9 +190,12 @@ class AsyncJobs:
     async def fail(self, job_id: str, error: dict[str, Any]) -> None:
         """Mark a job failed from the API side (e.g. when its task could not be queued)."""
         iso = now_iso()
-        await self.r.hset(keys.job(job_id), mapping={
-            "status": "failed", "error": json.dumps(error), "finished": iso, "updated": iso,
-            "message": error.get("detail", "failed")})
+        async with self.r.pipeline(transaction=True) as p:
+            p.hset(keys.job(job_id), mapping={
+                "status": "failed", "error": json.dumps(error), "finished": iso, "updated": iso,
+                "message": error.get("detail", "failed")})
+            p.publish(keys.DONE_CHANNEL, job_id)
+            await p.execute()
 
     async def list(self, limit: int = 100) -> list[JobRecord]:
         """The most recent jobs, newest first (expired records are dropped from the index)."""

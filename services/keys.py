@@ -22,6 +22,12 @@ JOBS_INDEX = f"{PREFIX}:jobs"
 WORKERS = f"{PREFIX}:workers"
 """Sorted set of worker host names by the time of their last heartbeat."""
 
+HEARTBEAT_S = 5.0
+"""Seconds between two heartbeats of a worker."""
+
+WORKER_FRESH_S = 15.0
+"""A worker whose last heartbeat is younger than this (three heartbeats) counts as alive."""
+
 STATS = f"{PREFIX}:stats"
 """Hash of counters the workers increment (map opens, chunk loads, plans, tiles)."""
 

@@ -21,8 +21,10 @@ from starlette.concurrency import run_in_threadpool
 
 from covpath.errors import MapNotReady, NotFound
 from services.api.errors import InvalidApiKey, MissingApiKey, ServiceUnavailable
+from services.api.metrics import JOBS_CREATED
 from services.api.waiter import DoneWaiter
 from services.jobs import AsyncJobs
+from services.queue import make_app
 from services.settings import Settings
 
 T = TypeVar("T")
@@ -46,8 +48,6 @@ class Services:
     """Per-process clients and caches of the API."""
 
     def __init__(self, settings: Settings) -> None:
-        from services.worker.app import make_app
-
         self.settings = settings
         self.redis = aioredis.Redis.from_url(
             settings.redis_url, socket_connect_timeout=1.0, socket_timeout=3.0, max_connections=256,
@@ -140,11 +140,38 @@ class Services:
 
     # -- queue ---------------------------------------------------------------------------------------
     async def send(self, name: str, args: list[Any]) -> None:
-        """Enqueue task ``name`` (routed to its queue by the Celery config)."""
+        """Enqueue task ``name`` (routed to its queue by :mod:`services.queue`)."""
         try:
             await run_in_threadpool(self.celery.send_task, name, args=args)
         except (KombuOperationalError, OSError) as e:
             raise ServiceUnavailable(f"cannot queue the task: {e}") from e
+
+    async def submit(
+        self, process: str, task: str, args: Callable[[str], list[Any]], *, claim: str | None = None,
+        dedupe_ttl_s: int = 0, map_id: str | None = None, message: str = "",
+    ) -> tuple[str, bool]:
+        """Create the job of ``process`` and queue ``task`` with ``args(job_id)``: ``(job_id, created)``.
+
+        With ``claim`` (a key naming the work) the live job already doing it is returned instead
+        (``created`` False, nothing queued). When the task cannot be queued, the new job is failed, the
+        claim released and :class:`ServiceUnavailable` raised, so a retry starts afresh.
+        """
+        if claim is None:
+            job_id, created = await self.jobs.add(process, map_id=map_id, message=message), True
+        else:
+            job_id, created = await self.jobs.claim(claim, process, map_id=map_id, dedupe_ttl_s=dedupe_ttl_s,
+                                                    message=message)
+        if not created:
+            return job_id, False
+        JOBS_CREATED.labels(process).inc()
+        try:
+            await self.send(task, args(job_id))
+        except ServiceUnavailable as e:
+            await self.jobs.fail(job_id, {"code": e.code, "reason": e.reason, "detail": str(e)})
+            if claim is not None:
+                await self.redis.delete(claim)
+            raise
+        return job_id, True
 
 
 def get_services(request: Request) -> Services:

@@ -16,7 +16,7 @@ from services.api import errors
 from services.api.deps import Services, require_api_key
 from services.api.limits import BodySizeLimit
 from services.api.metrics import MetricsMiddleware
-from services.api.routes import cities, health, jobs, maps, paths, ui
+from services.api.routes import catalog, cities, health, jobs, maps, paths, ui
 from services.settings import Settings, get_settings
 
 DESCRIPTION = """
@@ -70,6 +70,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(maps.router, prefix="/v1/maps", tags=["maps"], dependencies=v1)
     app.include_router(paths.router, prefix="/v1/paths", tags=["paths"], dependencies=v1)
     app.include_router(jobs.router, prefix="/v1/jobs", tags=["jobs"], dependencies=v1)
+    app.include_router(catalog.router, prefix="/v1", tags=["paths"], dependencies=v1)
     app.include_router(health.router, tags=["operations"])
     ui.install(app, v1)  # the web page at / (services/api/static)
     app.add_middleware(BodySizeLimit, max_body=settings.max_body_bytes, max_upload=settings.max_upload_bytes,

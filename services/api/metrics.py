@@ -24,7 +24,8 @@ LATENCY = Histogram(
 )
 PATH_CACHE = Counter("covpath_path_cache", "Path requests by cache outcome", ["result"], registry=REGISTRY)
 JOBS_CREATED = Counter("covpath_jobs_created", "Jobs created", ["process"], registry=REGISTRY)
-WORKERS = Gauge("covpath_workers_alive", "Workers with a heartbeat in the last 15 s", registry=REGISTRY)
+WORKERS = Gauge("covpath_workers_alive", f"Workers with a heartbeat in the last {keys.WORKER_FRESH_S:g} s",
+                registry=REGISTRY)
 QUEUE = Gauge("covpath_queue_length", "Messages waiting in a Celery queue", ["queue"], registry=REGISTRY)
 WORKER_STATS = Gauge("covpath_worker_events", "Worker counters (since Redis started)", ["event"],
                      registry=REGISTRY)
@@ -63,7 +64,7 @@ async def render(redis, queues: list[str]) -> bytes:  # noqa: ANN001 - redis.asy
     try:
         now = time.time()
         async with redis.pipeline(transaction=False) as p:
-            p.zcount(keys.WORKERS, now - 15, "+inf")
+            p.zcount(keys.WORKERS, now - keys.WORKER_FRESH_S, "+inf")
             for q in queues:
                 p.llen(q)
             p.hgetall(keys.STATS)

@@ -8,20 +8,23 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
+from fastapi import Query
 from pydantic import BaseModel, ConfigDict, Field
 
 from covpath.bands import DEFAULT_BANDS
+from covpath.formats import FORMATS
 from covpath.request import PlanRequest
 from services.api.errors import PROBLEM_JSON
 
 MapId = Annotated[str, Field(pattern=r"^[0-9a-f]{16}$", description="a map's content-addressed id")]
-PathFormat = Literal["geojson", "plan", "kml"]
+PathFormat = Literal[tuple(FORMATS)]  # type: ignore[valid-type]
+"""The registered output formats (:data:`covpath.formats.FORMATS`)."""
 
-MEDIA = {
-    "geojson": "application/geo+json",
-    "plan": "application/json",
-    "kml": "application/vnd.google-earth.kml+xml",
-}
+FormatQuery = Annotated[
+    PathFormat,
+    Query(description="output format: " + ", ".join(f"{f.name} ({f.label})" for f in FORMATS.values())
+          + "; GET /v1/formats lists them"),
+]
 
 
 class Problem(BaseModel):

@@ -6,9 +6,14 @@ bounding boxes are converted here (map CRS -> WGS 84, :mod:`covpath.crs`), so th
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
+from fastapi.responses import Response
+
 from covpath.crs import lonlat_bbox
+from covpath.formats import FORMATS
+from services.api.errors import problem_from_record
 from services.jobs import JobRecord
 
 PROCESS_TITLES = {
@@ -100,3 +105,16 @@ def status_info(job: JobRecord) -> dict[str, Any]:
     if job.error:
         doc["error"] = job.error
     return doc
+
+
+def path_response(h: list[bytes | None], fmt: str, cache_key: str, cache: str) -> Response:
+    """The answer for the cached fields ``[fmt, fmt_error, error]`` of a path: the body in its media type
+    (a download named ``covpath-<key>.<ext>`` for an attachment format), or the cached problem."""
+    body, fmt_err, err = h
+    if err is not None or fmt_err is not None:
+        return problem_from_record(json.loads(err or fmt_err))
+    f = FORMATS[fmt]
+    headers = {"X-Covpath-Cache": cache, "X-Covpath-Path": cache_key}
+    if f.attachment:
+        headers["Content-Disposition"] = f'attachment; filename="covpath-{cache_key[:12]}{f.extension}"'
+    return Response(body, media_type=f.media_type, headers=headers)

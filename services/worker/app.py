@@ -1,91 +1,12 @@
-"""The Celery app of covpath: only the app and its configuration (tasks are in :mod:`.tasks`).
+"""The worker's Celery app: the shared configuration (:mod:`services.queue`) with the tasks of
+:mod:`services.worker.tasks`.
 
 Run a worker with ``python -m services.worker`` (what ``make run`` and docker-compose do) or
 ``celery -A services.worker.app worker -Q plans,builds``.
-
-Reliability, chosen on purpose:
-
-- **Late acks** (``task_acks_late``): a message is acknowledged after its task returns, not when it is
-  received. Every covpath task is idempotent -- a tile writes only its own chunks with values that are a
-  pure function of the map spec, finalize re-checks the chunks and sets a flag, a plan is a pure function
-  of (map, request) cached under its content hash -- so running one twice is harmless, and losing one is
-  not.
-- **A worker lost mid-task requeues it** (``task_reject_on_worker_lost``): when a pool process dies
-  (SIGKILL, OOM) the parent rejects the message with requeue instead of acknowledging it, so another
-  process runs the task again. When the whole worker dies, its unacknowledged messages stay reserved in
-  Redis and are restored after the visibility timeout.
-- **Prefetch 1** (``worker_prefetch_multiplier = 1``): a process reserves one message at a time. A tile
-  takes a while; prefetching more would park tiles on a busy worker while an idle one waits, and a dead
-  worker would take them with it until the visibility timeout. Plans are short, so the price for them
-  is one Redis round trip per task.
-- **Visibility timeout longer than the longest task** (``visibility_timeout``, setting
-  ``COVPATH_VISIBILITY_TIMEOUT_S``, default 1 h): Redis redelivers a reserved, unacknowledged message to
-  another worker after this long, which is how a dead worker's tasks come back -- and also what would
-  run a still-running task twice if it were shorter than the task. The longest task is a full batch plan
-  (``max_batch`` plans of a few ms) or a tile; both are far below an hour.
-- **Retries with backoff and jitter for I/O faults only**: tasks retry on ``OSError`` and Redis
-  connection errors (``retry_backoff`` doubles from 1 s up to 60 s, ``retry_jitter`` randomises so a
-  crowd of workers does not hammer a recovering store in step), never on covpath's ``CovpathError``
-  (invalid input, unknown map, infeasible position): such a task fails at once and its job records the
-  problem.
 """
 
 from __future__ import annotations
 
-from celery import Celery
+from services.queue import make_app
 
-from services.settings import get_settings
-
-QUEUE_BUILDS = "builds"
-QUEUE_PLANS = "plans"
-
-
-def make_app() -> Celery:
-    """The Celery app configured from :class:`~services.settings.Settings`."""
-    s = get_settings()
-    app = Celery("covpath", broker=s.redis_url, backend=s.redis_url, include=["services.worker.tasks"])
-    transport = {
-        "visibility_timeout": s.visibility_timeout_s,
-        # sweep for the reserved messages of dead workers every few seconds (kombu's default is every
-        # 100 s), so they come back soon after the visibility timeout, not minutes later
-        "unacked_restore_interval": max(1, min(10, s.visibility_timeout_s // 4)),
-        "unacked_restore_throttle": 1,
-        # the sweep holds a Redis mutex; a worker killed while holding it would block every sweep for
-        # kombu's default 300 s, so it expires within one visibility timeout
-        "unacked_mutex_expire": max(5, min(300, s.visibility_timeout_s)),
-        "socket_connect_timeout": 2,
-        "socket_timeout": 10,
-        "retry_on_timeout": True,
-    }
-    app.conf.update(
-        task_serializer="json",
-        result_serializer="json",
-        accept_content=["json"],
-        task_acks_late=True,
-        task_reject_on_worker_lost=True,
-        worker_prefetch_multiplier=1,
-        broker_transport_options=transport,
-        result_backend_transport_options=transport,
-        broker_connection_retry_on_startup=True,
-        broker_connection_max_retries=None,  # a worker waits for Redis to come back, forever
-        task_default_queue=QUEUE_PLANS,
-        task_routes={
-            "covpath.build_map": {"queue": QUEUE_BUILDS},
-            "covpath.build_tile": {"queue": QUEUE_BUILDS},
-            "covpath.finalize_map": {"queue": QUEUE_BUILDS},
-        },
-        # Job state lives in covpath's own records (services.jobs); Celery's results are not read.
-        task_ignore_result=True,
-        result_expires=3600,
-        # The API must answer 503 quickly when Redis is down, not block on publish retries.
-        task_publish_retry=True,
-        task_publish_retry_policy={"max_retries": 2, "interval_start": 0.0, "interval_step": 0.2,
-                                   "interval_max": 0.5},
-        worker_send_task_events=False,
-        worker_hijack_root_logger=False,
-        worker_cancel_long_running_tasks_on_connection_loss=False,
-    )
-    return app
-
-
-app = make_app()
+app = make_app(include=["services.worker.tasks"])

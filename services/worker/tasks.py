@@ -29,7 +29,7 @@ from celery import Task
 from celery.signals import worker_process_init, worker_ready, worker_shutdown
 
 from covpath.errors import CovpathError, MapNotReady
-from services import keys
+from services import keys, queue
 from services.jobs import SyncJobs
 from services.settings import get_settings
 from services.worker.app import app
@@ -42,8 +42,6 @@ IO_ERRORS: tuple[type[BaseException], ...] = (
     redis.exceptions.TimeoutError,
 )
 """Transient faults (the store's file system or object storage, Redis): retried with backoff."""
-
-HEARTBEAT_S = 5.0
 
 
 # -- process resources (created lazily, after the fork of a prefork pool) ----------------------------
@@ -94,7 +92,7 @@ class _Resources:
 R = _Resources()
 
 
-def problem_of(exc: BaseException) -> dict[str, Any]:
+def error_record(exc: BaseException) -> dict[str, Any]:
     """The JSON error a job or cache entry records (the API turns ``code`` into a status)."""
     if isinstance(exc, CovpathError):
         return {"code": exc.code, "field": exc.field, "reason": exc.reason, "detail": str(exc)}
@@ -125,9 +123,9 @@ class CovpathTask(Task):
             return
         try:
             if self.reports == "job":
-                R.jobs.fail(str(args[0]), problem_of(exc))
+                R.jobs.fail(str(args[0]), error_record(exc))
             else:
-                _store_query(str(args[0]), error=problem_of(exc))
+                _store_query(str(args[0]), error=error_record(exc))
         except Exception:  # noqa: BLE001 - Redis itself may be what failed
             log.exception("could not record the failure of %s", self.name)
 
@@ -137,7 +135,7 @@ def _task(name: str, reports: str = "job", **kw: Any):  # noqa: ANN202
 
 
 # -- map builds ----------------------------------------------------------------------------------------
-@_task("covpath.build_map")
+@_task(queue.BUILD_MAP)
 def build_map(self: Task, job_id: str, spec: dict[str, Any]) -> str:
     """Create the map of ``spec`` (rasters, empty arrays; horizons come per tile), enqueue missing tiles."""
     from covpath.volume import MapSpec
@@ -160,7 +158,7 @@ def build_map(self: Task, job_id: str, spec: dict[str, Any]) -> str:
         store.create_map(city, spec_)
         tiles = store.tiles(map_id)
     except CovpathError as e:
-        jobs.fail(job_id, problem_of(e))
+        jobs.fail(job_id, error_record(e))
         return "failed"
     done = {m.decode() for m in R.redis.smembers(keys.tiles_done(map_id))}
     todo = [t for t in tiles if f"{t[0]},{t[1]}" not in done]
@@ -175,7 +173,7 @@ def build_map(self: Task, job_id: str, spec: dict[str, Any]) -> str:
     return map_id
 
 
-@_task("covpath.build_tile")
+@_task(queue.BUILD_TILE)
 def build_tile(self: Task, job_id: str, map_id: str, ti: int, tj: int, total: int) -> str:
     """Compute and write one tile of every band of ``map_id`` (idempotent)."""
     if not R.jobs.is_live(job_id):
@@ -183,7 +181,7 @@ def build_tile(self: Task, job_id: str, map_id: str, ti: int, tj: int, total: in
     try:
         R.store.build_tile(map_id, (ti, tj))
     except CovpathError as e:
-        R.jobs.fail(job_id, problem_of(e))
+        R.jobs.fail(job_id, error_record(e))
         return "failed"
     n = R.jobs.tile_done(job_id, map_id, (ti, tj), total)
     R.redis.hincrby(keys.STATS, "tiles", 1)
@@ -192,7 +190,7 @@ def build_tile(self: Task, job_id: str, map_id: str, ti: int, tj: int, total: in
     return f"{n}/{total}"
 
 
-@_task("covpath.finalize_map")
+@_task(queue.FINALIZE_MAP)
 def finalize_map(self: Task, job_id: str, map_id: str) -> str:
     """Set the map's ``complete`` flag once every chunk is written; the job is then successful."""
     store = R.store
@@ -204,7 +202,7 @@ def finalize_map(self: Task, job_id: str, map_id: str) -> str:
             # real last tile enqueues finalize again, so this one only records nothing.
             if self.request.retries < 3:
                 raise self.retry(countdown=2.0, exc=e) from e
-            R.jobs.fail(job_id, problem_of(e))
+            R.jobs.fail(job_id, error_record(e))
             return "failed"
     R.jobs.succeed(job_id, result_key=map_id, message="map built")
     R.redis.delete(keys.tiles_done(map_id))
@@ -279,10 +277,10 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str) -> tupl
             try:
                 fields[name] = gj if name == "geojson" else fmt.render(path)
             except CovpathError as e:
-                fields[f"{name}_error"] = json.dumps(problem_of(e)).encode()
+                fields[f"{name}_error"] = json.dumps(error_record(e)).encode()
         err = None
     except CovpathError as e:
-        err = problem_of(e)
+        err = error_record(e)
         fields, gj = {"error": json.dumps(err).encode()}, None
     with R.redis.pipeline(transaction=True) as p:
         p.hset(keys.path(cache_key), mapping=fields)
@@ -292,7 +290,7 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str) -> tupl
     return gj, err
 
 
-@_task("covpath.plan_path")
+@_task(queue.PLAN_PATH)
 def plan_path(self: Task, job_id: str, map_id: str, request: dict[str, Any], cache_key: str) -> str:
     """Plan one path (``request``: a :class:`covpath.request.PlanRequest` as JSON) on ``map_id``."""
     jobs = R.jobs
@@ -307,7 +305,7 @@ def plan_path(self: Task, job_id: str, map_id: str, request: dict[str, Any], cac
     return "failed"
 
 
-@_task("covpath.plan_batch")
+@_task(queue.PLAN_BATCH)
 def plan_batch(self: Task, job_id: str, items: list[dict[str, Any]]) -> str:
     """Plan many paths; the result is a FeatureCollection (one Feature per item, in order).
 
@@ -355,42 +353,22 @@ def _store_query(query_key: str, body: bytes | None = None, media: str = "",
         p.execute()
 
 
-@_task("covpath.query_point", reports="query")
+@_task(queue.QUERY_POINT, reports="query")
 def query_point(self: Task, query_key: str, map_id: str, band: str, position: dict[str, float],
                 agl: float) -> str:
-    """SINR, serving cell and flight feasibility at one voxel (``agl`` above the ground there)."""
-    import numpy as np
-
-    from covpath.planning import locate
+    """SINR, serving cell and flight feasibility at one voxel (:func:`covpath.query.point`)."""
+    from covpath.query import point
     from covpath.request import Position
 
     try:
-        cmap = R.hot.get(map_id, band)
-        col, row = locate(cmap, Position.model_validate(position), "position")
-        x, y = (float(v) for v in cmap.city.grid_to_xy(col, row))
-        ri, ci = int(round(row)), int(round(col))
-        ground = float(cmap.city.ground[ri, ci])
-        z = ground + float(agl)
-        sinr, serving = cmap.point(band, col, row, z)
-        _g, surface, floor, ceiling = cmap.column_limits(np.array([col]), np.array([row]))
-        cells = cmap.attrs.get("cells", [])
-        inside = not np.isfinite(sinr)
-        body = {
-            "map_id": map_id, "band": band, "x": x, "y": y, "agl": float(agl), "z_amsl": z,
-            "ground": ground, "surface": float(surface[0]),
-            "sinr_db": None if inside else round(sinr, 3),
-            "serving_cell": cells[serving] if 0 <= serving < len(cells) else None,
-            "outage": None if inside else bool(sinr <= -6.0),
-            "inside_obstacle": bool(inside),
-            "feasible": bool(float(floor[0]) <= z <= float(ceiling[0])),
-        }
+        body = point(R.hot.get(map_id, band), band, Position.model_validate(position), agl)
         _store_query(query_key, json.dumps(body).encode(), "application/json")
     except CovpathError as e:
-        _store_query(query_key, error=problem_of(e))
+        _store_query(query_key, error=error_record(e))
     return "ok"
 
 
-@_task("covpath.render_slice", reports="query")
+@_task(queue.RENDER_SLICE, reports="query")
 def render_slice(self: Task, query_key: str, map_id: str, band: str, agl: float) -> str:
     """PNG of ``band``'s SINR at ``agl`` m above ground, with a colour bar."""
     from covpath.plots import slice_png
@@ -399,7 +377,7 @@ def render_slice(self: Task, query_key: str, map_id: str, band: str, agl: float)
         cmap = R.hot.get(map_id, band)
         _store_query(query_key, slice_png(cmap, band, float(agl)), "image/png")
     except CovpathError as e:
-        _store_query(query_key, error=problem_of(e))
+        _store_query(query_key, error=error_record(e))
     return "ok"
 
 
@@ -440,7 +418,7 @@ def _start_heartbeat(sender: Any = None, **_: Any) -> None:
                 heal_builds(client, stall_s)
             except Exception:  # noqa: BLE001 - the heartbeat must outlive any fault of the healer
                 log.exception("healing stalled builds failed; trying again at the next heartbeat")
-            _beat_stop.wait(HEARTBEAT_S)
+            _beat_stop.wait(keys.HEARTBEAT_S)
         with contextlib.suppress(redis.exceptions.RedisError):
             client.zrem(keys.WORKERS, name)
 

@@ -125,7 +125,7 @@ def sinr_cdf_figure(edges: np.ndarray, hists: dict[str, np.ndarray], title: str,
         hi = max(hi, edges[1:][min(np.searchsorted(c, 0.999), c.shape[0] - 1)])
     if np.isfinite(lo):
         ax.set_xlim(lo, hi)
-    ax.axvline(-6.0, color="grey", ls=":", lw=1)
+    ax.axvline(OUTAGE_DB, color="grey", ls=":", lw=1)
     ax.set_xlabel("SINR (dB)")
     ax.set_ylabel("CDF")
     ax.set_title(title)

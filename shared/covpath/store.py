@@ -24,7 +24,6 @@ processes or machines over a shared store. A map whose
 
 from __future__ import annotations
 
-import asyncio
 import functools
 import threading
 import time
@@ -37,7 +36,6 @@ from typing import Any
 import numpy as np
 import zarr
 from zarr.codecs import BloscCodec
-from zarr.core.sync import sync
 
 from covpath import _kernels
 from covpath.city import City, CityMeta
@@ -54,13 +52,15 @@ def _add(acc: np.ndarray | None, part: np.ndarray) -> np.ndarray:
     return part if acc is None else acc + part
 
 
+_WRITERS = ThreadPoolExecutor(max_workers=8, thread_name_prefix="covpath-write")
+"""Threads that issue zarr writes together, so zarr encodes and stores their chunks concurrently."""
+
+
 def _write_concurrently(writes: list[tuple[zarr.Array, tuple, np.ndarray]]) -> None:
-    """Write several (array, selection, value) at once: zarr encodes chunks in its thread pool."""
-
-    async def run() -> None:
-        await asyncio.gather(*(arr._async_array.setitem(sel, val) for arr, sel, val in writes))
-
-    sync(run())
+    """Write several (array, selection, value) at once with zarr's public API: each write is a blocking
+    ``arr[sel] = value`` from its own thread, and zarr runs them together on its event loop."""
+    for f in [_WRITERS.submit(arr.__setitem__, sel, val) for arr, sel, val in writes]:
+        f.result()
 
 
 class Store:
@@ -522,12 +522,6 @@ class CoverageMap:
             raise OutsideArea(f"altitude {z} m is outside the volume [{self.z0}, {top}]", "z")
         sinr, serv = self.columns(band, ri, ci)
         return float(sinr[0, k]), int(serv[0, k])
-
-    def column(self, band: str, col: float, row: float) -> tuple[np.ndarray, np.ndarray]:
-        """SINR and serving cell over all levels of the column nearest ``(col, row)``."""
-        ri, ci = self._local(np.array([col]), np.array([row]), "position")
-        sinr, serv = self.columns(band, ri, ci)
-        return sinr[0], serv[0]
 
     def horizontal_slice(self, band: str, agl: float) -> np.ndarray:
         """SINR (dB) over the area at ``agl`` m above the ground of each column (NaN inside surfaces)."""

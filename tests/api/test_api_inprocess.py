@@ -100,3 +100,22 @@ def test_settings_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
         warnings.simplefilter("always")
         Settings(host="0.0.0.0")
     assert any("without API keys" in str(x.message) for x in w)
+
+
+def test_planners_and_formats_come_from_the_core_registries(client: TestClient) -> None:
+    from covpath.formats import FORMATS
+    from covpath.planners import PLANNERS
+
+    planners = client.get("/v1/planners").json()["planners"]
+    assert [p["name"] for p in planners] == list(PLANNERS)
+    caa3d = next(p for p in planners if p["name"] == "caa3d")
+    assert caa3d["needs_space"] and caa3d["params"]["properties"]["lattice_m"]["default"] == 4
+    formats = client.get("/v1/formats").json()["formats"]
+    assert [(f["name"], f["extension"]) for f in formats] == [(f.name, f.extension) for f in FORMATS.values()]
+    spec = client.get("/openapi.json").json()
+    schema = spec["components"]["schemas"]["PathRequest"]["properties"]["planner"]
+    assert schema["enum"] == list(PLANNERS)  # what POST /v1/paths accepts is the registry
+    fmt = next(p for p in spec["paths"]["/v1/paths"]["post"]["parameters"] if p["name"] == "format")
+    assert fmt["schema"]["enum"] == list(FORMATS)
+    r = client.post("/v1/paths?format=gpx", json=path_body())
+    assert r.status_code == 422 and r.json()["field"] == "format"

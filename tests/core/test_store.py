@@ -108,8 +108,6 @@ def test_read_api(built, city: City) -> None:
     k = int(round(z - m.z0))
     s, c = m.point("nr3500", col, row, z)
     assert s == pytest.approx(float(sinr[50, 40, k])) and c == int(serv[50, 40, k])
-    colv, _ = m.column("nr3500", col, row)
-    assert colv.shape == (m.nz,)
     p = m.profile("nr3500", (a.col0 + 5.0, a.row0 + 5.0), (a.col1 - 6.0, a.row1 - 9.0))
     assert p.sinr.shape == (p.n, m.nz) and p.step == pytest.approx(1.0, abs=0.01)
     assert np.array_equal(p.sinr[0], sinr[5, 5], equal_nan=True)

@@ -108,6 +108,11 @@ def test_plan_by_clicking(page: Any, ui_client: httpx.Client, ui_map: dict[str, 
         assert abs(clicked["x"] - want["x"]) < 2.5 and abs(clicked["y"] - want["y"]) < 2.5, (clicked, want)
     assert float(page.find_element(By.ID, "goal-x").get_attribute("value")) == st[1]["x"]
 
+    from covpath.planners import PLANNERS as REGISTRY
+
+    boxes = page.find_elements(By.CSS_SELECTOR, "input[name=planner]")  # one per registered planner
+    assert [b.get_attribute("value") for b in boxes] == list(REGISTRY)
+    assert [b.get_attribute("value") for b in boxes if b.is_selected()] == PLANNERS
     page.find_element(By.CSS_SELECTOR, "input[name=planner][value=caa3d]").click()
     page.find_element(By.ID, "plan").click()
     wait_for(lambda: js(page, "!window.covpathState.planning"

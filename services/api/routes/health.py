@@ -15,7 +15,6 @@ from services.api.errors import PROBLEM_JSON
 
 router = APIRouter()
 
-WORKER_FRESH_S = 15.0
 
 
 @router.get("/healthz", summary="The API process is alive")
@@ -34,7 +33,7 @@ async def readyz(svc: ServicesDep) -> JSONResponse:
     try:
         await svc.redis.ping()
         checks["redis"] = "ok"
-        n = await svc.redis.zcount(keys.WORKERS, time.time() - WORKER_FRESH_S, "+inf")
+        n = await svc.redis.zcount(keys.WORKERS, time.time() - keys.WORKER_FRESH_S, "+inf")
         checks["workers"] = int(n)
     except Exception as e:  # noqa: BLE001 - any failure is "not ready"
         checks["redis"] = f"unavailable: {type(e).__name__}"

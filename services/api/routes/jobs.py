@@ -11,9 +11,8 @@ from covpath.errors import NotFound
 from services import keys
 from services.api.deps import ServicesDep
 from services.api.errors import NoSuchJob, ResultNotReady, problem_from_record
-from services.api.routes.paths import FormatQuery, path_response
-from services.api.schemas import PROBLEMS
-from services.api.views import status_info
+from services.api.schemas import PROBLEMS, FormatQuery
+from services.api.views import path_response, status_info
 from services.jobs import JobRecord
 
 router = APIRouter()

@@ -14,10 +14,9 @@ from covpath.bands import resolve_bands
 from covpath.errors import InvalidInput, NotFound
 from covpath.request import Position
 from covpath.volume import FarField, MapSpec, snap_area
-from services import keys
+from services import keys, queue
 from services.api.deps import Services, ServicesDep
 from services.api.errors import ServiceUnavailable, problem_from_record
-from services.api.metrics import JOBS_CREATED
 from services.api.schemas import PROBLEMS, MapId, MapRequest
 from services.api.views import status_info
 
@@ -68,16 +67,9 @@ async def build_map(body: MapRequest, svc: ServicesDep) -> JSONResponse:
     if await svc.map_state(map_id) == "complete":
         info = await svc.map_info(map_id)
         return JSONResponse(info, status_code=200, headers={"Content-Location": f"/v1/maps/{map_id}"})
-    job_id, created = await svc.jobs.claim(keys.build(map_id), "build-map", map_id=map_id,
-                                           dedupe_ttl_s=svc.settings.job_ttl_s)
-    if created:
-        JOBS_CREATED.labels("build-map").inc()
-        try:
-            await svc.send("covpath.build_map", [job_id, spec.model_dump(mode="json")])
-        except ServiceUnavailable as e:
-            await svc.jobs.fail(job_id, {"code": e.code, "reason": e.reason, "detail": str(e)})
-            await svc.redis.delete(keys.build(map_id))
-            raise
+    spec_json = spec.model_dump(mode="json")
+    job_id, _ = await svc.submit("build-map", queue.BUILD_MAP, lambda jid: [jid, spec_json],
+                                 claim=keys.build(map_id), dedupe_ttl_s=svc.settings.job_ttl_s, map_id=map_id)
     job = await svc.jobs.get(job_id)
     if job is None:  # expired between the claim and now: practically never
         raise ServiceUnavailable("the job record vanished; retry")
@@ -151,7 +143,7 @@ async def point(
     if agl > top:
         raise InvalidInput(f"{agl:g} m is above the map's top of {top:g} m above ground", "agl")
     p = pos.model_dump(exclude_none=True)
-    return await _query(svc, keys.digest("point", map_id, band, p, agl), "covpath.query_point",
+    return await _query(svc, keys.digest("point", map_id, band, p, agl), queue.QUERY_POINT,
                         [map_id, band, p, agl])
 
 
@@ -171,5 +163,5 @@ async def slice_png(
     top = info["vertical"]["top_agl"]
     if agl > top:
         raise InvalidInput(f"{agl:g} m is above the map's top of {top:g} m above ground", "agl")
-    return await _query(svc, keys.digest("slice", map_id, band, agl), "covpath.render_slice",
+    return await _query(svc, keys.digest("slice", map_id, band, agl), queue.RENDER_SLICE,
                         [map_id, band, agl])

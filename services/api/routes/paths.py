@@ -7,46 +7,29 @@ cannot change either.
 
 from __future__ import annotations
 
-import json
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Query
+from fastapi import APIRouter, Header
 from fastapi.responses import JSONResponse, Response
 
 from covpath.errors import InputTooLarge, MapNotReady, NotFound
-from services import keys
+from covpath.formats import FORMATS
+from covpath.planners import PLANNERS
+from services import keys, queue
 from services.api.deps import Services, ServicesDep
 from services.api.errors import ServiceUnavailable, problem_from_record
-from services.api.metrics import JOBS_CREATED, PATH_CACHE
-from services.api.schemas import MEDIA, PROBLEMS, BatchRequest, PathFormat, PathRequest
-from services.api.views import status_info
+from services.api.metrics import PATH_CACHE
+from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, PathRequest
+from services.api.views import path_response, status_info
 from services.jobs import FINAL
 
 router = APIRouter()
 
-FormatQuery = Annotated[
-    PathFormat,
-    Query(description="geojson (a Feature, default), plan (QGroundControl mission) or kml"),
-]
-
 PATH_RESPONSES = {
     **PROBLEMS,
-    200: {"description": "the path", "content": {MEDIA["geojson"]: {}, MEDIA["kml"]: {}}},
+    200: {"description": "the path", "content": {f.media_type: {} for f in FORMATS.values()}},
     201: {"description": "not ready within the wait: a job (OGC statusInfo); poll its Location"},
 }
-
-
-def path_response(h: list[bytes | None], fmt: str, cache_key: str, cache: str) -> Response:
-    """The answer for cached fields ``[fmt, fmt_error, error]`` of a path."""
-    body, fmt_err, err = h
-    if err is not None or fmt_err is not None:
-        return problem_from_record(json.loads(err or fmt_err))
-    headers = {"X-Covpath-Cache": cache, "X-Covpath-Path": cache_key}
-    if fmt == "plan":
-        headers["Content-Disposition"] = f'attachment; filename="covpath-{cache_key[:12]}.plan"'
-    elif fmt == "kml":
-        headers["Content-Disposition"] = f'attachment; filename="covpath-{cache_key[:12]}.kml"'
-    return Response(body, media_type=MEDIA[fmt], headers=headers)
 
 
 def wait_seconds(prefer: str | None, limit: float) -> float:
@@ -81,12 +64,11 @@ async def _check_map(svc: Services, map_id: str, band: str, where: str = "") -> 
     description=(
         "`start` and `goal` are `x`, `y` (the map's CRS) or `lon`, `lat` (WGS 84), with an optional "
         "altitude `agl` (above ground) or `z` (AMSL); without one, the lowest feasible altitude. "
-        "`planner`: straight, agl22, och, caastar, caastar_safe or caa3d; `params` are the planner's "
-        "(e.g. caastar "
-        "`sinr_threshold_db`, `c_norm`, `allow_backward`; caa3d `w`, `handover_cost`, `corridor_width_m`, "
-        "`lattice_m`). The answer is a GeoJSON Feature (LineString "
-        "[lon, lat, AMSL]; properties: per-node `agl`, `amsl`, `sinr_db`, `serving_cell`, `metrics`), "
-        "or with `?format=plan` a QGroundControl mission, `?format=kml` a KML document."
+        f"`planner`: {', '.join(PLANNERS)} (`GET /v1/planners` lists them with their parameters); `params` "
+        "are the planner's (e.g. caastar `sinr_threshold_db`, `c_norm`, `allow_backward`). The answer is a "
+        "GeoJSON Feature (LineString [lon, lat, AMSL]; properties: per-node `agl`, `amsl`, `sinr_db`, "
+        "`serving_cell`, `metrics`), or another format with `?format=` "
+        f"({', '.join(f'{f.name}: {f.label}' for f in FORMATS.values())}; `GET /v1/formats`)."
     ),
     response_class=Response,
     responses=PATH_RESPONSES,
@@ -107,15 +89,9 @@ async def plan_path(
         return path_response(h, format, ck, "hit")
     PATH_CACHE.labels("miss").inc()
     await _check_map(svc, body.map, body.band)
-    job_id, created = await svc.jobs.claim(keys.path_job(ck), "plan-path", map_id=body.map, dedupe_ttl_s=600)
-    if created:
-        JOBS_CREATED.labels("plan-path").inc()
-        try:
-            await svc.send("covpath.plan_path", [job_id, body.map, body.plan_request(), ck])
-        except ServiceUnavailable as e:
-            await svc.jobs.fail(job_id, {"code": e.code, "reason": e.reason, "detail": str(e)})
-            await svc.redis.delete(keys.path_job(ck))
-            raise
+    req = body.plan_request()
+    job_id, _ = await svc.submit("plan-path", queue.PLAN_PATH, lambda jid: [jid, body.map, req, ck],
+                                 claim=keys.path_job(ck), dedupe_ttl_s=600, map_id=body.map)
     jkey = keys.job(job_id)
 
     async def finished() -> bool:
@@ -156,12 +132,7 @@ async def plan_batch(body: BatchRequest, svc: ServicesDep) -> JSONResponse:
             await _check_map(svc, r.map, r.band, f"requests[{k}].")
             seen.add((r.map, r.band))
     items = [{"map": r.map, "request": r.plan_request(), "cache_key": r.key()} for r in body.requests]
-    job_id = await svc.jobs.add("plan-batch", message=f"{n} paths")
-    JOBS_CREATED.labels("plan-batch").inc()
-    try:
-        await svc.send("covpath.plan_batch", [job_id, items])
-    except ServiceUnavailable as e:
-        await svc.jobs.fail(job_id, {"code": e.code, "reason": e.reason, "detail": str(e)})
-        raise
+    job_id, _ = await svc.submit("plan-batch", queue.PLAN_BATCH, lambda jid: [jid, items],
+                                 message=f"{n} paths")
     job = await svc.jobs.get(job_id)
     return JSONResponse(status_info(job), status_code=201, headers={"Location": f"/v1/jobs/{job_id}"})

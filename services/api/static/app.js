@@ -6,6 +6,8 @@ const PLANNER_COLOURS = {
   straight: "#d62728", agl22: "#ff7f0e", och: "#9467bd", caastar: "#2ca02c", caastar_safe: "#8c564b",
   caa3d: "#1f77b4",
 };
+const SPARE_COLOURS = ["#e377c2", "#17becf", "#bcbd22", "#7f7f7f"]; // planners registered later
+const DEFAULT_TICKED = ["straight", "agl22", "caastar"]; // the planners ticked when the page opens
 const SLICE_DB = [-10, 30]; // the slice image's colour range (covpath.plots.SLICE_RANGE_DB)
 const OUTAGE_DB = -6;
 const PROFILE_SAMPLES = 48; // columns of the profile
@@ -25,7 +27,7 @@ const state = {
   maps: [], map: null, sites: [], image: null, plotRect: null,
   start: null, goal: null, clickNext: "start",
   paths: [], drawn: {}, profile: { drawn: {}, surfaceSamples: 0 },
-  lastRequest: null, lastError: null, job: null, busy: 0,
+  lastRequest: null, lastError: null, job: null, busy: 0, formats: [],
 };
 window.covpathState = state;
 
@@ -359,9 +361,10 @@ function renderTable() {
       tr.appendChild(td);
     });
     const dl = document.createElement("td");
-    for (const [format, label] of [["geojson", "GeoJSON"], ["plan", ".plan"], ["kml", "KML"]]) {
+    for (const f of state.formats) {
+      const format = f.name;
       const b = document.createElement("button");
-      b.type = "button"; b.textContent = label; b.className = `download-${format}`;
+      b.type = "button"; b.textContent = f.extension; b.title = f.label; b.className = `download-${format}`;
       b.addEventListener("click", () => download(p, format));
       dl.appendChild(b);
     }
@@ -372,7 +375,8 @@ function renderTable() {
 
 async function download(p, format) {
   await guarded("Download", async () => {
-    let blob, name = `covpath-${p.planner}.${format === "geojson" ? "geojson" : format}`;
+    const ext = (state.formats.find((f) => f.name === format) || { extension: `.${format}` }).extension;
+    let blob, name = `covpath-${p.planner}${ext}`;
     if (format === "geojson") {
       blob = new Blob([JSON.stringify(p.feature, null, 1)], { type: "application/geo+json" });
     } else {
@@ -549,13 +553,34 @@ async function buildMap() {
   });
 }
 
+// -- planners and formats: the core's registries (GET /v1/planners, /v1/formats) ---------------------------
+async function loadCatalog() {
+  await guarded("Listing planners", async () => {
+    const [pl, fm] = await Promise.all([apiJson("/v1/planners"), apiJson("/v1/formats")]);
+    state.formats = fm.formats;
+    const box = $("planners");
+    box.querySelectorAll("label").forEach((l) => l.remove());
+    pl.planners.forEach((p, i) => {
+      if (!PLANNER_COLOURS[p.name]) PLANNER_COLOURS[p.name] = SPARE_COLOURS[i % SPARE_COLOURS.length];
+      const label = document.createElement("label");
+      label.title = `${p.label}: ${p.summary}`;
+      const input = document.createElement("input");
+      input.type = "checkbox"; input.name = "planner"; input.value = p.name;
+      input.checked = DEFAULT_TICKED.includes(p.name);
+      label.appendChild(input);
+      label.appendChild(document.createTextNode(` ${p.name}`));
+      box.appendChild(label);
+    });
+  });
+}
+
 // -- wiring ---------------------------------------------------------------------------------------------
 function init() {
   $("api-key").value = apiKey();
   $("save-key").addEventListener("click", async () => {
     localStorage.setItem("covpath.apiKey", $("api-key").value.trim());
     clearError();
-    await loadCities(); await loadMaps();
+    await loadCatalog(); await loadCities(); await loadMaps();
   });
   $("error-close").addEventListener("click", clearError);
   $("refresh-maps").addEventListener("click", () => loadMaps());
@@ -567,7 +592,7 @@ function init() {
   $("plan").addEventListener("click", plan);
   $("city-form").addEventListener("submit", uploadCity);
   $("build").addEventListener("click", buildMap);
-  Promise.all([loadCities(), loadMaps()]).then(() => { state.ready = true; });
+  Promise.all([loadCatalog(), loadCities(), loadMaps()]).then(() => { state.ready = true; });
 }
 
 document.addEventListener("DOMContentLoaded", init);
