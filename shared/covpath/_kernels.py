@@ -68,6 +68,11 @@ import math
 import numba as nb
 import numpy as np
 
+MODEL_UMA = 0
+"""Kernel id of the ``uma`` path-loss model (:data:`covpath.propagation.MODELS`)."""
+MODEL_CLOSE_IN = 1
+"""Kernel id of the ``close_in`` path-loss model."""
+
 _C_LIGHT = 299_792_458.0
 _KAPPA = math.log2(10.0) / 10.0  # dBm -> log2(mW)
 _FM = {"cache": True, "fastmath": True, "error_model": "numpy"}
@@ -547,7 +552,7 @@ def _band_consts(band_model, band_fc, band_par):
         fc = band_fc[b]
         lfc = 20.0 * math.log10(fc)
         fspl = 20.0 * math.log10(4.0 * math.pi * fc * 1e9 / _C_LIGHT)
-        if band_model[b] == 1:
+        if band_model[b] == MODEL_CLOSE_IN:
             c_los[b] = -_KAPPA * fspl
             c_nlos[b] = -_KAPPA * fspl
         else:
@@ -628,7 +633,8 @@ def sinr_tile(
     sites: (S, 3) col, row, antenna altitude; site_hbs: (S,) antenna height AGL;
     cell_ptr (S + 1) / cell_idx: the cells of site ``s`` are ``cell_idx[cell_ptr[s]:cell_ptr[s + 1]]``
     in increasing order; cell_az, cell_tilt: (K,) deg; ant: phi3dB, A_m, theta3dB, SLA_V;
-    band_model: (B,) 0 uma, 1 close_in; band_fc: GHz; band_par: (B, 4) n_los, n_nlos, g_max, unused;
+    band_model: (B,) kernel ids (MODEL_UMA, MODEL_CLOSE_IN); band_fc: GHz;
+    band_par: (B, 4) n_los, n_nlos, g_max, unused;
     site_eirp: (B, S) tx power dBm per cell of the site (< -1e3: off); noise_mw: (B,);
     band_rep, noise_eff: from :func:`shared_bands`.
     far_best, far_oth, far_arg, has_far: where ``has_far``, (B, nz, ty, tx) the far cells' largest power,
@@ -651,8 +657,8 @@ def sinr_tile(
     fc_split = np.inf  # lowest uma carrier: the smallest 38.901 breakpoint distance
     for b in range(nb_):
         is_rep[b] = band_rep[b] == b
-        splittable[b] = (not is_rep[b]) and band_model[b] == 0
-        if band_model[b] == 0:
+        splittable[b] = (not is_rep[b]) and band_model[b] == MODEL_UMA
+        if band_model[b] == MODEL_UMA:
             fc_split = min(fc_split, band_fc[b])
     any_split = fc_split < np.inf
     for i in nb.prange(ty):
@@ -782,7 +788,10 @@ def sinr_tile(
                     e = site_eirp[b, s]
                     if e < -1e3:
                         continue
-                    mode = 0 if band_model[b] == 1 else (1 if not ground_level else (3 if split_level else 2))
+                    if band_model[b] == MODEL_CLOSE_IN:
+                        mode = 0
+                    else:
+                        mode = 1 if not ground_level else (3 if split_level else 2)
                     sl = s_los[b]
                     sn = s_nlos[b]
                     cbp = f32(4.0 * (site_hbs[s] - 1.0) * band_fc[b] * 1e9 / _C_LIGHT)
@@ -1012,9 +1021,9 @@ def far_tile(
                         cn = f32(c_nlos[b] + ce)
                         g3 = f32(c_g3[b] + ce)
                         cbp = f32(4.0 * (site_hbs[s] - 1.0) * band_fc[b] * 1e9 / _C_LIGHT)
-                        k0 = sw0[bc] if band_model[b] == 0 else 0
-                        k1 = sw1[bc] if band_model[b] == 0 else 0
-                        if band_model[b] == 1:
+                        k0 = sw0[bc] if band_model[b] == MODEL_UMA else 0
+                        k1 = sw1[bc] if band_model[b] == MODEL_UMA else 0
+                        if band_model[b] == MODEL_CLOSE_IN:
                             sl = s_los[b]
                             sn = s_nlos[b]
                             for k in range(nz):
@@ -1105,7 +1114,7 @@ def max_pool(dsm: np.ndarray, block: int) -> np.ndarray:
 
 
 def shared_bands(
-    model: list[str],
+    model: np.ndarray,
     fc_ghz: np.ndarray,
     n_exp: np.ndarray,
     g_max: np.ndarray,
@@ -1116,12 +1125,13 @@ def shared_bands(
     """Which bands :func:`sinr_tile` may derive from an earlier band's sums, and with which noise.
 
     Band ``b`` shares band ``r < b``'s powers when every cell's received power in ``b`` is the one in ``r``
-    times a constant ``c``: same model (and exponents ``n_exp[b] == n_exp[r]``, shape (B, 2), for
-    ``close_in``), the same cells on, and tx powers ``tx_dbm`` (B, K; -inf: off) differing by one
-    constant. Then ``c = 10^((dP + dG_max - 20 log10(fc_b / fc_r)) / 10)`` (the path losses of both
-    models differ by ``20 log10(fc)``; for ``uma`` except beyond the 38.901 breakpoint, which the kernel
-    handles) and ``SINR_b = best_r / (other_r + N_b / c)``. Returns ``rep`` (B,) int64 (``rep[b] == b``:
-    computed) and ``noise_eff`` (B,) (``N_b / c``; ``N_b`` where ``rep[b] == b``).
+    times a constant ``c``: same model (``model``: (B,) kernel ids; and exponents ``n_exp[b] ==
+    n_exp[r]``, shape (B, 2), for ``close_in``), the same cells on, and tx powers ``tx_dbm`` (B, K;
+    -inf: off) differing by one constant. Then ``c = 10^((dP + dG_max - 20 log10(fc_b / fc_r)) / 10)``
+    (the path losses of both models differ by ``20 log10(fc)``; for ``uma`` except beyond the 38.901
+    breakpoint, which the kernel handles) and ``SINR_b = best_r / (other_r + N_b / c)``. Returns ``rep``
+    (B,) int64 (``rep[b] == b``: computed) and ``noise_eff`` (B,) (``N_b / c``; ``N_b`` where
+    ``rep[b] == b``).
     """
     nb_ = len(model)
     rep = np.arange(nb_, dtype=np.int64)
@@ -1130,7 +1140,7 @@ def shared_bands(
         for r in range(b):
             if rep[r] != r or model[r] != model[b]:
                 continue
-            if model[b] != "uma" and not np.array_equal(n_exp[b], n_exp[r]):
+            if model[b] != MODEL_UMA and not np.array_equal(n_exp[b], n_exp[r]):
                 continue
             on_b, on_r = np.isfinite(tx_dbm[b]), np.isfinite(tx_dbm[r])
             if not np.array_equal(on_b, on_r) or not on_b.any():

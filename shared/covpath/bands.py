@@ -24,6 +24,7 @@ from pydantic import Field
 
 from covpath.city import Frozen
 from covpath.errors import InvalidInput, NotFound
+from covpath.propagation import MODELS
 
 THERMAL_NOISE_DBM_HZ = -174.0
 
@@ -36,7 +37,8 @@ class BandConfig(Frozen):
     bandwidth_mhz: Annotated[float, Field(gt=0.0, le=2000.0)]
     tx_power_dbm: Annotated[float, Field(ge=-30.0, le=80.0, description="per cell")]
     noise_figure_db: Annotated[float, Field(ge=0.0, le=30.0)] = 9.0
-    model: Literal["uma", "close_in"]
+    model: Literal[tuple(MODELS)] = Field(  # type: ignore[valid-type]
+        description="path-loss model (covpath.propagation.MODELS)")
     n_los: Annotated[float, Field(gt=0.0, le=10.0)] = 2.1
     n_nlos: Annotated[float, Field(gt=0.0, le=10.0)] = 3.4
     g_max_dbi: Annotated[float, Field(ge=0.0, le=40.0, description="sector3 boresight gain")] = 17.0

@@ -25,13 +25,27 @@ or 3.4 (NLoS).
 
 ``d3D`` is clamped to >= 1 m everywhere. The LoS state comes from the horizon maps (:mod:`covpath.los`),
 never from LoS-probability formulas. No shadow fading: maps are deterministic.
+
+The models are a registry, :data:`MODELS`: a band names its model (``BandConfig.model`` accepts exactly
+the registered names), the model says which band parameters it reads, its float64 reference here and its
+kernel id in the SINR kernels (:mod:`covpath._kernels`), so no other module tests model names. A new
+model is a reference function, a :class:`PropagationModel` in :data:`MODELS` and its regime in the
+kernels (``_band_consts``/``sinr_tile``/``far_tile``), checked against the reference by
+``tests/core/test_volume.py``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from covpath.bands import BandConfig
+from covpath import _kernels
+
+if TYPE_CHECKING:
+    from covpath.bands import BandConfig
 
 C_LIGHT = 299_792_458.0
 UMA_AV_MIN_H = 22.5
@@ -58,6 +72,45 @@ def _uma_38901(
     pl_los = np.where(d2 <= d_bp, pl1, pl2)
     pl_nlos = 13.54 + 39.08 * np.log10(d3) + 20.0 * np.log10(fc) - 0.6 * (h - 1.5)
     return np.where(los, pl_los, np.maximum(pl_los, pl_nlos))
+
+
+def _uma(band: BandConfig, d2: np.ndarray, dz: np.ndarray, h: np.ndarray, hb: np.ndarray, los: np.ndarray,
+         d3: np.ndarray) -> np.ndarray:
+    aerial = _uma_av(d3, h, band.fc_ghz, los)
+    ground = _uma_38901(d2, dz, h, hb, band.fc_ghz, los)
+    return np.where(h > UMA_AV_MIN_H, aerial, ground)
+
+
+def _close_in(band: BandConfig, d2: np.ndarray, dz: np.ndarray, h: np.ndarray, hb: np.ndarray,
+              los: np.ndarray, d3: np.ndarray) -> np.ndarray:
+    fspl = 20.0 * np.log10(4.0 * np.pi * band.fc_ghz * 1e9 / C_LIGHT)
+    n = np.where(los, band.n_los, band.n_nlos)
+    return fspl + 10.0 * n * np.log10(d3)
+
+
+@dataclass(frozen=True)
+class PropagationModel:
+    """A path-loss model: ``name`` (``BandConfig.model``), ``kernel_id`` (its code in the SINR kernels),
+    ``params`` (the :class:`~covpath.bands.BandConfig` fields it reads), ``reference`` (float64
+    ``(band, d2D, dz, h_ut, h_bs, los, d3D) -> dB``) and ``source``."""
+
+    name: str
+    kernel_id: int
+    params: tuple[str, ...]
+    reference: Callable[..., np.ndarray]
+    source: str
+
+
+MODELS: dict[str, PropagationModel] = {
+    m.name: m
+    for m in (
+        PropagationModel("uma", _kernels.MODEL_UMA, ("fc_ghz",), _uma,
+                         "3GPP TR 36.777 Annex B UMa-AV above 22.5 m, TR 38.901 UMa below"),
+        PropagationModel("close_in", _kernels.MODEL_CLOSE_IN, ("fc_ghz", "n_los", "n_nlos"), _close_in,
+                         "close-in free-space reference distance (MacCartney, Rappaport et al. 2015)"),
+    )
+}
+"""The path-loss models by name."""
 
 
 def path_loss_db(
@@ -91,10 +144,4 @@ def path_loss_db(
     hb = np.asarray(h_bs, dtype=np.float64)
     ls = np.asarray(los, dtype=bool)
     d3 = np.maximum(np.sqrt(d2**2 + dzz**2), 1.0)
-    if band.model == "close_in":
-        fspl = 20.0 * np.log10(4.0 * np.pi * band.fc_ghz * 1e9 / C_LIGHT)
-        n = np.where(ls, band.n_los, band.n_nlos)
-        return fspl + 10.0 * n * np.log10(d3)
-    aerial = _uma_av(d3, h, band.fc_ghz, ls)
-    ground = _uma_38901(d2, dzz, h, hb, band.fc_ghz, ls)
-    return np.where(h > UMA_AV_MIN_H, aerial, ground)
+    return MODELS[band.model].reference(band, d2, dzz, h, hb, ls, d3)

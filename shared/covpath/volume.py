@@ -42,7 +42,7 @@ from covpath import _kernels
 from covpath.antennas import AntennaModel, sector_gain_db
 from covpath.bands import BandConfig
 from covpath.city import Area, City, Frozen
-from covpath.propagation import path_loss_db
+from covpath.propagation import MODELS, path_loss_db
 
 MODEL_VERSION = "3"
 CHUNK = 128
@@ -259,8 +259,9 @@ class TileContext:
             raise ValueError("the SINR kernel needs one tx power per site and band for all its cells")
         self.site_tx = site_tx
         self.noise = np.array([noise_mw(b) for b in bands], np.float64)
+        self.band_model = np.array([MODELS[b.model].kernel_id for b in bands], np.int64)
         self.rep, self.noise_eff = _kernels.shared_bands(
-            [b.model for b in bands],
+            self.band_model,
             np.array([b.fc_ghz for b in bands]),
             np.array([[b.n_los, b.n_nlos] for b in bands]),
             np.array([b.g_max_dbi for b in bands]),
@@ -270,7 +271,6 @@ class TileContext:
         )
         ant = spec.antenna
         self.ant = np.array([ant.phi3db_deg, ant.a_m_db, ant.theta3db_deg, ant.sla_v_db], np.float64)
-        self.band_model = np.array([0 if b.model == "uma" else 1 for b in bands], np.int64)
         self.band_fc = np.array([b.fc_ghz for b in bands], np.float64)
         self.band_par = np.array([[b.n_los, b.n_nlos, b.g_max_dbi, 0.0] for b in bands], np.float64)
         self._coarse: np.ndarray | None = None  # block-maximum DSM of the coarse tier, made on first use

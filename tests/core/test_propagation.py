@@ -102,3 +102,18 @@ def test_band_is_data() -> None:
     assert pl(b, 100.0, 0.0, 50.0, 25.0, True) == pytest.approx(28 + 44 + 20 * math.log10(0.8), abs=1e-9)
     with pytest.raises(ValueError):
         BandConfig(id="x", fc_ghz=-1, bandwidth_mhz=10, tx_power_dbm=43, model="uma")
+
+
+def test_models_are_one_registry() -> None:
+    import pydantic
+
+    from covpath import _kernels
+    from covpath.bands import BandConfig
+    from covpath.propagation import MODELS
+
+    assert list(MODELS) == ["uma", "close_in"]
+    assert {m.kernel_id for m in MODELS.values()} == {_kernels.MODEL_UMA, _kernels.MODEL_CLOSE_IN}
+    for m in MODELS.values():
+        assert all(p in BandConfig.model_fields for p in m.params) and m.source
+    with pytest.raises(pydantic.ValidationError, match="uma"):  # the choices are the registry's
+        BandConfig(id="x", fc_ghz=2.0, bandwidth_mhz=20.0, tx_power_dbm=40.0, model="cost231")

@@ -10,7 +10,7 @@ from covpath.bands import DEFAULT_BANDS
 from covpath.city import Area, City, CityMeta, Site
 from covpath.demo import demo_city
 from covpath.los import horizon_heights
-from covpath.propagation import path_loss_db
+from covpath.propagation import MODELS, path_loss_db
 from covpath.volume import FarField, MapSpec, TileContext, VolumeGrid, compute_tile, noise_mw, sinr_reference
 
 BANDS = tuple(DEFAULT_BANDS.values())
@@ -143,7 +143,7 @@ def test_band_sharing_rules(city: City) -> None:
         ok = np.isfinite(ref)
         assert np.abs(ref[ok] - got[ok]).max() <= 1e-3
         rep, _ = _kernels.shared_bands(
-            [b.model for b in bs],
+            np.array([MODELS[b.model].kernel_id for b in bs]),
             np.array([b.fc_ghz for b in bs]),
             np.array([[b.n_los, b.n_nlos] for b in bs]),
             np.array([b.g_max_dbi for b in bs]),
