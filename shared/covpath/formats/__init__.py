@@ -7,38 +7,19 @@ that cannot give the format for a path (a mission needs lon/lat, which a map wit
 :class:`~covpath.errors.InvalidInput` with field ``format``.
 
 A new format is a module ending with ``FORMAT = Format(name, media_type, extension, label, render)``
-plus one line in :data:`_MODULES` (docs/planners.md shows a worked example).
+plus one line in :data:`_MODULES` (docs/extending.md shows a worked example).
 """
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from covpath.errors import InvalidInput
+from covpath.formats._base import Format
 
 if TYPE_CHECKING:
     from covpath.path import PlannedPath
-
-
-@dataclass(frozen=True)
-class Format:
-    """One output format: ``name`` (the ``?format=`` value), ``media_type``, ``extension`` (with the dot),
-    ``label`` and ``render(path) -> bytes``; ``attachment``: served as a download."""
-
-    name: str
-    media_type: str
-    extension: str
-    label: str
-    render: Callable[[PlannedPath], bytes]
-    attachment: bool = True
-
-    def describe(self) -> dict[str, Any]:
-        """The format as JSON (``GET /v1/formats``)."""
-        return {"name": self.name, "media_type": self.media_type, "extension": self.extension,
-                "label": self.label}
 
 
 FORMATS: dict[str, Format] = {}

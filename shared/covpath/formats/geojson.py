@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from covpath.formats import Format
+from covpath.formats._base import Format
 from covpath.path import PlannedPath
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from xml.sax.saxutils import escape
 
-from covpath.formats import Format
+from covpath.formats._base import Format
 from covpath.path import PlannedPath
 
 

@@ -25,7 +25,7 @@ the corridor of the map's volume; :func:`covpath.planning.plan` builds it) and r
 The registry :data:`PLANNERS` is the one list of planners: the API's and the CLI's choices,
 ``GET /v1/planners``, the evaluation's labels and the page's checkboxes come from it. A new planner is a
 module that ends with ``PLANNER = PlannerSpec(name, fn, Params, label, summary)`` and one line in
-:data:`_MODULES` below (docs/planners.md shows a worked example).
+:data:`_MODULES` below (docs/extending.md shows a worked example).
 """
 
 from __future__ import annotations
