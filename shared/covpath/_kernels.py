@@ -43,10 +43,10 @@ Maths, all float32 and branch-free:
 Measured error against :func:`covpath.volume.sinr_reference` (float64), every column and level of
 whole 128 x 128 tiles of the demo city: max |dSINR| 4e-5 dB (omni) and 7e-5 dB (sector3), the bar being
 0.05 dB; NaN exactly inside the surface; serving cell identical except at near-ties of two cells
-(agreement >= 0.99999). Speed on the 2-core test machine, full demo (1e6 columns x 125 levels, 19 sites,
-3 bands, all tiles through :func:`covpath.volume.compute_tile`): ``omni`` 3.9 s wall on 2 threads
-(6 s of one core single-threaded, ~2.5 ns per site-voxel for both band groups together), ``sector3``
-5.8 s wall (9 core-seconds); the previous kernel took ~80 us per column and core with ``omni``.
+(agreement >= 0.99999). Speed (bench/RESULTS.md, "Map build", the 2-core machine): the full demo
+(1e6 columns x 125 levels, 19 sites, 3 bands, every tile through :func:`covpath.volume.compute_tile`,
+per-tile horizons and the far field included) computes in 10.1 s wall with ``omni``, 11.8 s with
+``sector3``.
 
 Horizon maps (:func:`horizon_maps`)
 -----------------------------------
@@ -57,8 +57,8 @@ tree ray stays within ~``HORIZON_EPS`` m sideways of the exact rays it stands fo
 land in the same cells. Measured agreement with the reference on (site, above-surface voxel) LoS states:
 99.94-99.98 % on ``demo_city(260..500, 3..8 sites, seeds 1-13)``, 99.976 % for 3 sites of the full demo
 over its 1000 x 1000 area (bar 99.5 %; the previous ring recurrence, XDraw-style interpolation between
-the two cells of the previous ring, gave 99.15-99.76 %). Cost about 50 ms per site on one core for the
-full demo (19 sites: 0.6-0.8 s wall on 2 threads); sites are processed in parallel.
+the two cells of the previous ring, gave 99.15-99.76 %). Cost (bench/RESULTS.md): 0.10 s per site over the
+full 1500 x 1500 demo (19 sites: 1.95 s wall, 3.24 s CPU on 2 threads); sites are processed in parallel.
 """
 
 from __future__ import annotations
