@@ -6,8 +6,9 @@ import pytest
 
 from covpath.bands import DEFAULT_BANDS
 from covpath.city import City
+from covpath.coverage import CoverageMap
 from covpath.demo import demo_city
-from covpath.store import CoverageMap, Store
+from covpath.store import Store
 from covpath.volume import MapSpec
 
 

@@ -1,7 +1,7 @@
 """Hot maps: open maps and their decoded chunks kept in the worker process's memory, least recently used out.
 
 Opening a map reads its city rasters; a plan, point or corridor then decodes only the chunks it touches
-(:class:`~covpath.store.CoverageMap`), which stay in the map's chunk cache, so a repeat plan on a hot map
+(:class:`~covpath.coverage.CoverageMap`), which stay in the map's chunk cache, so a repeat plan on a hot map
 touches no zarr. The bound is on the bytes of decoded chunks of all maps together
 (``COVPATH_WORKER_CACHE_BYTES``): each map's cache is bounded by it, and least recently used maps are
 closed while the total exceeds it (the map used last stays). Each process of a prefork worker has its own
@@ -14,11 +14,12 @@ import threading
 from collections import OrderedDict
 from collections.abc import Callable
 
-from covpath.store import CoverageMap, Store
+from covpath.coverage import CoverageMap
+from covpath.store import Store
 
 
 class HotMaps:
-    """A bounded LRU of :class:`~covpath.store.CoverageMap` by map id.
+    """A bounded LRU of :class:`~covpath.coverage.CoverageMap` by map id.
 
     ``on_load(kind)`` is called with ``"map"`` when a map is opened from the store and with ``"chunk"``
     when one of its chunks is decoded (the worker counts both in Redis).

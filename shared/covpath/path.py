@@ -15,13 +15,13 @@ from typing import Any
 
 import numpy as np
 
+from covpath.coverage import CoverageMap
 from covpath.crs import to_lonlat
 from covpath.errors import InvalidInput
 from covpath.metrics import path_metrics
 from covpath.planners import ProfilePath, VolumePath
 from covpath.profile import Profile
 from covpath.request import PlanRequest
-from covpath.store import CoverageMap
 
 __all__ = ["PlannedPath", "build_path"]
 

@@ -1,7 +1,7 @@
 """Planning a path on a built map: the one planning entry of the API, the CLI and the evaluation.
 
 :func:`plan` takes a :class:`~covpath.request.PlanRequest` (what the HTTP API and the queue carry, JSON
-round-trip) and a :class:`~covpath.store.CoverageMap`, and returns a :class:`~covpath.path.PlannedPath`:
+round-trip) and a :class:`~covpath.coverage.CoverageMap`, and returns a :class:`~covpath.path.PlannedPath`:
 
 1. the start and goal :class:`~covpath.request.Position` (map x/y or WGS84 lon/lat; altitude AMSL ``z``,
    above ground ``agl``, or by default the lowest feasible one) are located in the map's grid and
@@ -32,6 +32,7 @@ from dataclasses import replace
 import numpy as np
 
 from covpath.city import Frozen
+from covpath.coverage import CoverageMap
 from covpath.crs import from_lonlat
 from covpath.errors import InfeasiblePosition, InvalidInput, NoFeasiblePath, NotFound, OutsideArea
 from covpath.path import PlannedPath, build_path
@@ -39,7 +40,6 @@ from covpath.planners import PLANNERS, ProfilePath, VolumePath, check_passable, 
 from covpath.planners._search import Space, area_levels, corridor
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile
 from covpath.request import PlanRequest, Position
-from covpath.store import CoverageMap
 
 __all__ = [
     "endpoint_level",
@@ -179,14 +179,15 @@ def run_planner(
 ) -> ProfilePath | VolumePath:
     """Run the registered ``planner`` with ``params`` on ``profile`` from ``start_level`` to ``goal_level``.
 
-    Raises :class:`NoFeasiblePath` when the feasible voxels of the profile do not connect start and goal.
-    A planner that ``needs_space`` gets ``space(params)``, the 3D corridor of its
-    ``corridor_width_m`` (:func:`plan_space`); without ``space`` it runs on the profile alone.
+    Raises :class:`NoFeasiblePath` when the feasible voxels of the profile do not connect start and goal
+    (every profile planner checks that itself; for a planner that searches a 3D corridor it is checked
+    here, so that its error names the same place on the line). A planner that ``needs_space`` gets
+    ``space(params)``, the 3D corridor of its ``corridor_width_m`` (:func:`plan_space`); without ``space``
+    it runs on the profile alone.
     """
     spec = PLANNERS[planner]
-    lo, hi = feasible_band(profile)
-    check_passable(profile, lo, hi)
     if spec.needs_space and space is not None:
+        check_passable(profile, *feasible_band(profile))
         return spec(profile, start_level, goal_level, params, space=space(params))
     return spec(profile, start_level, goal_level, params)
 

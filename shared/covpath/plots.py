@@ -16,7 +16,7 @@ from covpath.city import City  # noqa: E402
 from covpath.metrics import OUTAGE_DB  # noqa: E402
 
 if TYPE_CHECKING:
-    from covpath.store import CoverageMap
+    from covpath.coverage import CoverageMap
 
 
 def city_figure(city: City, out: str | Path) -> Path:

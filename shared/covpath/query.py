@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 
+from covpath.coverage import CoverageMap
 from covpath.metrics import OUTAGE_DB
 from covpath.planning import locate
 from covpath.request import Position
-from covpath.store import CoverageMap
 
 
 def point(cmap: CoverageMap, band: str, position: Position, agl: float) -> dict[str, Any]:

@@ -1,4 +1,6 @@
-"""The zarr v3 store of cities and maps (docs/design.md 3), and the read API of built maps.
+"""The zarr v3 store of cities and maps (docs/design.md 3): its layout and the build pipeline of a map.
+
+A built map is read through :class:`covpath.coverage.CoverageMap` (:meth:`Store.open_map`).
 
 Layout under the store root (a local folder, or any fsspec URL such as ``s3://bucket/prefix``)::
 
@@ -24,13 +26,9 @@ processes or machines over a shared store. A map whose
 
 from __future__ import annotations
 
-import functools
-import threading
 import time
-from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -39,10 +37,10 @@ from zarr.codecs import BloscCodec
 
 from covpath import _kernels
 from covpath.city import City, CityMeta
-from covpath.errors import InvalidInput, MapNotReady, NotFound, OutsideArea
+from covpath.coverage import CoverageMap
+from covpath.errors import InvalidInput, MapNotReady, NotFound
 from covpath.metrics import OUTAGE_DB
-from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile, guard_surface, sample_segment
-from covpath.volume import MapSpec, TileContext, VolumeGrid, cells_of, coarse_rasters
+from covpath.volume import MapSpec, TileContext, VolumeGrid, cells_of
 
 _CODEC = BloscCodec(cname="lz4", clevel=5, shuffle="shuffle")
 _ARRAY_CONFIG = {"write_empty_chunks": True}
@@ -339,239 +337,3 @@ class Store:
         return CoverageMap(group=g, map_id=map_id, city=self._city_of_map(g),
                            spec=MapSpec.model_validate(g.attrs["spec"]), z0=float(g.attrs["z0"]),
                            nz=int(g.attrs["nz"]))
-
-
-@dataclass
-class CoverageMap:
-    """A complete map: metadata plus band volumes read chunk by chunk, on demand.
-
-    Positions are grid coordinates ``(col, row)`` of the city (see :mod:`covpath.city`); altitudes are
-    metres in the city's vertical datum. A point, a column, a path profile or a corridor reads only the
-    chunks it touches; decoded chunks (transposed to ``(y, x, z)`` so that a column is contiguous) stay in
-    a least-recently-used cache of at most ``cache_bytes`` (the chunk used last always stays).
-    :meth:`volume` decodes a whole band at once, for work that reads all of it (the evaluation).
-    """
-
-    group: zarr.Group
-    map_id: str
-    city: City
-    spec: MapSpec
-    z0: float
-    nz: int
-    cache_bytes: int = 512 * 2**20
-    _vol: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False)
-    _chunks: OrderedDict = field(default_factory=OrderedDict, repr=False)
-    _chunk_bytes: int = 0
-    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
-    loads: int = 0  # chunks decoded so far
-    on_load: Callable[[], None] | None = field(default=None, repr=False)  # called per chunk decoded
-
-    @property
-    def area(self):  # noqa: ANN201 - Area
-        return self.spec.area
-
-    @property
-    def z(self) -> np.ndarray:
-        return (self.z0 + np.arange(self.nz)).astype(np.float32)
-
-    @property
-    def bands(self) -> tuple[str, ...]:
-        return tuple(b.id for b in self.spec.bands)
-
-    @property
-    def attrs(self) -> dict[str, Any]:
-        return dict(self.group.attrs)
-
-    @functools.cached_property
-    def cells(self) -> tuple[str, ...]:
-        """The cell ids, in the order of the ``serving`` indices."""
-        return tuple(str(c) for c in self.group.attrs.get("cells", []))
-
-    def _band(self, band: str) -> str:
-        if band not in self.bands:
-            raise NotFound(f"map {self.map_id} has no band {band!r}; it has {list(self.bands)}", "band")
-        return band
-
-    def volume(self, band: str) -> tuple[np.ndarray, np.ndarray]:
-        """``(sinr, serving)`` of ``band`` as whole in-memory ``(y, x, z)`` arrays (decoded once)."""
-        band = self._band(band)
-        if band not in self._vol:
-            s = np.ascontiguousarray(np.transpose(self.group[f"{band}/sinr"][...], (1, 2, 0)))
-            v = np.ascontiguousarray(np.transpose(self.group[f"{band}/serving"][...], (1, 2, 0)))
-            s.setflags(write=False)
-            v.setflags(write=False)
-            self._vol[band] = (s, v)
-        return self._vol[band]
-
-    @property
-    def res(self) -> int:
-        """Horizontal voxel size (m): a voxel column covers ``res`` x ``res`` pixels of the city."""
-        return int(self.spec.resolution_m)
-
-    @property
-    def chunk(self) -> int:
-        """Edge (columns) of the stored chunks."""
-        return int(self.group[f"{self.bands[0]}/sinr"].chunks[1])
-
-    def _chunk(self, band: str, ci: int, cj: int) -> tuple[np.ndarray, np.ndarray]:
-        key = (band, ci, cj)
-        with self._lock:
-            got = self._chunks.get(key)
-            if got is not None:
-                self._chunks.move_to_end(key)
-                return got
-        c = self.chunk
-        _nz, ny, nx = self.group[f"{band}/sinr"].shape
-        sel = (slice(None), slice(ci * c, min(ci * c + c, ny)), slice(cj * c, min(cj * c + c, nx)))
-        s = np.ascontiguousarray(np.transpose(self.group[f"{band}/sinr"][sel], (1, 2, 0)))
-        v = np.ascontiguousarray(np.transpose(self.group[f"{band}/serving"][sel], (1, 2, 0)))
-        if self.on_load is not None:
-            self.on_load()
-        with self._lock:
-            self.loads += 1
-            if key not in self._chunks:
-                self._chunks[key] = (s, v)
-                self._chunk_bytes += s.nbytes + v.nbytes
-            while len(self._chunks) > 1 and self._chunk_bytes > self.cache_bytes:
-                _k, (os_, ov) = self._chunks.popitem(last=False)
-                self._chunk_bytes -= os_.nbytes + ov.nbytes
-        return s, v
-
-    def columns(self, band: str, ri: np.ndarray, ci: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """SINR and serving cell ``(n, nz)`` at area-local pixels ``(ri, ci)`` (1 m), from their chunks.
-
-        With ``resolution_m`` > 1 a pixel reads the voxel column that covers it."""
-        band = self._band(band)
-        ri = np.asarray(ri, np.int64) // self.res
-        ci = np.asarray(ci, np.int64) // self.res
-        if band in self._vol:
-            s, v = self._vol[band]
-            return s[ri, ci], v[ri, ci]
-        c = self.chunk
-        arr = self.group[f"{band}/serving"]
-        sinr = np.empty((ri.shape[0], self.nz), np.float16)
-        serv = np.empty((ri.shape[0], self.nz), arr.dtype)
-        key = (ri // c) * (1 << 20) + ci // c
-        for k in np.unique(key):
-            at = np.flatnonzero(key == k)
-            s, v = self._chunk(band, int(k >> 20), int(k & ((1 << 20) - 1)))
-            lr, lc = ri[at] % c, ci[at] % c
-            sinr[at] = s[lr, lc]
-            serv[at] = v[lr, lc]
-        return sinr, serv
-
-    @property
-    def nbytes(self) -> int:
-        """Bytes held by decoded volumes and chunks."""
-        return sum(s.nbytes + v.nbytes for s, v in self._vol.values()) + self._chunk_bytes
-
-    def _local(self, cols: np.ndarray, rows: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
-        a = self.area
-        ri = np.rint(np.asarray(rows, dtype=np.float64)).astype(np.int64) - a.row0
-        ci = np.rint(np.asarray(cols, dtype=np.float64)).astype(np.int64) - a.col0
-        ny, nx = a.shape
-        bad = (ri < 0) | (ri >= ny) | (ci < 0) | (ci >= nx)
-        if bad.any():
-            k = int(np.argmax(bad))
-            x, y = self.city.grid_to_xy(np.atleast_1d(cols)[k], np.atleast_1d(rows)[k])
-            raise OutsideArea(f"({float(x):.1f}, {float(y):.1f}) is outside the map's area", what)
-        return ri, ci
-
-    def column_limits(
-        self, cols: np.ndarray, rows: np.ndarray, constraints: FlightConstraints = DEFAULT_CONSTRAINTS
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(ground, surface, floor, ceiling)`` at grid points (docs/design.md 2.7, covpath.profile)."""
-        cols = np.atleast_1d(np.asarray(cols, dtype=np.float64))
-        rows = np.atleast_1d(np.asarray(rows, dtype=np.float64))
-        ri = np.rint(rows).astype(np.int64)
-        ci = np.rint(cols).astype(np.int64)
-        ground = self.city.ground[ri, ci]
-        surface = self.city.dsm[ri, ci]
-        guard = guard_surface(self.city.dsm, rows, cols, constraints.guard)
-        floor = np.maximum(ground + constraints.min_agl, guard + constraints.guard).astype(np.float32)
-        ceiling = (ground + constraints.ceiling_agl).astype(np.float32)
-        return ground, surface, floor, ceiling
-
-    def profile(
-        self,
-        band: str,
-        start: tuple[float, float],
-        goal: tuple[float, float],
-        constraints: FlightConstraints = DEFAULT_CONSTRAINTS,
-    ) -> Profile:
-        """The path profile of ``band`` from ``start`` to ``goal`` (grid coordinates ``(col, row)``)."""
-        self._band(band)
-        self._local(np.array([start[0]]), np.array([start[1]]), "start")
-        self._local(np.array([goal[0]]), np.array([goal[1]]), "goal")
-        cols, rows, step = sample_segment(start, goal)
-        ri, ci = self._local(cols, rows, "goal")
-        ground, surface, floor, ceiling = self.column_limits(cols, rows, constraints)
-        sinr, serv = self.columns(band, ri, ci)
-        return Profile(
-            cols=cols, rows=rows, step=step, z=self.z, sinr=sinr, serving=serv,
-            ground=ground, surface=surface, floor=floor, ceiling=ceiling,
-        )
-
-    def point(self, band: str, col: float, row: float, z: float) -> tuple[float, int]:
-        """SINR (dB; NaN inside the surface) and serving cell at the voxel nearest ``(col, row, z)``."""
-        self._band(band)
-        ri, ci = self._local(np.array([col]), np.array([row]), "position")
-        k = int(round(float(z) - self.z0))
-        if not 0 <= k < self.nz:
-            top = self.z0 + self.nz - 1
-            raise OutsideArea(f"altitude {z} m is outside the volume [{self.z0}, {top}]", "z")
-        sinr, serv = self.columns(band, ri, ci)
-        return float(sinr[0, k]), int(serv[0, k])
-
-    def horizontal_slice(self, band: str, agl: float) -> np.ndarray:
-        """SINR (dB) over the area at ``agl`` m above the ground of each column (NaN inside surfaces)."""
-        band = self._band(band)
-        a, r = self.area, self.res
-        if r == 1:
-            g = self.city.ground[a.row0 : a.row1, a.col0 : a.col1]
-        else:  # the columns' own (mean) ground
-            _nz, ny, nx = self.group[f"{band}/sinr"].shape
-            g = coarse_rasters(self.city, r)[1]
-            g = g[a.row0 // r : a.row0 // r + ny, a.col0 // r : a.col0 // r + nx]
-        k = np.clip(np.rint(g + agl - self.z0).astype(np.int64), 0, self.nz - 1)
-        if band in self._vol:
-            return np.take_along_axis(self._vol[band][0], k[:, :, None], axis=2)[:, :, 0]
-        out = np.empty(g.shape, np.float16)
-        arr = self.group[f"{band}/sinr"]
-        c = self.chunk
-        for r0 in range(0, g.shape[0], c):  # chunk by chunk, through zarr only (the cache stays as it is)
-            for c0 in range(0, g.shape[1], c):
-                blk = arr[:, r0 : r0 + c, c0 : c0 + c]
-                kk = k[r0 : r0 + c, c0 : c0 + c]
-                out[r0 : r0 + c, c0 : c0 + c] = np.take_along_axis(blk, kk[None], axis=0)[0]
-        return out
-
-    def height_summary(self, band: str) -> list[dict[str, float]]:
-        """Per height above ground (1 m bins): voxel count, mean SINR (dB) and outage share."""
-        st = self.group[f"{self._band(band)}/stats"][...].sum(axis=0)
-        out = []
-        for h in range(st.shape[0]):
-            n = st[h, 1]
-            if n > 0:
-                out.append({"agl": float(h), "voxels": int(n), "mean_sinr_db": float(st[h, 0] / n),
-                            "outage_share": float(st[h, 2] / n)})
-        return out
-
-    def info(self) -> dict[str, Any]:
-        """JSON-ready metadata."""
-        at = self.attrs
-        return {
-            "map_id": self.map_id,
-            "city_id": self.spec.city_id,
-            "city": self.city.meta.name,
-            "bands": [b.model_dump(mode="json") for b in self.spec.bands],
-            "antenna": self.spec.antenna.model_dump(mode="json"),
-            "area": self.area.model_dump(),
-            "grid": {"z0": self.z0, "nz": self.nz, "dz": 1.0, "resolution_m": self.res,
-                     "shape": list(self.group[f"{self.bands[0]}/sinr"].shape),
-                     "transform": at["transform"], "crs_epsg": at["crs_epsg"]},
-            "cells": at.get("cells", []),
-            "model_version": self.spec.model_version,
-            "timings": at.get("timings", {}),
-        }
-

@@ -12,6 +12,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from test_planning import ends, request  # noqa: F401 - the fixture
 
+from covpath.coverage import CoverageMap
 from covpath.errors import NoFeasiblePath
 from covpath.formats import geojson
 from covpath.path import PlannedPath
@@ -27,7 +28,6 @@ from covpath.planners import (
 from covpath.planners._search import SHAPES, Corridor, Space, corridor, profile_corridor, search
 from covpath.planning import plan
 from covpath.request import PlanRequest
-from covpath.store import CoverageMap
 
 
 def _penalty(s: np.ndarray, thr: float, shape: str) -> np.ndarray:

@@ -8,7 +8,8 @@ import pytest
 from test_planning import ends  # noqa: F401 - the fixture
 
 from covpath.cli import main
-from covpath.store import CoverageMap, Store
+from covpath.coverage import CoverageMap
+from covpath.store import Store
 
 
 def test_cli_plan(small_store: Store, small_map: CoverageMap, ends, tmp_path, capsys) -> None:  # noqa: F811

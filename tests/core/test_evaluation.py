@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from covpath.cli import main
+from covpath.coverage import CoverageMap
 from covpath.evaluation import (
     VARIANTS,
     Evaluation,
@@ -19,7 +20,7 @@ from covpath.evaluation import (
 from covpath.planning import plan
 from covpath.profile import guard_surface
 from covpath.request import PlanRequest
-from covpath.store import CoverageMap, Store
+from covpath.store import Store
 
 N = 12
 

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from covpath import formats, planners
+from covpath.coverage import CoverageMap
 from covpath.planners import hand_profile
 from covpath.planning import plan, run_planner
 from covpath.request import PlanRequest
-from covpath.store import CoverageMap
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "extending.md"
 

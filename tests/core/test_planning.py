@@ -14,6 +14,7 @@ from pyproj import Transformer
 
 from covpath.bands import DEFAULT_BANDS
 from covpath.city import Area, City, CityMeta, Site
+from covpath.coverage import CoverageMap
 from covpath.errors import InfeasiblePosition, InvalidInput, NoFeasiblePath, NotFound, OutsideArea
 from covpath.formats import geojson, kml, qgc
 from covpath.path import PlannedPath
@@ -21,7 +22,7 @@ from covpath.planners import PLANNERS, check_passable, feasible_band
 from covpath.planning import locate, plan
 from covpath.profile import FlightConstraints
 from covpath.request import PlanRequest, Position
-from covpath.store import CoverageMap, Store
+from covpath.store import Store
 from covpath.volume import MapSpec
 
 PLANNER_NAMES = ("straight", "agl22", "och", "caastar")

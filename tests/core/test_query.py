@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from covpath.coverage import CoverageMap
 from covpath.errors import OutsideArea
 from covpath.metrics import OUTAGE_DB
 from covpath.query import point
 from covpath.request import Position
-from covpath.store import CoverageMap
 
 
 def test_point_is_the_voxel_of_the_volume(small_map: CoverageMap) -> None:

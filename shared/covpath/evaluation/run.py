@@ -34,13 +34,13 @@ import numpy as np
 
 from covpath._path_kernels import path_summary
 from covpath.city import Frozen
+from covpath.coverage import CoverageMap
 from covpath.errors import InvalidInput, NotFound
 from covpath.metrics import OUTAGE_DB, outage_runs
 from covpath.planners import PLANNERS, CaaStarParams, VolumePath, feasible_levels, passable
 from covpath.planners._search import Space, corridor
 from covpath.planning import level_rasters, run_planner
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile, sample_segment
-from covpath.store import CoverageMap
 
 
 @dataclass(frozen=True)
