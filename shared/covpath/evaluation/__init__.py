@@ -18,6 +18,7 @@ Aggregates over all pairs of a variant and band (the paper's way: the SINR logge
 - normalised path length: mean path length / mean ``straight`` path length (the paper: "first
   averaged and afterwards normalised"); the mean of the per-pair ratios is reported beside it.
 
+Every plan goes through :func:`covpath.planning.run_planner`, the planning entry of the API.
 :func:`write_report` writes the tables (Markdown and CSV, with the paper's numbers side by side),
 the figures (PNG) and the per-pair data to a folder.
 

@@ -1,25 +1,9 @@
-"""The paper's evaluation (section III; docs/design.md 2.9): every planner x band on the same random pairs.
+"""Running the evaluation: the seeded pairs, the variants, :func:`evaluate` and its :class:`Evaluation`.
 
-Pairs: seeded (``numpy.random.default_rng(seed)``), start and goal uniform over the map's area (grid
-coordinates between the first and last pixel centres), both feasible at their lowest feasible
-altitude, at least ``min_distance_m`` (100 m) apart, and joined by a feasible corridor (a pair whose
-line crosses an obstacle above the ceiling is drawn again, so every planner plans every pair). Each
-path starts and ends at the lowest feasible altitude of its endpoints.
-
-Planner variants: ``straight``, ``agl22``, ``caastar`` (``allow_backward=False``, the paper's),
-``caastar_backward`` (``allow_backward=True``) and ``och``, all with their default parameters.
-
-Aggregates over all pairs of a variant and band (the paper's way: the SINR logged along every path):
-
-- mean SINR: mean over all nodes of all paths (dB); SINR CDF: over the same nodes;
-- outage probability: outage nodes / nodes, over all paths;
-- mean outage length: mean over all outages of all paths (:mod:`covpath.metrics` defines a run's
-  length); outage-length CDF: over the same outages;
-- normalised path length: mean path length / mean ``straight`` path length (the paper: "first
-  averaged and afterwards normalised"); the mean of the per-pair ratios is reported beside it.
-
-Every plan goes through :func:`covpath.planning.run_planner`, the planning entry of the API; the
-profiles are read from the whole decoded volumes (:meth:`CoverageMap.volume`) instead of chunk by chunk.
+The rules (pairs, variants, aggregates) are in :mod:`covpath.evaluation`. Every plan goes through
+:func:`covpath.planning.run_planner`, the planning entry of the API; the profiles are read from the whole
+decoded volumes (:meth:`CoverageMap.volume`) instead of chunk by chunk, and the pairs are split over
+threads (the planner kernels release the GIL); results do not depend on the number of threads.
 """
 
 from __future__ import annotations
