@@ -15,15 +15,19 @@ import threading
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import zarr
 
 from covpath.city import City
-from covpath.errors import NotFound, OutsideArea
+from covpath.crs import from_lonlat
+from covpath.errors import InvalidInput, NotFound, OutsideArea
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile, guard_surface, sample_segment
 from covpath.volume import MapSpec, coarse_rasters
+
+if TYPE_CHECKING:
+    from covpath.request import Position
 
 
 @dataclass
@@ -161,6 +165,32 @@ class CoverageMap:
             x, y = self.city.grid_to_xy(np.atleast_1d(cols)[k], np.atleast_1d(rows)[k])
             raise OutsideArea(f"({float(x):.1f}, {float(y):.1f}) is outside the map's area", what)
         return ri, ci
+
+    def locate(self, pos: Position, name: str) -> tuple[float, float]:
+        """Grid coordinates ``(col, row)`` of a position (map x/y or WGS84 lon/lat); :class:`OutsideArea`
+        naming ``name`` when outside the map's area."""
+        city = self.city
+        if pos.lon is not None:
+            epsg = city.meta.crs_epsg
+            if epsg is None:
+                raise InvalidInput("this map has a local grid without CRS: give x, y", f"{name}.lon")
+            x, y = (float(v) for v in from_lonlat(int(epsg), pos.lon, pos.lat))
+        else:
+            x, y = float(pos.x), float(pos.y)
+        col, row = (float(v) for v in city.xy_to_grid(x, y))
+        a = self.area
+        ri, ci = int(np.rint(row)) - a.row0, int(np.rint(col)) - a.col0
+        ny, nx = a.shape
+        if not (0 <= ri < ny and 0 <= ci < nx):
+            x0, y1 = (float(v) for v in city.grid_to_xy(a.col0 - 0.5, a.row0 - 0.5))
+            x1, y0 = (float(v) for v in city.grid_to_xy(a.col1 - 0.5, a.row1 - 0.5))
+            where = f"({pos.lon}, {pos.lat}) -> " if pos.lon is not None else ""
+            raise OutsideArea(
+                f"{where}(x, y) = ({x:.1f}, {y:.1f}) is outside the map's area "
+                f"x in [{x0:.1f}, {x1:.1f}], y in [{y0:.1f}, {y1:.1f}]",
+                name,
+            )
+        return col, row
 
     def column_limits(
         self, cols: np.ndarray, rows: np.ndarray, constraints: FlightConstraints = DEFAULT_CONSTRAINTS

@@ -5,8 +5,8 @@ round-trip) and a :class:`~covpath.coverage.CoverageMap`, and returns a :class:`
 
 1. the start and goal :class:`~covpath.request.Position` (map x/y or WGS84 lon/lat; altitude AMSL ``z``,
    above ground ``agl``, or by default the lowest feasible one) are located in the map's grid and
-   checked (:func:`locate`, :func:`endpoint_level`): outside the area, inside a building, in the guard
-   zone of an obstacle, below the minimum height or above the ceiling each raise an
+   checked (:meth:`CoverageMap.locate`, :func:`endpoint_level`): outside the area, inside a building,
+   in the guard zone of an obstacle, below the minimum height or above the ceiling each raise an
    :class:`~covpath.errors.InvalidInput` subclass naming the field and the reason;
 2. the path profile of the band along start -> goal is read (:meth:`CoverageMap.profile`);
 3. :func:`run_planner` checks that the feasible voxels connect start and goal
@@ -33,8 +33,7 @@ import numpy as np
 
 from covpath.city import Frozen
 from covpath.coverage import CoverageMap
-from covpath.crs import from_lonlat
-from covpath.errors import InfeasiblePosition, InvalidInput, NoFeasiblePath, NotFound, OutsideArea
+from covpath.errors import InfeasiblePosition, NoFeasiblePath, NotFound
 from covpath.path import PlannedPath, build_path
 from covpath.planners import PLANNERS, ProfilePath, VolumePath, check_passable, feasible_band, straight
 from covpath.planners._search import Space, area_levels, corridor
@@ -44,7 +43,6 @@ from covpath.request import PlanRequest, Position
 __all__ = [
     "endpoint_level",
     "level_rasters",
-    "locate",
     "plan",
     "plan_profile",
     "plan_space",
@@ -53,32 +51,6 @@ __all__ = [
 
 
 # -- endpoints -----------------------------------------------------------------------------------------
-def locate(cmap: CoverageMap, pos: Position, name: str) -> tuple[float, float]:
-    """Grid coordinates ``(col, row)`` of ``pos``; :class:`OutsideArea` naming ``name`` when outside."""
-    city = cmap.city
-    if pos.lon is not None:
-        epsg = city.meta.crs_epsg
-        if epsg is None:
-            raise InvalidInput("this map has a local grid without CRS: give x, y", f"{name}.lon")
-        x, y = (float(v) for v in from_lonlat(int(epsg), pos.lon, pos.lat))
-    else:
-        x, y = float(pos.x), float(pos.y)
-    col, row = (float(v) for v in city.xy_to_grid(x, y))
-    a = cmap.area
-    ri, ci = int(np.rint(row)) - a.row0, int(np.rint(col)) - a.col0
-    ny, nx = a.shape
-    if not (0 <= ri < ny and 0 <= ci < nx):
-        x0, y1 = (float(v) for v in city.grid_to_xy(a.col0 - 0.5, a.row0 - 0.5))
-        x1, y0 = (float(v) for v in city.grid_to_xy(a.col1 - 0.5, a.row1 - 0.5))
-        where = f"({pos.lon}, {pos.lat}) -> " if pos.lon is not None else ""
-        raise OutsideArea(
-            f"{where}(x, y) = ({x:.1f}, {y:.1f}) is outside the map's area "
-            f"x in [{x0:.1f}, {x1:.1f}], y in [{y0:.1f}, {y1:.1f}]",
-            name,
-        )
-    return col, row
-
-
 def endpoint_level(
     profile: Profile, i: int, pos: Position, name: str, constraints: FlightConstraints = DEFAULT_CONSTRAINTS
 ) -> int:
@@ -127,8 +99,8 @@ def plan_profile(cmap: CoverageMap, req: PlanRequest) -> tuple[Profile, int, int
     """The validated profile of ``req`` (SINR as float32) and its start and goal levels."""
     if req.band not in cmap.bands:
         raise NotFound(f"map {cmap.map_id} has no band {req.band!r}; it has {list(cmap.bands)}", "band")
-    start = locate(cmap, req.start, "start")
-    goal = locate(cmap, req.goal, "goal")
+    start = cmap.locate(req.start, "start")
+    goal = cmap.locate(req.goal, "goal")
     prof = cmap.profile(req.band, start, goal, req.constraints)
     prof = replace(prof, sinr=np.ascontiguousarray(prof.sinr, dtype=np.float32))
     ks = endpoint_level(prof, 0, req.start, "start", req.constraints)
@@ -142,7 +114,7 @@ _LEVELS: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 def level_rasters(
     cmap: CoverageMap, constraints: FlightConstraints = DEFAULT_CONSTRAINTS
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(ground, lo, hi)`` of every area pixel (:func:`~covpath.planners.caa3d.area_levels`), cached per
+    """``(ground, lo, hi)`` of every area pixel (:func:`~covpath.planners._search.area_levels`), cached per
     map and constraints (about 5 MB for a 1 km^2 area)."""
     key = (cmap.map_id, constraints.model_dump_json())
     got = _LEVELS.get(key)
@@ -209,6 +181,7 @@ def plan(cmap: CoverageMap, req: PlanRequest) -> PlannedPath:
     params = req.planner_params
     space = None
     if PLANNERS[req.planner].needs_space:  # read the corridor's columns before the planner's clock starts
+        check_passable(prof, *feasible_band(prof))  # a blocked line needs no corridor
         sp = plan_space(cmap, req.band, prof, req.constraints, float(params.corridor_width_m))
         space = lambda _params: sp  # noqa: E731
     t1 = time.perf_counter()

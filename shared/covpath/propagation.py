@@ -42,8 +42,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from covpath import _kernels
-
 if TYPE_CHECKING:
     from covpath.bands import BandConfig
 
@@ -104,13 +102,15 @@ class PropagationModel:
 MODELS: dict[str, PropagationModel] = {
     m.name: m
     for m in (
-        PropagationModel("uma", _kernels.MODEL_UMA, ("fc_ghz",), _uma,
+        PropagationModel("uma", 0, ("fc_ghz",), _uma,
                          "3GPP TR 36.777 Annex B UMa-AV above 22.5 m, TR 38.901 UMa below"),
-        PropagationModel("close_in", _kernels.MODEL_CLOSE_IN, ("fc_ghz", "n_los", "n_nlos"), _close_in,
+        PropagationModel("close_in", 1, ("fc_ghz", "n_los", "n_nlos"), _close_in,
                          "close-in free-space reference distance (MacCartney, Rappaport et al. 2015)"),
     )
 }
-"""The path-loss models by name."""
+"""The path-loss models by name. Kernel ids are :data:`covpath._kernels.MODEL_UMA` and ``MODEL_CLOSE_IN``
+(written as numbers so that the band models do not import numba; ``tests/core/test_propagation.py``
+checks that they agree)."""
 
 
 def path_loss_db(

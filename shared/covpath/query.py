@@ -14,7 +14,6 @@ import numpy as np
 
 from covpath.coverage import CoverageMap
 from covpath.metrics import OUTAGE_DB
-from covpath.planning import locate
 from covpath.request import Position
 
 
@@ -24,7 +23,7 @@ def point(cmap: CoverageMap, band: str, position: Position, agl: float) -> dict[
     Raises :class:`~covpath.errors.OutsideArea` (field ``position``) outside the map's area and
     :class:`~covpath.errors.NotFound` for a band the map lacks.
     """
-    col, row = locate(cmap, position, "position")
+    col, row = cmap.locate(position, "position")
     x, y = (float(v) for v in cmap.city.grid_to_xy(col, row))
     ground = float(cmap.city.ground[int(round(row)), int(round(col))])
     z = ground + float(agl)

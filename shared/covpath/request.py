@@ -43,10 +43,10 @@ class Position(Frozen):
 
     x: Finite | None = None
     y: Finite | None = None
-    lon: Annotated[float, Field(ge=-180.0, le=180.0)] | None = None
-    lat: Annotated[float, Field(ge=-90.0, le=90.0)] | None = None
-    agl: Annotated[float, Field(ge=0.0, le=10_000.0)] | None = None
-    z: Annotated[float, Field(ge=-1_000.0, le=20_000.0)] | None = None
+    lon: Annotated[float, Field(ge=-180.0, le=180.0, allow_inf_nan=False)] | None = None
+    lat: Annotated[float, Field(ge=-90.0, le=90.0, allow_inf_nan=False)] | None = None
+    agl: Annotated[float, Field(ge=0.0, le=10_000.0, allow_inf_nan=False)] | None = None
+    z: Annotated[float, Field(ge=-1_000.0, le=20_000.0, allow_inf_nan=False)] | None = None
 
     @model_validator(mode="after")
     def _one_form(self) -> Position:

@@ -26,6 +26,8 @@ processes or machines over a shared store. A map whose
 
 from __future__ import annotations
 
+import os
+import re
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -50,15 +52,27 @@ def _add(acc: np.ndarray | None, part: np.ndarray) -> np.ndarray:
     return part if acc is None else acc + part
 
 
-_WRITERS = ThreadPoolExecutor(max_workers=8, thread_name_prefix="covpath-write")
-"""Threads that issue zarr writes together, so zarr encodes and stores their chunks concurrently."""
+_WRITERS: dict[int, ThreadPoolExecutor] = {}
+"""Per process (a pool's threads do not survive a fork): threads that issue zarr writes together."""
 
 
 def _write_concurrently(writes: list[tuple[zarr.Array, tuple, np.ndarray]]) -> None:
     """Write several (array, selection, value) at once with zarr's public API: each write is a blocking
-    ``arr[sel] = value`` from its own thread, and zarr runs them together on its event loop."""
-    for f in [_WRITERS.submit(arr.__setitem__, sel, val) for arr, sel, val in writes]:
+    ``arr[sel] = value`` from its own thread, and zarr encodes and stores their chunks concurrently."""
+    pool = _WRITERS.get(os.getpid())
+    if pool is None:
+        pool = _WRITERS[os.getpid()] = ThreadPoolExecutor(max_workers=8, thread_name_prefix="covpath-write")
+    for f in [pool.submit(arr.__setitem__, sel, val) for arr, sel, val in writes]:
         f.result()
+
+
+CONTENT_ID = re.compile(r"[0-9a-f]{16}")
+"""City and map ids: 16 lower-case hex digits (a content hash). Nothing else names a store path."""
+
+
+def is_content_id(value: object) -> bool:
+    """Whether ``value`` is a city or map id (so it can never name another path of the store)."""
+    return isinstance(value, str) and CONTENT_ID.fullmatch(value) is not None
 
 
 class Store:
@@ -93,6 +107,9 @@ class Store:
         return cid
 
     def has_city(self, city_id: str) -> bool:
+        """Whether a complete city ``city_id`` is stored (False for anything that is not an id)."""
+        if not is_content_id(city_id):
+            return False
         path = f"cities/{city_id}"
         return path in self.root and bool(self.root[path].attrs.get("complete"))
 
@@ -118,7 +135,9 @@ class Store:
 
     # -- maps: build ---------------------------------------------------------------------------------
     def map_state(self, map_id: str) -> str:
-        """``"missing"``, ``"building"`` or ``"complete"``."""
+        """``"missing"`` (also for anything that is not an id), ``"building"`` or ``"complete"``."""
+        if not is_content_id(map_id):
+            return "missing"
         path = f"maps/{map_id}"
         if path not in self.root:
             return "missing"

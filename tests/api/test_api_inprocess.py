@@ -32,8 +32,8 @@ def path_body() -> dict:
 
 
 def test_redis_down_is_503_not_500(client: TestClient) -> None:
-    for r in (client.post("/v1/paths", json=path_body()), client.get("/v1/jobs"), client.get("/v1/jobs/x"),
-              client.get("/readyz")):
+    for r in (client.post("/v1/paths", json=path_body()), client.get("/v1/jobs"),
+              client.get(f"/v1/jobs/{'0' * 32}"), client.get("/readyz")):
         assert r.status_code == 503, r.text
         assert r.headers["content-type"] == "application/problem+json" and r.headers["retry-after"] == "1"
     assert client.get("/healthz").json() == {"status": "ok"}
@@ -119,3 +119,41 @@ def test_planners_and_formats_come_from_the_core_registries(client: TestClient) 
     assert fmt["schema"]["enum"] == list(FORMATS)
     r = client.post("/v1/paths?format=gpx", json=path_body())
     assert r.status_code == 422 and r.json()["field"] == "format"
+
+
+def test_ids_and_non_finite_numbers_are_refused_at_the_boundary(client: TestClient) -> None:
+    # ids that could name other paths of the store, or that zarr and the OS refuse: 422, never 500
+    for bad in ("..", ".", "%00", "a" * 300, "ABCDEF0123456789", "0123456789abcde", "demo2"):
+        if "." not in bad:  # a client normalises /v1/cities/.. before sending it; the store refuses it too
+            r = client.get(f"/v1/cities/{bad}")
+            assert r.status_code == 422 and r.json()["field"] == "city_id", (bad, r.text)
+            assert r.headers["content-type"] == "application/problem+json"
+        r = client.post("/v1/maps", json={"city": bad})
+        assert r.status_code == 422 and r.json()["field"] == "city", (bad, r.text)
+    assert client.get("/v1/cities/demo").status_code == 200
+    assert client.get("/v1/jobs/../x").status_code in (404, 422)
+    r = client.get("/v1/jobs/not-a-job")
+    assert r.status_code == 422 and r.json()["field"] == "job_id"
+    for area in ("[-Infinity, 0, 10, 10]", "[0, 0, Infinity, 10]", "[0, 0, NaN, 10]"):
+        r = client.post("/v1/maps", content=f'{{"area": {area}}}',
+                        headers={"Content-Type": "application/json"})
+        assert r.status_code == 422 and r.json()["field"].startswith("area"), r.text
+    r = client.get("/v1/maps/0123456789abcdef/point", params={"band": "nr3500", "x": 1, "y": 2, "agl": "nan"})
+    assert r.status_code == 422 and r.json()["field"] == "agl" and "finite" in r.json()["reason"], r.text
+    body = path_body()
+    body["start"] = {"lon": "NaN", "lat": 51.0}
+    r = client.post("/v1/paths", json=body)
+    assert r.status_code == 422 and r.json()["field"] == "start.lon", r.text
+
+
+def test_the_store_refuses_what_is_not_an_id(tmp_path) -> None:  # noqa: ANN001
+    from covpath.errors import NotFound
+    from covpath.store import Store
+
+    store = Store(str(tmp_path))
+    for bad in ("..", "../cities", "", "a" * 300, "\x00"):
+        assert not store.has_city(bad) and store.map_state(bad) == "missing"
+        with pytest.raises(NotFound):
+            store.get_city(bad)
+        with pytest.raises(NotFound):
+            store.open_map(bad)

@@ -1,5 +1,8 @@
 """The worked examples of docs/extending.md run as written: a new planner and a new format, each one
-module plus one registration, reach the request model, the planning entry and the renderers."""
+module plus a registration, work through the planning entry (run_planner, plan) and the renderers.
+(Registered here at run time, after the request model was built, so they are not parsed from requests;
+registered through _MODULES they are: test_planners.test_registry checks that the choices are the
+registry's.)"""
 
 from __future__ import annotations
 

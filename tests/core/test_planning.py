@@ -19,7 +19,7 @@ from covpath.errors import InfeasiblePosition, InvalidInput, NoFeasiblePath, Not
 from covpath.formats import geojson, kml, qgc
 from covpath.path import PlannedPath
 from covpath.planners import PLANNERS, check_passable, feasible_band
-from covpath.planning import locate, plan
+from covpath.planning import plan
 from covpath.profile import FlightConstraints
 from covpath.request import PlanRequest, Position
 from covpath.store import Store
@@ -156,8 +156,8 @@ def test_lonlat_and_altitudes(small_map: CoverageMap, ends) -> None:
     lon1, lat1 = to_ll.transform(goal["x"], goal["y"])
     a = plan(small_map, request(start, goal))
     b = plan(small_map, request({"lon": lon0, "lat": lat0}, {"lon": lon1, "lat": lat1}))
-    assert locate(small_map, Position(lon=lon0, lat=lat0), "start") == pytest.approx(
-        locate(small_map, Position(**start), "start"), abs=1e-3)
+    assert small_map.locate(Position(lon=lon0, lat=lat0), "start") == pytest.approx(
+        small_map.locate(Position(**start), "start"), abs=1e-3)
     assert (b.x[0], b.y[0], b.x[-1], b.y[-1]) == pytest.approx(
         (start["x"], start["y"], goal["x"], goal["y"]), abs=1e-3)
     assert b.metrics["length_m"] == pytest.approx(a.metrics["length_m"], rel=0.02)

@@ -112,7 +112,8 @@ def test_models_are_one_registry() -> None:
     from covpath.propagation import MODELS
 
     assert list(MODELS) == ["uma", "close_in"]
-    assert {m.kernel_id for m in MODELS.values()} == {_kernels.MODEL_UMA, _kernels.MODEL_CLOSE_IN}
+    assert MODELS["uma"].kernel_id == _kernels.MODEL_UMA
+    assert MODELS["close_in"].kernel_id == _kernels.MODEL_CLOSE_IN
     for m in MODELS.values():
         assert all(p in BandConfig.model_fields for p in m.params) and m.source
     with pytest.raises(pydantic.ValidationError, match="uma"):  # the choices are the registry's

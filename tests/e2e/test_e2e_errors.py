@@ -172,9 +172,10 @@ def test_missing_and_wrong_api_key(stack) -> None:
 
 
 def test_unknown_job_and_route(client: httpx.Client) -> None:
-    p = assert_problem(client.get("/v1/jobs/nope"), 404, "jobId")
+    p = assert_problem(client.get(f"/v1/jobs/{'0' * 32}"), 404, "jobId")
     assert p["type"].endswith("/no-such-job")
-    assert_problem(client.delete("/v1/jobs/nope"), 404, "jobId")
+    assert_problem(client.delete(f"/v1/jobs/{'0' * 32}"), 404, "jobId")
+    assert_problem(client.get("/v1/jobs/nope"), 422, "job_id")  # not a job id at all
     assert_problem(client.get("/v1/nothing-here"), 404, None)
 
 

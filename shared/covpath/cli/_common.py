@@ -9,6 +9,7 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
+from covpath import bands as _bands
 from covpath.errors import InvalidInput
 
 Handler = Callable[[argparse.Namespace], int]
@@ -37,7 +38,9 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         d = action.default
-        if d in (None, False, argparse.SUPPRESS) or "default" in text or not action.option_strings:
+        if d is None or d is False or d == argparse.SUPPRESS or "default" in text:
+            return text
+        if not action.option_strings:
             return text
         return f"{text} (default: {d})"
 
@@ -66,7 +69,8 @@ def resolve_city(store, ref: str):  # noqa: ANN001, ANN201 - Store -> City
     return store.get_city(ref)
 
 
-DEFAULT_BANDS = "lte1800,nr3500,mmw28"
+DEFAULT_BANDS = ",".join(_bands.DEFAULT_BANDS)
+"""The bands ``build-map`` builds by default (:data:`covpath.bands.DEFAULT_BANDS`), comma-separated."""
 
 
 def map_spec(city, bands: str = DEFAULT_BANDS, antenna: str = "omni", top_agl: float = 120.0,  # noqa: ANN001

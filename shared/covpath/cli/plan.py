@@ -8,6 +8,7 @@ metres above ground (``--alt amsl``: AMSL); without ALT the lowest feasible alti
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -20,7 +21,6 @@ from covpath.cli._common import (
     parse_position,
     say,
 )
-from covpath.planners import PLANNERS
 
 
 def _add_positions(p: argparse.ArgumentParser) -> None:
@@ -33,17 +33,15 @@ def _add_positions(p: argparse.ArgumentParser) -> None:
 
 
 def _cfg_plan(p: argparse.ArgumentParser) -> None:
-    from covpath.formats import FORMATS
-
+    # no registry import here: building the parser must stay fast for every command (covpath maps)
     _add_positions(p)
-    p.add_argument("--planner", choices=list(PLANNERS), default="caastar", help="the planner")
+    p.add_argument("--planner", default="caastar", help="a registered planner (covpath planners lists them)")
     p.add_argument("--param", action="append", metavar="KEY=VALUE",
                    help="planner parameter, repeatable (e.g. caa3d: w=0.2); covpath planners lists them")
     p.add_argument("--allow-backward", action="store_true", help="caastar: allow backward moves")
-    exts = ", ".join(f"{f.extension} ({f.label})" for f in FORMATS.values())
     p.add_argument("--out", action="append", metavar="FILE",
-                   help=f"output file, repeatable; the extension picks the format: {exts} "
-                   "(default: path.geojson here)")
+                   help="output file, repeatable; the extension picks the format (.geojson, .plan, .kml, "
+                   "...: covpath planners lists them) (default: path.geojson here)")
 
 
 @command("plan", _cfg_plan)
@@ -75,7 +73,7 @@ def _plan(args: argparse.Namespace) -> int:
     m = path.metrics
     mol = m["mean_outage_length_m"]
     norm = m["length_normalised"]
-    say(f"map {cmap.map_id}, band {req.band}, planner {req.planner} {req.params}")
+    say(f"map {cmap.map_id}, band {req.band}, planner {req.planner} {json.dumps(req.params)}")
     say(f"  nodes               {m['n_nodes']} ({len(path.waypoints())} waypoints)")
     ratio = "-" if norm is None else f"{norm:.3f}"
     say(f"  length              {m['length_m']:.1f} m ({ratio} x straight)")
@@ -101,9 +99,8 @@ def _cfg_planners(p: argparse.ArgumentParser) -> None:
 @command("planners", _cfg_planners)
 def _planners(args: argparse.Namespace) -> int:
     """List the planners and output formats with their parameters and defaults."""
-    import json
-
     from covpath.formats import FORMATS
+    from covpath.planners import PLANNERS
 
     if args.json:
         say(json.dumps({"planners": [p.describe() for p in PLANNERS.values()],
@@ -126,8 +123,8 @@ def _cfg_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, help="planning threads (default: the CPU count, at most 8)")
     p.add_argument("--no-backward", action="store_true", help="skip the allow_backward CAA* variant")
     p.add_argument("--no-figures", action="store_true", help="tables and data only")
-    extra = ", ".join(n for n, s in PLANNERS.items() if not s.in_paper)
-    p.add_argument("--planners", help=f"comma-separated extra variants beyond the paper's: {extra}")
+    p.add_argument("--planners",
+                   help="comma-separated extra variants beyond the paper's (e.g. caastar_safe,caa3d)")
     p.add_argument("--pareto", action="store_true", help="sweep w of caa3d and caastar_safe instead")
     p.add_argument("--weights", help="comma-separated w of the --pareto sweep (default 0,0.05,0.2,1)")
     p.add_argument("--handover-costs",

@@ -12,7 +12,6 @@ plus one line in :data:`_MODULES` (docs/extending.md shows a worked example).
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
 
 from covpath.errors import InvalidInput
@@ -27,7 +26,12 @@ FORMATS: dict[str, Format] = {}
 
 
 def register(fmt: Format) -> Format:
-    """Add a format to :data:`FORMATS` (a name or an extension may be registered once)."""
+    """Add a format to :data:`FORMATS` (a name or an extension may be registered once).
+
+    Register at import, through :data:`_MODULES`: the API's ``?format=`` choices are fixed when
+    ``services.api.schemas`` is imported; a format registered later renders (:func:`render`) but is not
+    offered by the API.
+    """
     if fmt.name in FORMATS or any(f.extension == fmt.extension for f in FORMATS.values()):
         raise ValueError(f"format {fmt.name!r} ({fmt.extension}) is registered twice")
     FORMATS[fmt.name] = fmt
@@ -51,10 +55,14 @@ def render(path: PlannedPath, name: str) -> bytes:
     return fmt.render(path)
 
 
-_MODULES = ("geojson", "qgc", "kml")
-"""The format modules (``covpath.formats.<name>``), registered in this order on import."""
+from covpath.formats import geojson as _geojson  # noqa: E402 - they need Format, defined above
+from covpath.formats import kml as _kml  # noqa: E402
+from covpath.formats import qgc as _qgc  # noqa: E402
 
-for _name in _MODULES:
-    register(importlib.import_module(f"covpath.formats.{_name}").FORMAT)
+_MODULES = (_geojson, _qgc, _kml)
+"""The format modules, registered in this order on import."""
+
+for _m in _MODULES:
+    register(_m.FORMAT)
 
 __all__ = ["FORMATS", "Format", "by_extension", "register", "render"]

@@ -59,7 +59,12 @@ PLANNERS: dict[str, PlannerSpec] = {}
 
 
 def register(spec: PlannerSpec) -> PlannerSpec:
-    """Add a planner to :data:`PLANNERS` (a name may be registered once)."""
+    """Add a planner to :data:`PLANNERS` (a name may be registered once).
+
+    Register at import, through :data:`_MODULES`: the request model's ``planner`` choices (and the
+    OpenAPI enum) are fixed when :mod:`covpath.request` is imported, so a planner registered later can be
+    called directly (:func:`covpath.planning.run_planner`) but is not accepted in a ``PlanRequest``.
+    """
     if spec.name in PLANNERS:
         raise ValueError(f"planner {spec.name!r} is registered twice")
     PLANNERS[spec.name] = spec

@@ -201,7 +201,7 @@ class PlannerSpec:
     ``params.corridor_width_m`` that :func:`covpath.planning.plan` builds) and returns a
     :class:`VolumePath`. ``params`` is its parameter model (every field with a default); ``label`` the
     name in tables and figures; ``summary`` one line for ``GET /v1/planners`` and the CLI; ``in_paper``
-    whether the paper has it (the page ticks those by default).
+    whether the paper has it (the evaluation runs those by default).
     """
 
     name: str

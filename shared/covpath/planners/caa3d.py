@@ -34,7 +34,6 @@ Without a corridor (``space=None``, e.g. a bare profile) the search runs on the 
 ``caastar_safe`` (:mod:`covpath.planners.caastar_safe`) with its defaults.
 """
 
-
 from __future__ import annotations
 
 from typing import Annotated

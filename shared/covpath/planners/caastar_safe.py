@@ -17,7 +17,7 @@ from covpath.profile import Profile
 
 
 class CaaStarSafeParams(SafeCostParams):
-    """Parameters of ``caastar_safe`` (see :class:`~covpath.planners.caa3d.SafeCostParams`)."""
+    """Parameters of ``caastar_safe`` (see :class:`~covpath.planners._search.SafeCostParams`)."""
 
     allow_backward: bool = False
 
