@@ -17,6 +17,10 @@ from covpath.request import PlanRequest
 from services.api.errors import PROBLEM_JSON
 
 MapId = Annotated[str, Field(pattern=r"^[0-9a-f]{16}$", description="a map's content-addressed id")]
+CityRef = Annotated[str, Field(pattern=r"^(demo|[0-9a-f]{16})$", max_length=16,
+                               description="'demo' or a city's content-addressed id (16 hex digits)")]
+JobId = Annotated[str, Field(pattern=r"^[0-9a-f]{32}$", description="a job's id (32 hex digits)")]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
 PathFormat = Literal[tuple(FORMATS)]  # type: ignore[valid-type]
 """The registered output formats (:data:`covpath.formats.FORMATS`)."""
 
@@ -61,14 +65,15 @@ class MapRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    city: str = Field("demo", description="'demo' or the id of an uploaded city", max_length=64)
+    city: CityRef = "demo"
     bands: list[str] = Field(default_factory=lambda: list(DEFAULT_BANDS), min_length=1, max_length=16,
                              description=f"band ids; built in: {', '.join(DEFAULT_BANDS)}")
     antenna: Literal["omni", "sector3"] = "omni"
-    area: tuple[float, float, float, float] | None = Field(
+    area: tuple[Finite, Finite, Finite, Finite] | None = Field(
         None, description="[xmin, ymin, xmax, ymax] in the city's CRS; default: the city's evaluation area"
     )
-    top_agl: float = Field(120.0, gt=10.0, le=500.0, description="volume top above the highest ground, m")
+    top_agl: float = Field(120.0, gt=10.0, le=500.0, allow_inf_nan=False,
+                           description="volume top above the highest ground, m")
     tile: int = Field(512, ge=8, le=1024, description="tile edge (columns) of the build's fan-out: at most "
                       "128 or a multiple of 128 (chunks are at most 128 columns); the CLI's default too, so "
                       "both name the same map")

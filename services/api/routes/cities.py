@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, File, Form, Response, UploadFile
+from fastapi import APIRouter, File, Form, Path, Response, UploadFile
 
 from covpath.errors import InvalidInput
 from services.api.deps import ServicesDep
-from services.api.schemas import PROBLEMS
+from services.api.schemas import PROBLEMS, CityRef
 from services.api.views import city_document
 
 router = APIRouter()
@@ -28,7 +28,7 @@ async def list_cities(svc: ServicesDep) -> dict[str, Any]:
 
 @router.get("/{city_id}", summary="A city's metadata ('demo' is an alias of the built-in city)",
             responses=PROBLEMS)
-async def get_city(city_id: str, svc: ServicesDep) -> dict[str, Any]:
+async def get_city(city_id: Annotated[CityRef, Path()], svc: ServicesDep) -> dict[str, Any]:
     demo = await svc.demo_city_id()
     cid = await svc.city_id(city_id)
     return city_document(cid, await svc.city_meta(cid), builtin=cid == demo)

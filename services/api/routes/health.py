@@ -16,7 +16,6 @@ from services.api.errors import PROBLEM_JSON
 router = APIRouter()
 
 
-
 @router.get("/healthz", summary="The API process is alive")
 async def healthz() -> dict[str, str]:
     return {"status": "ok"}

@@ -2,20 +2,21 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Path
 from fastapi.responses import JSONResponse, Response
 
 from covpath.errors import NotFound
 from services import keys
 from services.api.deps import ServicesDep
 from services.api.errors import NoSuchJob, ResultNotReady, problem_from_record
-from services.api.schemas import PROBLEMS, FormatQuery
+from services.api.schemas import PROBLEMS, FormatQuery, JobId
 from services.api.views import path_response, status_info
 from services.jobs import JobRecord
 
 router = APIRouter()
+JobIdPath = Annotated[JobId, Path()]
 
 
 async def _job(svc: ServicesDep, job_id: str) -> JobRecord:
@@ -33,7 +34,7 @@ async def list_jobs(svc: ServicesDep, limit: int = 100) -> dict[str, Any]:
 
 
 @router.get("/{job_id}", summary="A job's status (OGC statusInfo)", responses=PROBLEMS)
-async def get_job(job_id: str, svc: ServicesDep) -> dict[str, Any]:
+async def get_job(job_id: JobIdPath, svc: ServicesDep) -> dict[str, Any]:
     return status_info(await _job(svc, job_id))
 
 
@@ -44,7 +45,7 @@ async def get_job(job_id: str, svc: ServicesDep) -> dict[str, Any]:
     response_class=Response,
     responses=PROBLEMS,
 )
-async def get_results(job_id: str, svc: ServicesDep, format: FormatQuery = "geojson") -> Response:
+async def get_results(job_id: JobIdPath, svc: ServicesDep, format: FormatQuery = "geojson") -> Response:
     job = await _job(svc, job_id)
     if job.status in ("accepted", "running"):
         raise ResultNotReady(f"job {job_id} is {job.status.value} ({job.progress} %)", "jobId")
@@ -68,7 +69,7 @@ async def get_results(job_id: str, svc: ServicesDep, format: FormatQuery = "geoj
 
 @router.delete("/{job_id}", summary="Dismiss a job (a running build stops after its current tiles)",
                responses=PROBLEMS)
-async def dismiss_job(job_id: str, svc: ServicesDep) -> dict[str, Any]:
+async def dismiss_job(job_id: JobIdPath, svc: ServicesDep) -> dict[str, Any]:
     job = await _job(svc, job_id)
     await svc.jobs.dismiss(job_id)
     if job.process == "build-map" and job.map_id:

@@ -21,6 +21,7 @@ from services.api.schemas import PROBLEMS, MapId, MapRequest
 from services.api.views import status_info
 
 router = APIRouter()
+AglQuery = Annotated[float, Query(ge=0.0, le=500.0, allow_inf_nan=False, description="m above ground")]
 
 
 def area_of(meta: Any, bbox: tuple[float, float, float, float]):  # noqa: ANN201 - covpath.city.Area
@@ -131,11 +132,11 @@ async def point(
     map_id: MapId,
     svc: ServicesDep,
     band: Annotated[str, Query(max_length=32)],
-    x: float | None = None,
-    y: float | None = None,
-    lon: float | None = None,
-    lat: float | None = None,
-    agl: Annotated[float, Query(ge=0.0, le=500.0, description="m above ground")] = 30.0,
+    x: Annotated[float | None, Query(allow_inf_nan=False)] = None,
+    y: Annotated[float | None, Query(allow_inf_nan=False)] = None,
+    lon: Annotated[float | None, Query(allow_inf_nan=False)] = None,
+    lat: Annotated[float | None, Query(allow_inf_nan=False)] = None,
+    agl: AglQuery = 30.0,
 ) -> Response:
     pos = Position.model_validate({"x": x, "y": y, "lon": lon, "lat": lat})
     info = await _band_of(svc, map_id, band)
@@ -157,7 +158,7 @@ async def slice_png(
     map_id: MapId,
     svc: ServicesDep,
     band: Annotated[str, Query(max_length=32)],
-    agl: Annotated[float, Query(ge=0.0, le=500.0, description="m above ground")] = 30.0,
+    agl: AglQuery = 30.0,
 ) -> Response:
     info = await _band_of(svc, map_id, band)
     top = info["vertical"]["top_agl"]
