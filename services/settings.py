@@ -50,6 +50,18 @@ class Settings(BaseSettings):
     path_wait_s: Annotated[float, Field(ge=0.0, le=60.0, description="sync wait for a new path")] = 2.0
     query_wait_s: Annotated[float, Field(gt=0.0, le=300.0, description="wait for a point/slice")] = 30.0
 
+    # -- cost limits (each refused with 413 problem+json naming the field) ---------------------------
+    max_dsm_pixels: Annotated[int, Field(ge=1, description="pixels of an uploaded DSM or DTM, natively "
+                                         "and at 1 m")] = 25_000_000
+    max_sites: Annotated[int, Field(ge=1, le=100_000, description="sites per uploaded city")] = 2000
+    max_cells: Annotated[int, Field(ge=1, le=32_767, description="cells per map (sites x sectors)")] = 6000
+    max_map_voxels: Annotated[int, Field(ge=1, description="voxels per map, all bands")] = 20_000_000_000
+    max_search_nodes: Annotated[int, Field(ge=1, description="estimated search nodes of one 3D plan "
+                                           "(feasible corridor voxels / lattice_m^3)")] = 40_000_000
+    plan_time_limit_s: Annotated[float, Field(gt=0.0, description="soft time limit of a plan or a "
+                                              "point/slice query task")] = 60.0
+    batch_time_limit_s: Annotated[float, Field(gt=0.0, description="soft time limit of a batch")] = 1800.0
+
     # -- Redis data ----------------------------------------------------------------------------------
     cache_ttl_s: Annotated[int, Field(ge=1)] = 7 * 24 * 3600
     job_ttl_s: Annotated[int, Field(ge=1)] = 7 * 24 * 3600

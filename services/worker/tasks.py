@@ -26,9 +26,10 @@ from typing import Any
 
 import redis
 from celery import Task
+from celery.exceptions import SoftTimeLimitExceeded
 from celery.signals import worker_process_init, worker_ready, worker_shutdown
 
-from covpath.errors import CovpathError, MapNotReady
+from covpath.errors import CovpathError, InputTooLarge, MapNotReady
 from services import keys, queue
 from services.jobs import SyncJobs
 from services.settings import get_settings
@@ -93,7 +94,13 @@ R = _Resources()
 
 
 def error_record(exc: BaseException) -> dict[str, Any]:
-    """The JSON error a job or cache entry records (the API turns ``code`` into a status)."""
+    """The JSON error a job or cache entry records (the API turns ``code`` into a status). A task over its
+    soft time limit is an :class:`InputTooLarge` (413): the request costs more than this server allows."""
+    if isinstance(exc, SoftTimeLimitExceeded):
+        s = get_settings()
+        exc = InputTooLarge(f"the work took longer than this server's time limit ({s.plan_time_limit_s:g} s"
+                            f" for a plan or query, {s.batch_time_limit_s:g} s for a batch): a shorter "
+                            "line, a narrower corridor or a larger lattice", "params")
     if isinstance(exc, CovpathError):
         return {"code": exc.code, "field": exc.field, "reason": exc.reason, "detail": str(exc)}
     return {"code": "internal-error", "field": None, "reason": f"{type(exc).__name__}: {exc}",
@@ -259,8 +266,9 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str) -> tupl
     """Plan one path and cache its formats (or its error) under ``cache_key``.
 
     Returns ``(geojson bytes, None)`` or ``(None, problem)``. Only :class:`CovpathError` is cached (it
-    is a property of the request); other exceptions propagate. A format the map cannot give (a .plan or
-    KML needs a CRS) is cached as ``<format>_error``.
+    is a property of the request), except :class:`InputTooLarge`, which depends on this server's limits
+    (``COVPATH_MAX_SEARCH_NODES``) and is only returned; other exceptions propagate. A format the map
+    cannot give (a .plan or KML needs a CRS) is cached as ``<format>_error``.
     """
     from covpath.formats import FORMATS
     from covpath.planning import plan
@@ -271,7 +279,7 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str) -> tupl
     try:
         req = PlanRequest.model_validate(request)
         cmap = R.hot.get(map_id, req.band)
-        path = plan(cmap, req)
+        path = plan(cmap, req, max_search_nodes=s.max_search_nodes)
         gj = FORMATS["geojson"].render(path)
         for name, fmt in FORMATS.items():
             try:
@@ -279,6 +287,8 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str) -> tupl
             except CovpathError as e:
                 fields[f"{name}_error"] = json.dumps(error_record(e)).encode()
         err = None
+    except InputTooLarge as e:
+        return None, error_record(e)
     except CovpathError as e:
         err = error_record(e)
         fields, gj = {"error": json.dumps(err).encode()}, None
@@ -290,7 +300,7 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str) -> tupl
     return gj, err
 
 
-@_task(queue.PLAN_PATH)
+@_task(queue.PLAN_PATH, soft_time_limit=get_settings().plan_time_limit_s)
 def plan_path(self: Task, job_id: str, map_id: str, request: dict[str, Any], cache_key: str) -> str:
     """Plan one path (``request``: a :class:`covpath.request.PlanRequest` as JSON) on ``map_id``."""
     jobs = R.jobs
@@ -305,7 +315,7 @@ def plan_path(self: Task, job_id: str, map_id: str, request: dict[str, Any], cac
     return "failed"
 
 
-@_task(queue.PLAN_BATCH)
+@_task(queue.PLAN_BATCH, soft_time_limit=get_settings().batch_time_limit_s)
 def plan_batch(self: Task, job_id: str, items: list[dict[str, Any]]) -> str:
     """Plan many paths; the result is a FeatureCollection (one Feature per item, in order).
 
@@ -353,7 +363,7 @@ def _store_query(query_key: str, body: bytes | None = None, media: str = "",
         p.execute()
 
 
-@_task(queue.QUERY_POINT, reports="query")
+@_task(queue.QUERY_POINT, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
 def query_point(self: Task, query_key: str, map_id: str, band: str, position: dict[str, float],
                 agl: float) -> str:
     """SINR, serving cell and flight feasibility at one voxel (:func:`covpath.query.point`)."""
@@ -368,7 +378,7 @@ def query_point(self: Task, query_key: str, map_id: str, band: str, position: di
     return "ok"
 
 
-@_task(queue.RENDER_SLICE, reports="query")
+@_task(queue.RENDER_SLICE, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
 def render_slice(self: Task, query_key: str, map_id: str, band: str, agl: float) -> str:
     """PNG of ``band``'s SINR at ``agl`` m above ground, with a colour bar."""
     from covpath.plots import slice_png

@@ -33,7 +33,7 @@ import numpy as np
 
 from covpath.city import Frozen
 from covpath.coverage import CoverageMap
-from covpath.errors import InfeasiblePosition, NoFeasiblePath, NotFound
+from covpath.errors import InfeasiblePosition, InputTooLarge, NoFeasiblePath, NotFound
 from covpath.path import PlannedPath, build_path
 from covpath.planners import PLANNERS, ProfilePath, VolumePath, check_passable, feasible_band, straight
 from covpath.planners._search import Space, area_levels, corridor
@@ -129,15 +129,29 @@ def level_rasters(
 
 
 def plan_space(
-    cmap: CoverageMap, band: str, profile: Profile, constraints: FlightConstraints, width: float
+    cmap: CoverageMap, band: str, profile: Profile, constraints: FlightConstraints, width: float,
+    lattice_m: int = 1, max_nodes: int | None = None,
 ) -> Space:
-    """The 3D search space of a ``caa3d`` plan: the corridor of ``width`` m around the profile's line."""
+    """The 3D search space of a ``caa3d`` plan: the corridor of ``width`` m around the profile's line.
+
+    With ``max_nodes``, a corridor whose search would visit more than about ``max_nodes`` nodes (its
+    feasible voxels / ``lattice_m^3``; an estimate: a lattice with no path falls back to every voxel) is
+    refused with :class:`InputTooLarge` before its columns are read.
+    """
     a = cmap.area
     cor = corridor(
         (a.row0, a.col0), level_rasters(cmap, constraints),
         (float(profile.cols[0]), float(profile.rows[0])), (float(profile.cols[-1]), float(profile.rows[-1])),
         width,
     )
+    if max_nodes is not None:
+        voxels = int(np.maximum(cor.hi - cor.lo + 1, 0).sum())
+        nodes = voxels / float(lattice_m) ** 3
+        if nodes > max_nodes:
+            raise InputTooLarge(
+                f"the search would visit about {nodes:.3g} nodes ({voxels:.3g} feasible voxels in the "
+                f"{width:g} m corridor, lattice {lattice_m} m); the limit is {max_nodes:.3g}: a narrower "
+                "corridor_width_m or a larger lattice_m", "params.corridor_width_m")
     sinr, serving = cmap.columns(band, cor.vol_r, cor.vol_c)  # the corridor's columns, from their chunks
     n = cor.vol_r.shape[0]
     cor = replace(cor, vol_r=np.zeros(n, np.int64), vol_c=np.arange(n, dtype=np.int64))
@@ -164,8 +178,9 @@ def run_planner(
     return spec(profile, start_level, goal_level, params)
 
 
-def plan(cmap: CoverageMap, req: PlanRequest) -> PlannedPath:
-    """Plan ``req`` on ``cmap`` (see the module docstring).
+def plan(cmap: CoverageMap, req: PlanRequest, max_search_nodes: int | None = None) -> PlannedPath:
+    """Plan ``req`` on ``cmap`` (see the module docstring); ``max_search_nodes`` bounds the estimated work
+    of a 3D search (:func:`plan_space`).
 
     Raises
     ------
@@ -175,6 +190,8 @@ def plan(cmap: CoverageMap, req: PlanRequest) -> PlannedPath:
         The start or goal is outside the area or not feasible (the error's ``field`` names which).
     NoFeasiblePath
         No feasible path follows the line start -> goal.
+    InputTooLarge
+        A 3D search over ``max_search_nodes`` (field ``params.corridor_width_m``).
     """
     t0 = time.perf_counter()
     prof, ks, kg = plan_profile(cmap, req)
@@ -182,7 +199,8 @@ def plan(cmap: CoverageMap, req: PlanRequest) -> PlannedPath:
     space = None
     if PLANNERS[req.planner].needs_space:  # read the corridor's columns before the planner's clock starts
         check_passable(prof, *feasible_band(prof))  # a blocked line needs no corridor
-        sp = plan_space(cmap, req.band, prof, req.constraints, float(params.corridor_width_m))
+        sp = plan_space(cmap, req.band, prof, req.constraints, float(params.corridor_width_m),
+                        int(getattr(params, "lattice_m", 1)), max_search_nodes)
         space = lambda _params: sp  # noqa: E731
     t1 = time.perf_counter()
     path = run_planner(prof, ks, kg, req.planner, params, space)

@@ -42,7 +42,7 @@ from covpath.city import City, CityMeta
 from covpath.coverage import CoverageMap
 from covpath.errors import InvalidInput, MapNotReady, NotFound
 from covpath.metrics import OUTAGE_DB
-from covpath.volume import MapSpec, TileContext, VolumeGrid, cells_of
+from covpath.volume import MapSpec, TileContext, VolumeGrid, cells_of, check_map_cost
 
 _CODEC = BloscCodec(cname="lz4", clevel=5, shuffle="shuffle")
 _ARRAY_CONFIG = {"write_empty_chunks": True}
@@ -150,6 +150,7 @@ class Store:
         """
         if spec.city_id != city.city_id:
             raise InvalidInput("spec.city_id does not match the city", "city_id")
+        check_map_cost(spec, len(city.meta.sites))  # the serving array holds at most MAX_CELLS cells
         a = spec.area
         if a.row1 > city.dsm.shape[0] or a.col1 > city.dsm.shape[1]:
             raise InvalidInput(f"{a} is not inside the DSM of shape {city.dsm.shape}", "area")

@@ -42,12 +42,13 @@ from covpath import _kernels
 from covpath.antennas import AntennaModel, sector_gain_db
 from covpath.bands import BandConfig
 from covpath.city import Area, City, Frozen
+from covpath.errors import InputTooLarge
 from covpath.propagation import MODELS, path_loss_db
 
 MODEL_VERSION = "3"
+"""Bumped whenever a change alters computed values; part of every map id."""
 CHUNK = 128
 """Largest chunk edge (columns): reads of a path, point or slice touch chunks of at most this width."""
-"""Bumped whenever a change alters computed values; part of every map id."""
 
 
 class FarField(Frozen):
@@ -103,6 +104,34 @@ class MapSpec(Frozen):
             if b.id == band_id:
                 return b
         raise KeyError(band_id)
+
+
+MAX_CELLS = 32_767
+"""Cells a map can hold: the ``serving`` array is int16 above 127 cells (-1 marks the inside)."""
+
+
+def check_map_cost(spec: MapSpec, n_sites: int, max_cells: int = MAX_CELLS,
+                   max_voxels: int | None = None) -> None:
+    """Refuse (:class:`~covpath.errors.InputTooLarge`, naming the field) a map of ``n_sites`` sites with
+    more cells than ``max_cells`` (sites x 3 for ``sector3``; never more than :data:`MAX_CELLS`) or more
+    voxels than ``max_voxels``. Voxels are counted as area columns x ``(top_agl + 1)`` levels x bands:
+    the terrain's relief, which adds levels, is not known before the city is read, so this is a lower bound
+    of the real count (the real one is ``VolumeGrid``'s)."""
+    per_site = 3 if spec.antenna.kind == "sector3" else 1
+    cells = n_sites * per_site
+    limit = min(max_cells, MAX_CELLS)
+    if cells > limit:
+        raise InputTooLarge(f"{n_sites} sites x {per_site} cells = {cells} cells; the limit is {limit}",
+                            "antenna" if per_site > 1 else "city")
+    if max_voxels is None:
+        return
+    a, r = spec.area, spec.resolution_m
+    voxels = (a.shape[0] // r) * (a.shape[1] // r) * (int(spec.top_agl) + 1) * len(spec.bands)
+    if voxels > max_voxels:
+        raise InputTooLarge(f"about {voxels:.3g} voxels ({a.shape[1]} x {a.shape[0]} m at {r} m, "
+                            f"{spec.top_agl:g} m high, {len(spec.bands)} bands); the limit is "
+                            f"{max_voxels:.3g}: a smaller area, fewer bands, a lower top or "
+                            "resolution_m 2 or 5", "area")
 
 
 def snap_area(area: Area, resolution_m: int) -> Area:

@@ -157,3 +157,31 @@ def test_the_store_refuses_what_is_not_an_id(tmp_path) -> None:  # noqa: ANN001
             store.get_city(bad)
         with pytest.raises(NotFound):
             store.open_map(bad)
+
+
+def test_cost_limits_are_413_naming_the_field(tmp_path_factory: pytest.TempPathFactory) -> None:
+    import numpy as np
+    from rasterio.io import MemoryFile
+    from rasterio.transform import from_origin
+
+    store = str(tmp_path_factory.mktemp("limits"))
+    settings = Settings(redis_url=f"redis://127.0.0.1:{free_port()}/0", store=store, demo_size=200,
+                        demo_sites=2, max_cells=5, max_map_voxels=10**6, max_sites=3, max_dsm_pixels=50_000)
+    with TestClient(create_app(settings)) as c:
+        r = c.post("/v1/maps", json={"antenna": "sector3"})  # 2 sites x 3 cells > 5
+        assert r.status_code == 413 and r.json()["field"] == "antenna", r.text
+        r = c.post("/v1/maps", json={})  # 100 x 100 columns x 121 levels x 3 bands > 1e6
+        assert r.status_code == 413 and r.json()["field"] == "area" and "resolution_m" in r.json()["reason"]
+
+        def tif(n: int) -> bytes:
+            with MemoryFile() as mem:
+                with mem.open(driver="GTiff", height=n, width=n, count=1, dtype="float32", crs="EPSG:31370",
+                              transform=from_origin(100000.0, 200000.0 + n, 1.0, 1.0)) as dst:
+                    dst.write(np.full((1, n, n), 10.0, np.float32))
+                return mem.read()
+
+        sites = "id,x,y,height\n" + "".join(f"s{k},{100050 + k},200050,20\n" for k in range(4))
+        r = c.post("/v1/cities", files={"dsm": ("d.tif", tif(200)), "sites": ("s.csv", sites)})
+        assert r.status_code == 413 and r.json()["field"] == "sites", r.text
+        r = c.post("/v1/cities", files={"dsm": ("d.tif", tif(300)), "sites": ("s.csv", sites)})
+        assert r.status_code == 413 and r.json()["field"] == "dsm", r.text

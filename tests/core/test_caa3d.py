@@ -395,3 +395,18 @@ def test_plan_start_and_goal_in_one_pixel(small_map: CoverageMap, ends) -> None:
     assert (p.x[0], p.y[0]) == pytest.approx((start["x"], start["y"]))
     assert (p.x[-1], p.y[-1]) == pytest.approx((goal["x"], goal["y"]))
     assert p.agl[-1] == pytest.approx(40.0, abs=0.6) and (np.abs(np.diff(p.level)) <= 1).all()
+
+
+def test_a_search_over_the_node_limit_is_refused(small_map: CoverageMap, ends) -> None:  # noqa: F811
+    from covpath.errors import InputTooLarge
+
+    start, goal = ends
+    req = PlanRequest.parse({"band": "nr3500", "planner": "caa3d", "start": start, "goal": goal,
+                             "params": {"lattice_m": 1, "corridor_width_m": 100}})
+    with pytest.raises(InputTooLarge) as e:
+        plan(small_map, req, max_search_nodes=1000)
+    assert e.value.field == "params.corridor_width_m" and "lattice 1 m" in e.value.reason
+    coarse = PlanRequest.parse({**req.model_dump(), "params": {"lattice_m": 4, "corridor_width_m": 100}})
+    with pytest.raises(InputTooLarge):  # 4^3 = 64 times fewer nodes, still over
+        plan(small_map, coarse, max_search_nodes=1000 // 64)
+    assert plan(small_map, req, max_search_nodes=10**9).n_nodes > 2

@@ -158,3 +158,13 @@ def test_sites_file_errors(tmp_path: Path) -> None:
     with pytest.raises(InvalidInput) as ei:
         load_sites("id,x,y,height\na,1,2,20\n", fmt="xml")  # type: ignore[arg-type]
     assert_invalid(ei, "fmt")
+
+
+def test_sites_over_the_limit_are_refused() -> None:
+    from covpath.errors import InputTooLarge
+
+    text = "id,x,y,height\n" + "".join(f"s{k},{104100 + k},196400,25\n" for k in range(6))
+    assert len(load_sites(text, max_sites=6)) == 6
+    with pytest.raises(InputTooLarge) as e:
+        load_sites(text, max_sites=5)
+    assert e.value.field == "sites" and "6 sites" in e.value.reason

@@ -320,3 +320,29 @@ def test_coarse_map_is_close_to_the_1_m_map_above_the_roofs(city: City) -> None:
     high = (agl[:, 0:64:2, 0:64:2] >= 40.0) & np.isfinite(up)
     diff = np.abs(up - s2[0][:, :32, :32])[high]
     assert np.median(diff) <= 0.2
+
+
+def test_map_cost_limits_name_the_field() -> None:
+    from covpath.antennas import AntennaModel
+    from covpath.bands import DEFAULT_BANDS
+    from covpath.city import Area
+    from covpath.errors import InputTooLarge
+    from covpath.volume import MAX_CELLS, check_map_cost
+
+    area = Area(row0=0, row1=1000, col0=0, col1=1000)
+    spec = MapSpec(city_id="0" * 16, bands=tuple(DEFAULT_BANDS.values()), area=area)
+    check_map_cost(spec, 19, max_cells=19, max_voxels=3 * 10**6 * 121)  # exactly at both limits
+    with pytest.raises(InputTooLarge) as e:
+        check_map_cost(spec, 20, max_cells=19)
+    assert e.value.field == "city"
+    sector = spec.model_copy(update={"antenna": AntennaModel(kind="sector3")})
+    with pytest.raises(InputTooLarge) as e:
+        check_map_cost(sector, 7, max_cells=20)
+    assert e.value.field == "antenna" and "21 cells" in e.value.reason
+    with pytest.raises(InputTooLarge) as e:
+        check_map_cost(spec, 19, max_voxels=3 * 10**6 * 121 - 1)
+    assert e.value.field == "area" and "resolution_m" in e.value.reason
+    coarse = spec.model_copy(update={"resolution_m": 5, "area": Area(row0=0, row1=1000, col0=0, col1=1000)})
+    check_map_cost(coarse, 19, max_voxels=3 * 200 * 200 * 121)
+    with pytest.raises(InputTooLarge):  # the int16 serving array holds at most MAX_CELLS cells
+        check_map_cost(sector, MAX_CELLS // 3 + 1, max_cells=10**6)

@@ -156,3 +156,19 @@ def test_hot_maps_lru(tmp_path: Path) -> None:
     assert ids[0] not in hot and ids[1] in hot and hot.nbytes <= hot.max_bytes
     hot.get(ids[1], "mmw28")
     assert loads == ["map"] + ["chunk"] * 4 + ["map"] + ["chunk"] * 4
+
+
+def test_a_task_over_its_time_limit_is_recorded_as_too_costly() -> None:
+    from celery.exceptions import SoftTimeLimitExceeded
+
+    from services.api.errors import CODE_STATUS
+    from services.worker.app import app
+    from services.worker.tasks import error_record
+
+    rec = error_record(SoftTimeLimitExceeded())
+    assert rec["code"] == "input-too-large" and rec["field"] == "params" and "time limit" in rec["reason"]
+    assert CODE_STATUS[rec["code"]][0] == 413
+    limits = {n: app.tasks[n].soft_time_limit for n in ("covpath.plan_path", "covpath.plan_batch",
+                                                         "covpath.query_point", "covpath.render_slice")}
+    assert limits["covpath.plan_path"] == 60.0 and limits["covpath.plan_batch"] == 1800.0, limits
+    assert limits["covpath.query_point"] == limits["covpath.render_slice"] == 60.0

@@ -67,16 +67,19 @@ async def create_city(
         raise InvalidInput("give exactly one of 'dsm' (GeoTIFF) or 'footprints' (GeoJSON)", "dsm")
     if dtm is not None and dsm is None:
         raise InvalidInput("a DTM goes with a DSM", "dtm")
+    lim = svc.settings
     sites_b = await _read(sites)
     sites_fmt = _sites_format(sites.filename, sites_b)
     if dsm is not None:
         dsm_b, dtm_b = await _read(dsm), await _read(dtm)
         city = await svc.in_thread(load_geotiff_city, dsm_b, sites=sites_b, dtm=dtm_b, name=name,
-                                   sites_format=sites_fmt)
+                                   sites_format=sites_fmt, max_pixels=lim.max_dsm_pixels,
+                                   max_sites=lim.max_sites)
     else:
         fp_b = await _read(footprints)
         city = await svc.in_thread(load_footprints_city, fp_b, sites=sites_b, crs_epsg=crs_epsg, name=name,
-                                   sites_format=sites_fmt)
+                                   sites_format=sites_fmt, max_pixels=lim.max_dsm_pixels,
+                                   max_sites=lim.max_sites)
     existed = await svc.in_thread(svc.store.has_city, city.city_id)
     cid = await svc.in_thread(svc.store.put_city, city)
     svc.city_metas.put(cid, city.meta)

@@ -13,7 +13,7 @@ from covpath.antennas import AntennaModel
 from covpath.bands import resolve_bands
 from covpath.errors import InvalidInput, NotFound
 from covpath.request import Position
-from covpath.volume import FarField, MapSpec, snap_area
+from covpath.volume import FarField, MapSpec, check_map_cost, snap_area
 from services import keys, queue
 from services.api.deps import Services, ServicesDep
 from services.api.errors import ServiceUnavailable, problem_from_record
@@ -64,6 +64,7 @@ async def build_map(body: MapRequest, svc: ServicesDep) -> JSONResponse:
     spec = MapSpec(city_id=cid, bands=resolve_bands(body.bands), antenna=AntennaModel(kind=body.antenna),
                    area=area, top_agl=body.top_agl, tile=body.tile,
                    far_field=None if body.exact else FarField(), resolution_m=body.resolution_m)
+    check_map_cost(spec, len(meta.sites), svc.settings.max_cells, svc.settings.max_map_voxels)
     map_id = spec.map_id
     if await svc.map_state(map_id) == "complete":
         info = await svc.map_info(map_id)

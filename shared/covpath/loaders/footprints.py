@@ -42,7 +42,7 @@ from covpath.loaders._common import (
     _resolve_coords,
     _short,
 )
-from covpath.loaders.sites import _make_city
+from covpath.loaders.sites import MAX_SITES, _make_city
 
 METRES_PER_LEVEL = 3.0
 """Building height per storey when a footprint gives ``building:levels`` instead of ``height``."""
@@ -62,6 +62,7 @@ def load_footprints_city(
     coords: Coords | None = None,
     name: str = "city",
     max_pixels: int = 25_000_000,
+    max_sites: int = MAX_SITES,
     area: Area | None = None,
     sites_format: Literal["csv", "geojson"] | None = None,
 ) -> City:
@@ -92,7 +93,7 @@ def load_footprints_city(
         Coordinates of the footprints: ``"lonlat"`` (WGS 84, the RFC 7946 default) or ``"map"`` (already
         in the map CRS). None: from the document's legacy ``crs`` member if it has one, else lon/lat.
         Lon/lat is converted to ``crs_epsg``, which it therefore needs.
-    name, max_pixels, area, sites_format
+    name, max_pixels, max_sites, area, sites_format
         As for :func:`load_geotiff_city`; ``max_pixels`` limits the grid.
 
     Returns
@@ -176,6 +177,7 @@ def load_footprints_city(
         sites=sites,
         sites_format=sites_format,
         area=area,
+        max_sites=max_sites,
         ground_source="footprints",
     )
 

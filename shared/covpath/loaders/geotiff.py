@@ -47,7 +47,7 @@ from covpath.loaders._common import (
     _short,
 )
 from covpath.loaders.ground import estimate_ground, ground_method
-from covpath.loaders.sites import _make_city
+from covpath.loaders.sites import MAX_SITES, _make_city
 
 
 @dataclass(frozen=True)
@@ -78,6 +78,7 @@ def load_geotiff_city(
     dtm: str | Path | bytes | None = None,
     name: str = "city",
     max_pixels: int = 25_000_000,
+    max_sites: int = MAX_SITES,
     area: Area | None = None,
     window_m: int = 151,
     sites_format: Literal["csv", "geojson"] | None = None,
@@ -104,6 +105,8 @@ def load_geotiff_city(
         DSM by :func:`estimate_ground`.
     name
         The city's name.
+    max_sites
+        At most this many sites (:class:`~covpath.errors.InputTooLarge` naming ``sites``).
     max_pixels
         Limit on the DSM's size, applied both to its own pixels and to its pixels at 1 m (the DTM is held
         to the same limit).
@@ -163,6 +166,7 @@ def load_geotiff_city(
         sites=sites,
         sites_format=sites_format,
         area=area,
+        max_sites=max_sites,
         ground_source=ground_source,
     )
 

@@ -27,7 +27,7 @@ import pydantic
 
 from covpath.city import Area, City, CityMeta, Sector, Site, default_area
 from covpath.crs import WGS84, transformer
-from covpath.errors import InvalidInput
+from covpath.errors import InputTooLarge, InvalidInput
 from covpath.loaders._common import (
     Coords,
     SitesInput,
@@ -60,6 +60,10 @@ class _SiteRecord:
     bands: Any = None
 
 
+
+MAX_SITES = 2000
+"""Default limit of sites per city (a setting of the service: ``COVPATH_MAX_SITES``)."""
+
 def load_sites(
     data: str | Path | bytes,
     *,
@@ -69,8 +73,9 @@ def load_sites(
     ground: np.ndarray | None = None,
     dsm: np.ndarray | None = None,
     transform: Sequence[float] | None = None,
+    max_sites: int = MAX_SITES,
 ) -> tuple[Site, ...]:
-    """Read base-station sites from CSV or GeoJSON.
+    """Read base-station sites from CSV or GeoJSON (at most ``max_sites``).
 
     CSV: a header row, then one site per row. Columns (case-insensitive, no others allowed): ``id``;
     the position as ``x,y`` (map CRS) or ``lon,lat`` (WGS 84 degrees); ``height`` (m); optional
@@ -135,6 +140,8 @@ def load_sites(
         raise InvalidInput(f"must be 'csv' or 'geojson', got {fmt!r}", "fmt")
     if not records:
         raise InvalidInput("contains no sites", field)
+    if len(records) > max_sites:
+        raise InputTooLarge(f"has {len(records)} sites, more than the limit of {max_sites}", field)
     if crs_epsg is not None:
         crs_epsg = _check_epsg(crs_epsg, "crs_epsg")
     out: list[Site] = []
@@ -319,6 +326,7 @@ def _make_city(
     sites_format: Literal["csv", "geojson"] | None,
     area: Area | None,
     ground_source: str,
+    max_sites: int = MAX_SITES,
 ) -> City:
     dsm = np.ascontiguousarray(dsm, dtype=np.float32)
     ground = np.minimum(np.ascontiguousarray(ground, dtype=np.float32), dsm)
@@ -330,6 +338,7 @@ def _make_city(
             ground=ground,
             dsm=dsm,
             transform=transform,
+            max_sites=max_sites,
         )
     else:
         try:
