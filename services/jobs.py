@@ -117,9 +117,10 @@ if ARGV[2] == '1' then redis.call('PUBLISH', KEYS[2], ARGV[1]) end
 return 1
 """
 
-# KEYS: tiles-done set, job key. ARGV: tile, tiles total, updated iso, updated ts.
+# KEYS: tiles-done set, job key. ARGV: tile, tiles total, updated iso, updated ts, set ttl (s).
 _TILE_DONE = """
 redis.call('SADD', KEYS[1], ARGV[1])
+redis.call('EXPIRE', KEYS[1], tonumber(ARGV[5]))
 local n = redis.call('SCARD', KEYS[1])
 local st = redis.call('HGET', KEYS[2], 'status')
 if st == 'accepted' or st == 'running' then
@@ -259,7 +260,9 @@ class SyncJobs:
                          message=error.get("detail", "failed"))
 
     def tile_done(self, job_id: str, map_id: str, tile: tuple[int, int], total: int) -> int:
-        """Record a written tile; returns how many tiles of the map are written."""
+        """Record a written tile; returns how many tiles of the map are written. The set of written tiles
+        lives as long as a job record (it is deleted when the map is finalized)."""
         ts = time.time()
         return int(self._tile_done(keys=[keys.tiles_done(map_id), keys.job(job_id)],
-                                   args=[f"{tile[0]},{tile[1]}", total, now_iso(), f"{ts:.3f}"]))
+                                   args=[f"{tile[0]},{tile[1]}", total, now_iso(), f"{ts:.3f}",
+                                         self.job_ttl_s]))

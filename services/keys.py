@@ -53,7 +53,7 @@ def heal_lock(job_id: str) -> str:
 
 
 def tiles_done(map_id: str) -> str:
-    """Set of the tiles of ``map_id`` that are written (``"ti,tj"``)."""
+    """Set of the tiles of ``map_id`` that are written (``"ti,tj"``); expires with the job TTL."""
     return f"{PREFIX}:tiles:{map_id}"
 
 

@@ -89,10 +89,13 @@ class Settings(BaseSettings):
     @classmethod
     def _split_keys(cls, v: Any) -> Any:
         if isinstance(v, str):
-            v = v.strip()
-            if v.startswith("["):
-                return json.loads(v)
-            return [k.strip() for k in v.split(",") if k.strip()]
+            text = v.strip()
+            if text.startswith("["):
+                v = json.loads(text)
+            else:
+                v = [k.strip() for k in text.split(",") if k.strip()]
+                if text and not v:  # ',,,' would silently turn authentication off
+                    raise ValueError("COVPATH_API_KEYS is set but names no key; unset it to run without keys")
         return v
 
     @model_validator(mode="after")
@@ -101,6 +104,8 @@ class Settings(BaseSettings):
         short = [k for k in self.api_keys if len(k) < 16]
         if short:
             raise ValueError("every API key must have at least 16 characters")
+        if any(k != k.strip() or any(c.isspace() for c in k) for k in self.api_keys):
+            raise ValueError("an API key must not contain white space")
         if self.host not in ("127.0.0.1", "localhost", "::1") and not self.api_keys:
             import warnings
 

@@ -20,6 +20,7 @@ from kombu.exceptions import OperationalError as KombuOperationalError
 from starlette.concurrency import run_in_threadpool
 
 from covpath.errors import MapNotReady, NotFound
+from services import keys
 from services.api.errors import InvalidApiKey, MissingApiKey, ServiceUnavailable
 from services.api.metrics import JOBS_CREATED
 from services.api.waiter import DoneWaiter
@@ -132,11 +133,25 @@ class Services:
         if state == "missing":
             raise NotFound(f"no map {map_id!r}", "map")
         if state != "complete":
+            if not await self._build_is_live(map_id):
+                raise NotFound(f"map {map_id!r} is not built: its build was dismissed or stopped; POST "
+                               "/v1/maps with the same request resumes it (written tiles are kept)", "map")
             raise MapNotReady(f"map {map_id!r} is still being built", "map")
         from services.api.views import map_document
 
         info = await self.in_thread(lambda: map_document(self.store.open_map(map_id)))
         return self.map_infos.put(map_id, info)
+
+    async def _build_is_live(self, map_id: str) -> bool:
+        """Whether a build job of ``map_id`` is accepted or running (True when Redis cannot tell)."""
+        try:
+            job_id = await self.redis.get(keys.build(map_id))
+            if job_id is None:
+                return False
+            status = await self.redis.hget(keys.job(job_id.decode()), "status")
+        except aioredis.RedisError:
+            return True
+        return status is not None and status.decode() in ("accepted", "running")
 
     # -- queue ---------------------------------------------------------------------------------------
     async def send(self, name: str, args: list[Any]) -> None:

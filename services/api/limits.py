@@ -2,7 +2,8 @@
 
 JSON bodies are limited to ``COVPATH_MAX_BODY_BYTES``, uploads (``POST /v1/cities``) to
 ``COVPATH_MAX_UPLOAD_BYTES``. A declared ``Content-Length`` over the limit is refused before any byte is
-read; a body without one (chunked) is counted as it streams and refused when it passes the limit.
+read; a body without one (chunked) is counted as it streams and, when it passes the limit, the app sees
+the client disconnect and the answer is the same 413.
 """
 
 from __future__ import annotations
@@ -42,14 +43,40 @@ class BodySizeLimit:
                     return
                 break
         seen = 0
+        over = False
+        answered = False
+
+        async def refuse() -> None:
+            nonlocal answered
+            if not answered:
+                answered = True
+                resp = problem(413, BodyTooLarge.title, BodyTooLarge.code, field="body",
+                               reason=f"the {what} passed the limit of {limit} bytes", instance=scope["path"])
+                await resp(scope, receive, send)
 
         async def counted() -> Message:
-            nonlocal seen
+            # past the limit the app sees the client go away, and its answer is replaced by the 413
+            nonlocal seen, over
+            if over:
+                return {"type": "http.disconnect"}
             msg = await receive()
             if msg["type"] == "http.request":
                 seen += len(msg.get("body", b""))
                 if seen > limit:
-                    raise BodyTooLarge(f"the {what} passed the limit of {limit} bytes", "body")
+                    over = True
+                    return {"type": "http.disconnect"}
             return msg
 
-        await self.app(scope, counted, send)
+        async def guarded(message: Message) -> None:
+            if over:
+                await refuse()
+                return
+            await send(message)
+
+        try:
+            await self.app(scope, counted, guarded)
+        except Exception:
+            if not over:
+                raise
+        if over:
+            await refuse()

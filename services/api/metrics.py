@@ -32,6 +32,18 @@ WORKER_STATS = Gauge("covpath_worker_events", "Worker counters (since Redis star
 REDIS_UP = Gauge("covpath_redis_up", "1 when Redis answered the scrape", registry=REGISTRY)
 
 
+def route_template(scope: Scope) -> str:
+    """The matched route as a template of the full path (``/v1/maps/{map_id}/point``, ``/v1/cities``), or
+    ``unmatched`` when no route matched (a 404 of an unknown path). A router's route only knows its path
+    below the router's prefix, so the template is the request path with its parameters put back."""
+    if scope.get("route") is None:
+        return "unmatched"
+    name = scope["path"]
+    for key, value in (scope.get("path_params") or {}).items():
+        name = name.replace(f"/{value}", f"/{{{key}}}", 1)
+    return name
+
+
 class MetricsMiddleware:
     """Count and time every HTTP request by its route template."""
 
@@ -53,8 +65,7 @@ class MetricsMiddleware:
         try:
             await self.app(scope, receive, send_wrapper)
         finally:
-            route = scope.get("route")
-            name = getattr(route, "path", None) or "unmatched"
+            name = route_template(scope)
             REQUESTS.labels(scope["method"], name, str(status[0])).inc()
             LATENCY.labels(name).observe(time.perf_counter() - t0)
 

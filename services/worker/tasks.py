@@ -319,8 +319,9 @@ def plan_path(self: Task, job_id: str, map_id: str, request: dict[str, Any], cac
 def plan_batch(self: Task, job_id: str, items: list[dict[str, Any]]) -> str:
     """Plan many paths; the result is a FeatureCollection (one Feature per item, in order).
 
-    ``items``: ``{"map": id, "request": PlanRequest JSON, "cache_key": key}``. Cached items are not
-    planned again; an item that fails is a Feature with ``geometry: null`` and ``properties.error``.
+    ``items``: ``{"map": id, "request": PlanRequest JSON, "cache_key": key}``, with ``"error"`` (a problem
+    record) for an item the API found unplannable (unknown map or band). Cached items are not planned
+    again; an item that fails is a Feature with ``geometry: null`` and ``properties.error``.
     """
     jobs = R.jobs
     if not jobs.is_live(job_id):
@@ -331,9 +332,11 @@ def plan_batch(self: Task, job_id: str, items: list[dict[str, Any]]) -> str:
     n_ok = 0
     step = max(1, len(items) // 20)
     for k, item in enumerate(items):
-        cached = R.redis.hmget(keys.path(item["cache_key"]), ["geojson", "error"])
-        gj, err_b = cached[0], cached[1]
-        err = json.loads(err_b) if err_b else None
+        if item.get("error"):
+            gj, err = None, item["error"]
+        else:
+            cached = R.redis.hmget(keys.path(item["cache_key"]), ["geojson", "error"])
+            gj, err = cached[0], (json.loads(cached[1]) if cached[1] else None)
         if gj is None and err is None:
             gj, err = plan_and_cache(item["map"], item["request"], item["cache_key"])
         if gj is not None:

@@ -53,6 +53,13 @@ def test_body_limit_and_keys(client: TestClient) -> None:
     assert r.status_code == 413 and r.json()["code"] == "body-too-large"
     r = client.post("/v1/cities", files={"sites": ("s.csv", b"0" * 10_000)})
     assert r.status_code == 413
+
+    def chunks():  # no Content-Length: counted as it streams
+        for _ in range(10):
+            yield b" " * 1000
+
+    r = client.post("/v1/paths", content=chunks(), headers={"Content-Type": "application/json"})
+    assert r.status_code == 413 and r.json()["code"] == "body-too-large" and r.json()["field"] == "body"
     assert client.get("/v1/cities", headers={"X-API-Key": ""}).status_code == 401
     assert client.get("/v1/cities", headers={"X-API-Key": "x" * 20}).status_code == 403
 
@@ -93,6 +100,13 @@ def test_settings_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     assert s.store_options == {"endpoint_url": "http://127.0.0.1:9000"}
     monkeypatch.setenv("COVPATH_API_KEYS", "short")
     with pytest.raises(ValueError, match="16 characters"):
+        Settings()
+    for no_key in (",,,", " , "):  # set, but naming no key: refused, not authentication turned off
+        monkeypatch.setenv("COVPATH_API_KEYS", no_key)
+        with pytest.raises(ValueError, match="names no key"):
+            Settings()
+    monkeypatch.setenv("COVPATH_API_KEYS", '["                    "]')
+    with pytest.raises(ValueError, match="white space"):
         Settings()
     assert {"COVPATH_REDIS_URL", "REDIS_URL", "COVPATH_STORE", "COVPATH_PATH_WAIT_S"} <= env_names()
     monkeypatch.delenv("COVPATH_API_KEYS")
@@ -185,3 +199,14 @@ def test_cost_limits_are_413_naming_the_field(tmp_path_factory: pytest.TempPathF
         assert r.status_code == 413 and r.json()["field"] == "sites", r.text
         r = c.post("/v1/cities", files={"dsm": ("d.tif", tif(300)), "sites": ("s.csv", sites)})
         assert r.status_code == 413 and r.json()["field"] == "dsm", r.text
+
+
+def test_metrics_label_full_route_templates(client: TestClient) -> None:
+    client.get("/v1/cities")
+    client.get("/v1/cities/demo")
+    client.get("/v1/maps/0123456789abcdef/point", params={"band": "nr3500", "x": 1, "y": 2})
+    client.get("/v1/no-such-route")
+    text = client.get("/metrics").text
+    for route in ("/v1/cities", "/v1/cities/{city_id}", "/v1/maps/{map_id}/point"):
+        assert f'route="{route}"' in text, route  # the list route is its own label, prefix included
+    assert 'route="unmatched",status="404"' in text and 'route="/{city_id}"' not in text

@@ -29,6 +29,7 @@ def test_upload_geotiff_city_content_addressed(client: httpx.Client, demo_small,
     assert cid != demo_small.city_id  # the CSV sites have the default sectors, the demo's do not
     again = client.post("/v1/cities", files=files, data={"name": "uploaded again"})
     assert again.status_code == 200 and again.json()["id"] == cid
+    assert again.json()["name"] == "uploaded"  # the stored city, as it is: the name is not in its id
     assert client.get(f"/v1/cities/{cid}").json()["ground_source"] == "dtm"
     stored = store_of.get_city(cid)
     assert (stored.dsm == demo_small.dsm).all() and (stored.ground == demo_small.ground).all()

@@ -8,7 +8,7 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from e2e_support import API_KEY, geotiff, pair, sites_csv
+from e2e_support import API_KEY, geotiff, pair, sites_csv, wait_job
 
 Case = Callable[[dict[str, Any], Any], tuple[str, str, dict[str, Any]]]
 
@@ -182,6 +182,15 @@ def test_unknown_job_and_route(client: httpx.Client) -> None:
 def test_batch_too_large_and_unknown_map(client: httpx.Client, built: dict) -> None:
     too_many = {"requests": [path_body(built)] * 51}
     assert_problem(client.post("/v1/paths/batch", json=too_many), 413, "requests")
-    bad = [path_body(built), path_body(built, map="0123456789abcdef")]
-    assert_problem(client.post("/v1/paths/batch", json={"requests": bad}), 404, "requests[1].map")
+    # unknown map or band: that request's Feature is the error, the rest of the batch is planned
+    bad = [path_body(built), path_body(built, map="0123456789abcdef"), path_body(built, band="lte900")]
+    r = client.post("/v1/paths/batch", json={"requests": bad})
+    assert r.status_code == 201, r.text
+    assert wait_job(client, r.headers["location"])["status"] == "successful"
+    fc = client.get(r.headers["location"] + "/results").json()
+    assert fc["properties"] == {"planned": 1, "failed": 2}
+    assert fc["features"][0]["geometry"]["type"] == "LineString"
+    errors = [f["properties"]["error"] for f in fc["features"][1:]]
+    assert [(e["code"], e["field"]) for e in errors] == [("not-found", "map"), ("not-found", "band")]
+    assert all(f["geometry"] is None for f in fc["features"][1:])
     assert_problem(client.post("/v1/paths/batch", json={"requests": []}), 422, "requests")

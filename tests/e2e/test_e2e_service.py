@@ -127,6 +127,15 @@ def test_async_path_job(client: httpx.Client, built: dict) -> None:
     res = client.get(r.headers["location"] + "/results")
     assert res.status_code == 200 and res.json()["type"] == "Feature"
     assert client.get(r.headers["location"] + "/results?format=kml").text.startswith("<?xml")
+    # a request for another format that goes async links to its result in that format
+    start, goal = pair(built, 0.35)
+    r = client.post("/v1/paths?format=plan", json={**body, "start": start, "goal": goal},
+                    headers={"Prefer": "respond-async"})
+    assert r.status_code == 201, r.text
+    link = next(lk["href"] for lk in r.json()["links"] if lk["rel"] == "results")
+    assert link == r.headers["location"] + "/results?format=plan"
+    wait_job(client, r.headers["location"])
+    assert client.get(link).json()["fileType"] == "Plan"
 
 
 def test_batch(client: httpx.Client, built: dict) -> None:
@@ -196,6 +205,9 @@ def test_unfinished_job_results_then_dismiss(client: httpx.Client, built: dict, 
     assert stats(stack)["tiles"] - tiles <= 2  # the remaining tiles do nothing
     assert client.get(loc).json()["status"] == "dismissed"
     assert client.get(loc + "/results").json()["type"].endswith("/no-such-job")
+    map_id = d.json()["mapID"]
+    gone = client.get(f"/v1/maps/{map_id}")  # no build runs: not "still being built"
+    assert gone.status_code == 404 and "dismissed" in gone.json()["reason"], gone.text
     again = client.post("/v1/maps", json=body)
     assert again.status_code == 201 and again.headers["location"] != loc
     client.delete(again.headers["location"])

@@ -100,6 +100,8 @@ def test_a_stalled_build_gets_its_missing_tiles_again(worker_env: dict) -> None:
     for ti, tj in tiles[:-1]:  # every tile but the last: its message was lost
         tasks.build_tile.delay(jid, spec.map_id, ti, tj, len(tiles))
     assert r.hget(keys.job(jid), "status") == b"running" and store.map_state(spec.map_id) != "complete"
+    ttl = r.ttl(keys.tiles_done(spec.map_id))  # the written-tiles set of an unfinished build expires
+    assert 0 < ttl <= tasks.get_settings().job_ttl_s
     assert tasks.heal_builds(r, stall_s=30) == 0  # written just now: not stalled
     r.hset(keys.job(jid), "updated_ts", f"{time.time() - 31:.3f}")
     assert tasks.heal_builds(r, stall_s=30) == 1

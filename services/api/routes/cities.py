@@ -81,11 +81,12 @@ async def create_city(
                                    sites_format=sites_fmt, max_pixels=lim.max_dsm_pixels,
                                    max_sites=lim.max_sites)
     existed = await svc.in_thread(svc.store.has_city, city.city_id)
+    response.headers["Location"] = f"/v1/cities/{city.city_id}"
+    if existed:  # the same inputs: the stored city, as it is (its name is the first upload's)
+        response.status_code = 200
+        return city_document(city.city_id, await svc.city_meta(city.city_id))
     cid = await svc.in_thread(svc.store.put_city, city)
     svc.city_metas.put(cid, city.meta)
-    response.headers["Location"] = f"/v1/cities/{cid}"
-    if existed:
-        response.status_code = 200
     return city_document(cid, city.meta)
 
 

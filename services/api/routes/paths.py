@@ -7,7 +7,7 @@ cannot change either.
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Header
 from fastapi.responses import JSONResponse, Response
@@ -107,7 +107,12 @@ async def plan_path(
         raise ServiceUnavailable("the job record vanished (Redis restarted?); retry")
     if job.status == "failed" and job.error:
         return problem_from_record(job.error, instance="/v1/paths")
-    return JSONResponse(status_info(job), status_code=201, headers={"Location": f"/v1/jobs/{job_id}"})
+    doc = status_info(job)
+    # the path's result in the format this request asked for (the job itself serves every format)
+    doc["links"].append({"href": f"/v1/jobs/{job_id}/results?format={format}", "rel": "results",
+                         "type": FORMATS[format].media_type,
+                         "title": f"the path as {format}, once the job is successful"})
+    return JSONResponse(doc, status_code=201, headers={"Location": f"/v1/jobs/{job_id}"})
 
 
 @router.post(
@@ -116,8 +121,9 @@ async def plan_path(
     description=(
         "For fleet software: `requests` is a list of path requests (each as for `POST /v1/paths`). The "
         "answer is **201** with the job; its result, at `/v1/jobs/{id}/results`, is a FeatureCollection "
-        "with one Feature per request, in order (a request that cannot be planned gives a Feature with "
-        "`geometry: null` and `properties.error`)."
+        "with one Feature per request, in order (a request that cannot be planned -- unknown map or band, "
+        "an endpoint outside the map, no feasible path, ... -- gives a Feature with `geometry: null` and "
+        "`properties.error`)."
     ),
     status_code=201,
     responses={**PROBLEMS, 201: {"description": "the batch job (OGC statusInfo)"}},
@@ -126,12 +132,23 @@ async def plan_batch(body: BatchRequest, svc: ServicesDep) -> JSONResponse:
     n = len(body.requests)
     if n > svc.settings.max_batch:
         raise InputTooLarge(f"{n} requests; the limit is {svc.settings.max_batch}", "requests")
-    seen: set[tuple[str, str]] = set()
-    for k, r in enumerate(body.requests):
-        if (r.map, r.band) not in seen:
-            await _check_map(svc, r.map, r.band, f"requests[{k}].")
-            seen.add((r.map, r.band))
-    items = [{"map": r.map, "request": r.plan_request(), "cache_key": r.key()} for r in body.requests]
+    # a request on an unknown (or unfinished) map or band cannot be planned: it becomes an error Feature
+    # of the result, like any other unplannable request, and the rest of the batch is planned
+    problems: dict[tuple[str, str], dict[str, Any] | None] = {}
+    for r in body.requests:
+        if (r.map, r.band) not in problems:
+            try:
+                await _check_map(svc, r.map, r.band)
+                problems[(r.map, r.band)] = None
+            except (NotFound, MapNotReady) as e:
+                problems[(r.map, r.band)] = {"code": e.code, "field": e.field, "reason": e.reason,
+                                             "detail": str(e)}
+    items = []
+    for r in body.requests:
+        item: dict[str, Any] = {"map": r.map, "request": r.plan_request(), "cache_key": r.key()}
+        if problems[(r.map, r.band)] is not None:
+            item["error"] = problems[(r.map, r.band)]
+        items.append(item)
     job_id, _ = await svc.submit("plan-batch", queue.PLAN_BATCH, lambda jid: [jid, items],
                                  message=f"{n} paths")
     job = await svc.jobs.get(job_id)
