@@ -47,6 +47,12 @@ def build(map_id: str) -> str:
     return f"{PREFIX}:build:{map_id}"
 
 
+def build_lease(job_id: str) -> str:
+    """Alive while a tile of the build ``job_id`` is being computed: every running tile refreshes it
+    (TTL ``build_stall_s``), so the healer tells a slow tile from a lost one."""
+    return f"{PREFIX}:lease:{job_id}"
+
+
 def heal_lock(job_id: str) -> str:
     """Lock of the heartbeat that re-enqueues a stalled build's missing tiles (one worker at a time)."""
     return f"{PREFIX}:heal:{job_id}"

@@ -75,6 +75,7 @@ class Settings(BaseSettings):
     ] = 1024 * MiB
     visibility_timeout_s: Annotated[int, Field(ge=5)] = 3600
     build_stall_s: Annotated[int, Field(ge=5, description="a build with no tile written for this long "
+                                                           "and no tile being computed (lease lapsed) "
                                                            "gets its missing tiles enqueued again")] = 30
     task_max_retries: Annotated[int, Field(ge=0, le=100)] = 8
 

@@ -22,6 +22,7 @@ import os
 import socket
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import redis
@@ -186,7 +187,8 @@ def build_tile(self: Task, job_id: str, map_id: str, ti: int, tj: int, total: in
     if not R.jobs.is_live(job_id):
         return "skipped"
     try:
-        R.store.build_tile(map_id, (ti, tj))
+        with build_lease(R.redis, job_id, get_settings().build_stall_s):
+            R.store.build_tile(map_id, (ti, tj))
     except CovpathError as e:
         R.jobs.fail(job_id, error_record(e))
         return "failed"
@@ -217,9 +219,35 @@ def finalize_map(self: Task, job_id: str, map_id: str) -> str:
     return map_id
 
 
+@contextlib.contextmanager
+def build_lease(client: redis.Redis, job_id: str, stall_s: float) -> Iterator[None]:
+    """Keep the build's lease (:func:`services.keys.build_lease`) alive while the block runs: refreshed
+    every ``stall_s / 3`` seconds with a TTL of ``stall_s``, so a tile slower than ``stall_s`` (a cold
+    worker's first tile compiles its kernels for ~40 s) is not taken for a lost one, and a worker killed
+    mid-tile lets it lapse within ``stall_s``."""
+    key, ttl = keys.build_lease(job_id), max(1, int(stall_s))
+    stop = threading.Event()
+
+    def refresh() -> None:
+        while True:
+            with contextlib.suppress(redis.exceptions.RedisError):
+                client.set(key, "1", ex=ttl)
+            if stop.wait(max(0.5, stall_s / 3)):
+                return
+
+    t = threading.Thread(target=refresh, name="covpath-lease", daemon=True)
+    t.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        t.join()
+
+
 def heal_builds(client: redis.Redis, stall_s: float) -> int:
     """Enqueue again the missing tiles of every running build with no tile written for ``stall_s``
-    seconds (or its ``finalize_map`` when none is missing); forget builds that are no longer live.
+    seconds and no tile being computed (its lease lapsed; :func:`build_lease`), or its ``finalize_map``
+    when none is missing; forget builds that are no longer live.
     Returns how many tiles it enqueued.
 
     A worker that dies holding a tile gives it back only after the visibility timeout (1 h by default),
@@ -234,6 +262,8 @@ def heal_builds(client: redis.Redis, stall_s: float) -> int:
             client.hdel(keys.BUILDS, job_id)
             continue
         if updated is not None and time.time() - float(updated) < stall_s:
+            continue
+        if client.exists(keys.build_lease(job_id)):  # a tile is being computed: slow, not lost
             continue
         if not client.set(keys.heal_lock(job_id), "1", nx=True, ex=max(1, int(stall_s))):
             continue

@@ -104,6 +104,10 @@ def test_a_stalled_build_gets_its_missing_tiles_again(worker_env: dict) -> None:
     assert 0 < ttl <= tasks.get_settings().job_ttl_s
     assert tasks.heal_builds(r, stall_s=30) == 0  # written just now: not stalled
     r.hset(keys.job(jid), "updated_ts", f"{time.time() - 31:.3f}")
+    with tasks.build_lease(r, jid, stall_s=1.5):  # a slow tile in progress holds the build's lease
+        time.sleep(1.2)  # ... refreshed every 0.5 s, so it outlives its 1 s TTL
+        assert r.exists(keys.build_lease(jid)) and tasks.heal_builds(r, stall_s=30) == 0
+    r.delete(keys.build_lease(jid))  # the lease lapses (its worker died, or no tile runs any more)
     assert tasks.heal_builds(r, stall_s=30) == 1
     assert r.hget(keys.job(jid), "status") == b"successful" and store.map_state(spec.map_id) == "complete"
     assert not r.hexists(keys.BUILDS, jid)
