@@ -63,6 +63,13 @@ def tiles_done(map_id: str) -> str:
     return f"{PREFIX}:tiles:{map_id}"
 
 
+PATHS_INDEX = f"{PREFIX}:paths"
+"""Sorted set of cached path keys by the time they were cached: the path cache's bound (oldest out)."""
+
+QUERIES_INDEX = f"{PREFIX}:queries"
+"""Sorted set of cached point/slice query keys by time: the query cache's bound."""
+
+
 def path(cache_key: str) -> str:
     """Hash of one planned path: fields ``geojson``, ``plan``, ``kml`` (or ``error``)."""
     return f"{PREFIX}:path:{cache_key}"

@@ -64,6 +64,10 @@ class Settings(BaseSettings):
 
     # -- Redis data ----------------------------------------------------------------------------------
     cache_ttl_s: Annotated[int, Field(ge=1)] = 7 * 24 * 3600
+    cache_max_paths: Annotated[int, Field(ge=1, description="cached paths kept, oldest out (~27 KB "
+                                          "each)")] = 10_000
+    cache_max_queries: Annotated[int, Field(ge=1, description="cached point/slice answers kept, oldest "
+                                            "out (a slice PNG is ~100 KB)")] = 2_000
     job_ttl_s: Annotated[int, Field(ge=1)] = 7 * 24 * 3600
 
     # -- worker --------------------------------------------------------------------------------------

@@ -108,6 +108,8 @@ ERROR_STATUS: dict[type[BaseException], int] = {
     pydantic.ValidationError: 422,
     redis.exceptions.ConnectionError: 503,
     redis.exceptions.TimeoutError: 503,
+    redis.exceptions.OutOfMemoryError: 503,  # Redis at maxmemory refuses writes: retry when it frees
+    redis.exceptions.ResponseError: 500,  # but 503 when it is Redis refusing a script's write: _redis_full
     KombuOperationalError: 503,
     ConnectionError: 503,
 }
@@ -134,8 +136,17 @@ CODE_STATUS: dict[str, tuple[int, str]] = {
 CODE_STATUS.setdefault("internal-error", (500, "Internal error"))
 
 
+def _redis_full(exc: BaseException) -> bool:
+    """Redis at ``maxmemory`` refusing a write: a command's ``OutOfMemoryError``, or a script's error
+    that wraps the same ``OOM command not allowed``."""
+    return isinstance(exc, redis.exceptions.OutOfMemoryError) or (
+        isinstance(exc, redis.exceptions.ResponseError) and "OOM command not allowed" in str(exc))
+
+
 def status_of(exc: BaseException) -> int:
     """The HTTP status of ``exc`` from :data:`ERROR_STATUS` (500 when no class matches)."""
+    if _redis_full(exc):
+        return 503
     for cls in type(exc).__mro__:
         if cls in ERROR_STATUS:
             return ERROR_STATUS[cls]
@@ -208,6 +219,9 @@ def problem_of(exc: BaseException, instance: str | None = None) -> JSONResponse:
             title = next((_TITLES[c] for c in type(exc).__mro__ if c in _TITLES), "Error")
         return problem(status, title, exc.code, detail=str(exc), field=exc.field, reason=exc.reason,
                        instance=instance, type_uri=getattr(exc, "type_uri", None))
+    if _redis_full(exc):
+        return problem(503, ServiceUnavailable.title, ServiceUnavailable.code, instance=instance,
+                       reason="Redis is full (maxmemory) and refuses new writes; retry shortly")
     if status == 503:
         return problem(503, ServiceUnavailable.title, ServiceUnavailable.code, instance=instance,
                        reason=f"a backing service is unavailable ({type(exc).__name__}); retry shortly")

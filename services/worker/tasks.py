@@ -31,7 +31,7 @@ from celery.exceptions import SoftTimeLimitExceeded
 from celery.signals import worker_process_init, worker_ready, worker_shutdown
 
 from covpath.errors import CovpathError, InputTooLarge, MapNotReady
-from services import keys, queue
+from services import cache, keys, queue
 from services.jobs import SyncJobs
 from services.settings import get_settings
 from services.worker.app import app
@@ -322,11 +322,8 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str) -> tupl
     except CovpathError as e:
         err = error_record(e)
         fields, gj = {"error": json.dumps(err).encode()}, None
-    with R.redis.pipeline(transaction=True) as p:
-        p.hset(keys.path(cache_key), mapping=fields)
-        p.expire(keys.path(cache_key), s.cache_ttl_s)
-        p.hincrby(keys.STATS, "plans", 1)
-        p.execute()
+    cache.put(R.redis, keys.path(cache_key), keys.PATHS_INDEX, fields, s.cache_ttl_s, s.cache_max_paths)
+    R.redis.hincrby(keys.STATS, "plans", 1)
     return gj, err
 
 
@@ -389,11 +386,8 @@ def _store_query(query_key: str, body: bytes | None = None, media: str = "",
                  error: dict | None = None) -> None:
     s = get_settings()
     fields = {"body": body, "media": media} if error is None else {"error": json.dumps(error)}
-    with R.redis.pipeline(transaction=True) as p:
-        p.hset(keys.query(query_key), mapping=fields)
-        p.expire(keys.query(query_key), s.cache_ttl_s)
-        p.publish(keys.DONE_CHANNEL, query_key)
-        p.execute()
+    cache.put(R.redis, keys.query(query_key), keys.QUERIES_INDEX, fields, s.cache_ttl_s, s.cache_max_queries)
+    R.redis.publish(keys.DONE_CHANNEL, query_key)
 
 
 @_task(queue.QUERY_POINT, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
