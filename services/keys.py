@@ -47,9 +47,16 @@ def build(map_id: str) -> str:
     return f"{PREFIX}:build:{map_id}"
 
 
-def build_lease(job_id: str) -> str:
-    """Alive while a tile of the build ``job_id`` is being computed: every running tile refreshes it
-    (TTL ``build_stall_s``), so the healer tells a slow tile from a lost one."""
+WATCH = f"{PREFIX}:watch"
+"""Hash of the jobs the heartbeat heals: job id -> JSON ``{"task", "args"}``, the task that does (or
+starts) the job's work, written when the job is submitted and dropped once the job is final (a build
+leaves it for :data:`BUILDS` once its tiles are enqueued)."""
+
+
+def job_lease(job_id: str) -> str:
+    """Alive while a task of the job ``job_id`` runs: every running task of the job (a plan, a batch, a
+    build's first step or any of its tiles) refreshes it (TTL ``build_stall_s``), so the healer tells
+    slow work from lost work."""
     return f"{PREFIX}:lease:{job_id}"
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import hmac
+import json
 from collections import OrderedDict
 from collections.abc import Callable
 from typing import Annotated, Any, TypeVar
@@ -168,8 +169,10 @@ class Services:
         """Create the job of ``process`` and queue ``task`` with ``args(job_id)``: ``(job_id, created)``.
 
         With ``claim`` (a key naming the work) the live job already doing it is returned instead
-        (``created`` False, nothing queued). When the task cannot be queued, the new job is failed, the
-        claim released and :class:`ServiceUnavailable` raised, so a retry starts afresh.
+        (``created`` False, nothing queued). The job is put on the heartbeat's watch list
+        (:data:`services.keys.WATCH`), so a worker that dies running it does not leave it hanging. When the
+        task cannot be queued, the new job is failed, the claim released and :class:`ServiceUnavailable`
+        raised, so a retry starts afresh.
         """
         if claim is None:
             job_id, created = await self.jobs.add(process, map_id=map_id, message=message), True
@@ -179,10 +182,14 @@ class Services:
         if not created:
             return job_id, False
         JOBS_CREATED.labels(process).inc()
+        payload = args(job_id)
+        # watched by the workers' heartbeat: sent again if a worker dies while running it
+        await self.redis.hset(keys.WATCH, job_id, json.dumps({"task": task, "args": payload}))
         try:
-            await self.send(task, args(job_id))
+            await self.send(task, payload)
         except ServiceUnavailable as e:
             await self.jobs.fail(job_id, {"code": e.code, "reason": e.reason, "detail": str(e)})
+            await self.redis.hdel(keys.WATCH, job_id)
             if claim is not None:
                 await self.redis.delete(claim)
             raise

@@ -126,6 +126,12 @@ class CovpathTask(Task):
 
     max_retries = get_settings().task_max_retries
 
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        if self.reports != "job" or not args:
+            return super().__call__(*args, **kwargs)
+        with job_lease(R.redis, str(args[0]), get_settings().build_stall_s):
+            return super().__call__(*args, **kwargs)
+
     def on_failure(self, exc: BaseException, task_id: str, args: tuple, kwargs: dict, einfo: Any) -> None:
         if not args:
             return
@@ -173,7 +179,10 @@ def build_map(self: Task, job_id: str, spec: dict[str, Any]) -> str:
     jobs.start(job_id, tiles_total=len(tiles), tiles_done=len(tiles) - len(todo),
                progress=int(99 * (len(tiles) - len(todo)) / len(tiles)), message="computing tiles")
     watch = {"map_id": map_id, "tiles": [[int(a), int(b)] for a, b in tiles]}
-    R.redis.hset(keys.BUILDS, job_id, json.dumps(watch))
+    with R.redis.pipeline(transaction=True) as p:  # from here on heal_builds watches the tiles
+        p.hset(keys.BUILDS, job_id, json.dumps(watch))
+        p.hdel(keys.WATCH, job_id)
+        p.execute()
     if not todo:
         finalize_map.delay(job_id, map_id)
     for ti, tj in todo:
@@ -187,8 +196,7 @@ def build_tile(self: Task, job_id: str, map_id: str, ti: int, tj: int, total: in
     if not R.jobs.is_live(job_id):
         return "skipped"
     try:
-        with build_lease(R.redis, job_id, get_settings().build_stall_s):
-            R.store.build_tile(map_id, (ti, tj))
+        R.store.build_tile(map_id, (ti, tj))
     except CovpathError as e:
         R.jobs.fail(job_id, error_record(e))
         return "failed"
@@ -220,12 +228,12 @@ def finalize_map(self: Task, job_id: str, map_id: str) -> str:
 
 
 @contextlib.contextmanager
-def build_lease(client: redis.Redis, job_id: str, stall_s: float) -> Iterator[None]:
-    """Keep the build's lease (:func:`services.keys.build_lease`) alive while the block runs: refreshed
-    every ``stall_s / 3`` seconds with a TTL of ``stall_s``, so a tile slower than ``stall_s`` (a cold
+def job_lease(client: redis.Redis, job_id: str, stall_s: float) -> Iterator[None]:
+    """Keep the job's lease (:func:`services.keys.job_lease`) alive while the block runs: refreshed
+    every ``stall_s / 3`` seconds with a TTL of ``stall_s``, so a task slower than ``stall_s`` (a cold
     worker's first tile compiles its kernels for ~40 s) is not taken for a lost one, and a worker killed
-    mid-tile lets it lapse within ``stall_s``."""
-    key, ttl = keys.build_lease(job_id), max(1, int(stall_s))
+    mid-task lets it lapse within ``stall_s``. Every job task runs inside it (:class:`CovpathTask`)."""
+    key, ttl = keys.job_lease(job_id), max(1, int(stall_s))
     stop = threading.Event()
 
     def refresh() -> None:
@@ -246,7 +254,7 @@ def build_lease(client: redis.Redis, job_id: str, stall_s: float) -> Iterator[No
 
 def heal_builds(client: redis.Redis, stall_s: float) -> int:
     """Enqueue again the missing tiles of every running build with no tile written for ``stall_s``
-    seconds and no tile being computed (its lease lapsed; :func:`build_lease`), or its ``finalize_map``
+    seconds and no tile being computed (its lease lapsed; :func:`job_lease`), or its ``finalize_map``
     when none is missing; forget builds that are no longer live.
     Returns how many tiles it enqueued.
 
@@ -263,7 +271,7 @@ def heal_builds(client: redis.Redis, stall_s: float) -> int:
             continue
         if updated is not None and time.time() - float(updated) < stall_s:
             continue
-        if client.exists(keys.build_lease(job_id)):  # a tile is being computed: slow, not lost
+        if client.exists(keys.job_lease(job_id)):  # a tile is being computed: slow, not lost
             continue
         if not client.set(keys.heal_lock(job_id), "1", nx=True, ex=max(1, int(stall_s))):
             continue
@@ -277,6 +285,33 @@ def heal_builds(client: redis.Redis, stall_s: float) -> int:
         if not todo:
             finalize_map.delay(job_id, build["map_id"])
         n += len(todo)
+    return n
+
+
+def heal_jobs(client: redis.Redis, stall_s: float) -> int:
+    """Send again the task of every watched job (:data:`services.keys.WATCH`) that a worker started
+    (status ``running``) but that has had no sign of life for ``stall_s`` seconds: no update and no lease
+    (:func:`job_lease`), i.e. its worker died. A job still ``accepted`` waits in its queue and is left
+    alone; a final or vanished one leaves the watch list. Tasks are idempotent and a batch skips the
+    paths already cached, so a healed batch resumes rather than restarts. Returns how many it sent."""
+    n = 0
+    for raw_id, raw in client.hgetall(keys.WATCH).items():
+        job_id = raw_id.decode()
+        status, updated = client.hmget(keys.job(job_id), "status", "updated_ts")
+        if status is None or status.decode() not in ("accepted", "running"):
+            client.hdel(keys.WATCH, job_id)
+            continue
+        if status.decode() != "running" or client.exists(keys.job_lease(job_id)):
+            continue
+        if updated is not None and time.time() - float(updated) < stall_s:
+            continue
+        if not client.set(keys.heal_lock(job_id), "1", nx=True, ex=max(1, int(stall_s))):
+            continue
+        w = json.loads(raw)
+        log.warning("job %s (%s): its worker stopped for %.0f s; sending its task again", job_id, w["task"],
+                    stall_s)
+        app.tasks[w["task"]].apply_async(args=w["args"])
+        n += 1
     return n
 
 
@@ -453,8 +488,9 @@ def _start_heartbeat(sender: Any = None, **_: Any) -> None:
                 client.zadd(keys.WORKERS, {name: time.time()})
             try:
                 heal_builds(client, stall_s)
+                heal_jobs(client, stall_s)
             except Exception:  # noqa: BLE001 - the heartbeat must outlive any fault of the healer
-                log.exception("healing stalled builds failed; trying again at the next heartbeat")
+                log.exception("healing stalled jobs failed; trying again at the next heartbeat")
             _beat_stop.wait(keys.HEARTBEAT_S)
         with contextlib.suppress(redis.exceptions.RedisError):
             client.zrem(keys.WORKERS, name)

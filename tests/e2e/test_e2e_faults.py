@@ -133,3 +133,41 @@ def test_concurrent_identical_builds_start_one(client: httpx.Client, stack, n: i
     assert int(r0.hget(keys.STATS, "tiles")) - tiles_before == job["tiles"]["total"] == 25  # built once
     builds = [j for j in client.get("/v1/jobs").json()["jobs"] if j.get("mapID") == job["mapID"]]
     assert len(builds) == 1
+
+
+def test_worker_killed_mid_batch_the_batch_is_healed(tmp_path: Path) -> None:
+    # the visibility timeout is an hour: only the heartbeat's healer (build_stall_s = 5 s here) can bring
+    # the batch back, and it resumes: the paths planned before the kill come from the cache
+    stack = Stack(tmp_path / "batch", workers=1, build_stall_s=5, path_wait_s=30, **SMALL)
+    try:
+        stack.start()
+        c = httpx.Client(base_url=stack.base_url, timeout=30)
+        info = build(c, {"city": "demo", "bands": ["lte1800"], "tile": 64})
+        reqs = []
+        for k in range(40):  # 1 m caa3d searches: long enough to be killed in the middle
+            start, goal = pair(info, 0.05 + 0.02 * (k % 20))
+            reqs.append({"map": info["map_id"], "band": "lte1800", "planner": "caa3d", "start": start,
+                         "goal": goal, "params": {"lattice_m": 1, "corridor_width_m": 60 + k}})
+        r = c.post("/v1/paths/batch", json={"requests": reqs})
+        assert r.status_code == 201, r.text
+        loc = r.headers["location"]
+        deadline = time.monotonic() + 120
+        while c.get(loc).json()["progress"] < 10:
+            assert time.monotonic() < deadline, c.get(loc).json()
+            time.sleep(0.02)
+        stack.workers[0].kill()  # SIGKILL, mid-batch
+        mid = c.get(loc).json()
+        assert mid["status"] == "running" and mid["progress"] < 100, mid
+        t_kill = time.monotonic()
+        stack.start_worker()
+        job = wait_job(c, loc, timeout=120)
+        assert job["status"] == "successful", job
+        assert time.monotonic() - t_kill < 60  # healed well before the hour of the visibility timeout
+        assert "sending its task again" in stack.workers[-1].tail(200)
+        fc = c.get(loc + "/results").json()
+        assert fc["properties"]["planned"] == 40 and all(f["geometry"] for f in fc["features"])
+    except Exception:
+        print(stack.logs())
+        raise
+    finally:
+        stack.stop()

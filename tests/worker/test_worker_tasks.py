@@ -104,10 +104,10 @@ def test_a_stalled_build_gets_its_missing_tiles_again(worker_env: dict) -> None:
     assert 0 < ttl <= tasks.get_settings().job_ttl_s
     assert tasks.heal_builds(r, stall_s=30) == 0  # written just now: not stalled
     r.hset(keys.job(jid), "updated_ts", f"{time.time() - 31:.3f}")
-    with tasks.build_lease(r, jid, stall_s=1.5):  # a slow tile in progress holds the build's lease
+    with tasks.job_lease(r, jid, stall_s=1.5):  # a slow tile in progress holds the build's lease
         time.sleep(1.2)  # ... refreshed every 0.5 s, so it outlives its 1 s TTL
-        assert r.exists(keys.build_lease(jid)) and tasks.heal_builds(r, stall_s=30) == 0
-    r.delete(keys.build_lease(jid))  # the lease lapses (its worker died, or no tile runs any more)
+        assert r.exists(keys.job_lease(jid)) and tasks.heal_builds(r, stall_s=30) == 0
+    r.delete(keys.job_lease(jid))  # the lease lapses (its worker died, or no tile runs any more)
     assert tasks.heal_builds(r, stall_s=30) == 1
     assert r.hget(keys.job(jid), "status") == b"successful" and store.map_state(spec.map_id) == "complete"
     assert not r.hexists(keys.BUILDS, jid)
@@ -178,3 +178,25 @@ def test_a_task_over_its_time_limit_is_recorded_as_too_costly() -> None:
                                                          "covpath.query_point", "covpath.render_slice")}
     assert limits["covpath.plan_path"] == 60.0 and limits["covpath.plan_batch"] == 1800.0, limits
     assert limits["covpath.query_point"] == limits["covpath.render_slice"] == 60.0
+
+
+def test_a_job_whose_worker_died_is_sent_again(worker_env: dict) -> None:
+    # a build killed during its first step (creating the map), before any tile was enqueued: only its
+    # watch entry knows it; the heartbeat sends build_map again once the job shows no sign of life
+    r, store, tasks = worker_env["redis"], worker_env["store"], worker_env["tasks"]
+    city = demo_city(200, n_sites=2, seed=5)
+    store.put_city(city)
+    spec = MapSpec(city_id=city.city_id, bands=resolve_bands(["lte1800"]), area=city.meta.area, tile=64)
+    jid = new_job(r)
+    watch = {"task": "covpath.build_map", "args": [jid, spec.model_dump(mode="json")]}
+    r.hset(keys.WATCH, jid, json.dumps(watch))
+    assert tasks.heal_jobs(r, stall_s=30) == 0  # accepted: waiting in its queue, not lost
+    tasks.R.jobs.start(jid, message="creating the map")  # a worker took it ... and died
+    assert tasks.heal_jobs(r, stall_s=30) == 0  # updated just now
+    r.hset(keys.job(jid), "updated_ts", f"{time.time() - 31:.3f}")
+    r.set(keys.job_lease(jid), "1", ex=5)  # ... but a task of it still runs somewhere: slow, not lost
+    assert tasks.heal_jobs(r, stall_s=30) == 0
+    r.delete(keys.job_lease(jid))
+    assert tasks.heal_jobs(r, stall_s=30) == 1
+    assert r.hget(keys.job(jid), "status") == b"successful" and store.map_state(spec.map_id) == "complete"
+    assert tasks.heal_jobs(r, stall_s=30) == 0 and not r.hexists(keys.WATCH, jid)  # final: unwatched
