@@ -1,7 +1,7 @@
 """``python -m services.healthcheck api|worker``: container health checks (exit 0 when healthy).
 
 ``api``: ``GET /healthz`` on this container's port answers 200. ``worker``: a worker on this host sent a
-heartbeat to Redis within the last ``keys.WORKER_FRESH_S`` (15 s).
+heartbeat to Redis within the last ``keys.WORKER_FRESH_S`` (6 s).
 """
 
 from __future__ import annotations

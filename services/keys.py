@@ -22,11 +22,12 @@ JOBS_INDEX = f"{PREFIX}:jobs"
 WORKERS = f"{PREFIX}:workers"
 """Sorted set of worker host names by the time of their last heartbeat."""
 
-HEARTBEAT_S = 5.0
-"""Seconds between two heartbeats of a worker."""
+HEARTBEAT_S = 2.0
+"""Seconds between two heartbeats of a worker (each also runs the healers: a few Redis reads)."""
 
-WORKER_FRESH_S = 15.0
-"""A worker whose last heartbeat is younger than this (three heartbeats) counts as alive."""
+WORKER_FRESH_S = 6.0
+"""A worker whose last heartbeat is younger than this (three heartbeats) counts as alive: a SIGKILLed
+worker stops counting within 6 s (a worker that shuts down cleanly leaves at once)."""
 
 STATS = f"{PREFIX}:stats"
 """Hash of counters the workers increment (map opens, chunk loads, plans, tiles)."""

@@ -230,6 +230,17 @@ def problem_of(exc: BaseException, instance: str | None = None) -> JSONResponse:
                    reason=f"{type(exc).__name__}; see the API log")
 
 
+def _unparsable(cause: BaseException) -> str:
+    """Why a request body could not be parsed at all, for the client."""
+    if isinstance(cause, UnicodeDecodeError):
+        return f"not valid UTF-8 (byte {cause.start}); JSON bodies are UTF-8"
+    if isinstance(cause, RecursionError):
+        return "nested too deeply to parse"
+    if isinstance(cause, ValueError) and "digits" in str(cause):
+        return "a number has too many digits"
+    return f"cannot be parsed: {type(cause).__name__}"
+
+
 def install(app: FastAPI) -> None:
     """Install the handlers: every error leaves the API as problem+json."""
 
@@ -237,6 +248,9 @@ def install(app: FastAPI) -> None:
         return problem_of(exc, instance=request.url.path)
 
     async def handle_http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if exc.status_code == 400 and exc.__cause__ is not None:  # FastAPI could not parse the body
+            return problem(400, MalformedBody.title, MalformedBody.code, field="body",
+                           reason=_unparsable(exc.__cause__), instance=request.url.path)
         code = {404: "not-found", 405: "method-not-allowed"}.get(exc.status_code, "http-error")
         return problem(exc.status_code, str(exc.detail), code, instance=request.url.path,
                        reason=str(exc.detail))

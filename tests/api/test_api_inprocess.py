@@ -3,8 +3,10 @@ answer 503 problem+json (never 500); limits, keys, the error table and the OpenA
 
 from __future__ import annotations
 
+import tempfile
 import warnings
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
@@ -67,6 +69,16 @@ def test_body_limit_and_keys(client: TestClient) -> None:
 def test_malformed_json_is_400(client: TestClient) -> None:
     r = client.post("/v1/maps", content=b"{not json", headers={"Content-Type": "application/json"})
     assert r.status_code == 400 and r.json()["field"] == "body"
+    # bodies the JSON parser cannot even read: still 400 naming the body, with the reason
+    store = str(Path(tempfile.mkdtemp()))
+    roomy = Settings(redis_url=f"redis://127.0.0.1:{free_port()}/0", store=store, demo_size=200, demo_sites=2)
+    with TestClient(create_app(roomy)) as c:
+        for body, why in ((b'{"city": "\xff\xfe"}', "UTF-8"), (b"[" * 3000 + b"]" * 3000, "nested"),
+                          (b'{"top_agl": 1' + b"0" * 5000 + b"}", "digits")):
+            r = c.post("/v1/maps", content=body, headers={"Content-Type": "application/json"})
+            assert r.status_code == 400, r.text
+            p = r.json()
+            assert p["field"] == "body" and p["code"] == "malformed-body" and why in p["reason"], p
 
 
 def test_openapi_documents_everything(client: TestClient) -> None:

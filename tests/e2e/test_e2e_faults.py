@@ -159,6 +159,9 @@ def test_worker_killed_mid_batch_the_batch_is_healed(tmp_path: Path) -> None:
         mid = c.get(loc).json()
         assert mid["status"] == "running" and mid["progress"] < 100, mid
         t_kill = time.monotonic()
+        while c.get("/readyz").status_code == 200:  # the dead worker stops counting within 6 s
+            assert time.monotonic() - t_kill < 8, "readyz still counts the killed worker"
+            time.sleep(0.2)
         stack.start_worker()
         job = wait_job(c, loc, timeout=120)
         assert job["status"] == "successful", job
