@@ -53,9 +53,10 @@ RENDER_SLICE = "covpath.render_slice"
 ROUTES: dict[str, dict[str, str]] = {
     BUILD_MAP: {"queue": QUEUE_BUILDS},
     BUILD_TILE: {"queue": QUEUE_BUILDS},
-    FINALIZE_MAP: {"queue": QUEUE_BUILDS},
 }
-"""Builds go to their own queue; everything else to :data:`QUEUE_PLANS` (the default)."""
+"""A build's first step and its tiles go to their own queue; everything else to :data:`QUEUE_PLANS` (the
+default), ``finalize_map`` included: it only checks the chunks and sets a flag, and behind the tiles of
+other builds it waited (56 s at 99 % with two builds queued)."""
 
 
 def make_app(include: list[str] | None = None) -> Celery:

@@ -68,6 +68,7 @@ def test_reliability_configuration() -> None:
         assert CovpathError in t.dont_autoretry_for and not issubclass(CovpathError, t.autoretry_for)
         assert t.retry_backoff and t.retry_jitter and t.retry_backoff_max == 60
     assert c.task_routes["covpath.build_tile"]["queue"] == "builds" and c.task_default_queue == "plans"
+    assert "covpath.finalize_map" not in c.task_routes  # a short task: never behind other builds' tiles
     assert c.task_serializer == "json" and c.accept_content == ["json"]
 
 
