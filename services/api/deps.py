@@ -8,6 +8,7 @@ city metadata, the demo city's id). Store calls are blocking, so they run in the
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import hmac
 import json
 from collections import OrderedDict
@@ -156,11 +157,17 @@ class Services:
 
     # -- queue ---------------------------------------------------------------------------------------
     async def send(self, name: str, args: list[Any]) -> None:
-        """Enqueue task ``name`` (routed to its queue by :mod:`services.queue`)."""
+        """Enqueue task ``name`` (routed to its queue by :mod:`services.queue`). Any failure to publish
+        is a 503: Redis down, or full and refusing writes (which can leave kombu's pooled producer
+        connections broken, so they are dropped and the next send starts from fresh ones)."""
         try:
             await run_in_threadpool(self.celery.send_task, name, args=args)
         except (KombuOperationalError, OSError) as e:
             raise ServiceUnavailable(f"cannot queue the task: {e}") from e
+        except Exception as e:  # noqa: BLE001 - e.g. an OOM reply, then kombu's AttributeError on reuse
+            with contextlib.suppress(Exception):
+                self.celery.pool.force_close_all()
+            raise ServiceUnavailable(f"cannot queue the task ({type(e).__name__}); retry shortly") from e
 
     async def submit(
         self, process: str, task: str, args: Callable[[str], list[Any]], *, claim: str | None = None,

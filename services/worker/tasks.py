@@ -104,6 +104,10 @@ def error_record(exc: BaseException) -> dict[str, Any]:
                             "line, a narrower corridor or a larger lattice", "params")
     if isinstance(exc, CovpathError):
         return {"code": exc.code, "field": exc.field, "reason": exc.reason, "detail": str(exc)}
+    if isinstance(exc, redis.exceptions.RedisError):  # down, or full and refusing writes: retry later
+        return {"code": "service-unavailable", "field": None,
+                "reason": f"Redis could not store the result ({type(exc).__name__}); retry shortly",
+                "detail": str(exc)[:300]}
     return {"code": "internal-error", "field": None, "reason": f"{type(exc).__name__}: {exc}",
             "detail": "the worker failed; see its log"}
 

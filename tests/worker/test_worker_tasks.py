@@ -201,3 +201,13 @@ def test_a_job_whose_worker_died_is_sent_again(worker_env: dict) -> None:
     assert tasks.heal_jobs(r, stall_s=30) == 1
     assert r.hget(keys.job(jid), "status") == b"successful" and store.map_state(spec.map_id) == "complete"
     assert tasks.heal_jobs(r, stall_s=30) == 0 and not r.hexists(keys.WATCH, jid)  # final: unwatched
+
+
+def test_a_redis_failure_is_recorded_as_503_not_500() -> None:
+    from services.api.errors import CODE_STATUS
+    from services.worker.tasks import error_record
+
+    full = redis.exceptions.OutOfMemoryError("command not allowed when used memory > 'maxmemory'")
+    rec = error_record(full)
+    assert CODE_STATUS[rec["code"]][0] == 503 and "retry" in rec["reason"]
+    assert CODE_STATUS[error_record(RuntimeError("bug"))["code"]][0] == 500
