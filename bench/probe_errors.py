@@ -1,0 +1,178 @@
+"""Probe: bad and costly requests against a real service, by category; every answer must be a 4xx
+problem+json naming a field (or a 503 with Retry-After), never a 5xx otherwise.
+
+Starts a stack (Redis, one worker, the API with an API key) on a small demo city, builds a map, then
+sends each category's requests with ``httpx`` and counts the answers by status. ``--write`` replaces the
+``## Bad input`` section of bench/RESULTS.md.
+
+    python bench/probe_errors.py [--write]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+from _results import machine, write_section  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from services.procs import Stack  # noqa: E402
+
+SECTION = "## Bad input (bench/probe_errors.py)"
+KEY = "probe-key-0123456789abcdef"
+J = {"Content-Type": "application/json"}
+
+
+def tif(n: int) -> bytes:
+    from rasterio.io import MemoryFile
+    from rasterio.transform import from_origin
+
+    with MemoryFile() as mem:
+        with mem.open(driver="GTiff", height=n, width=n, count=1, dtype="float32", crs="EPSG:31370",
+                      transform=from_origin(100000.0, 200000.0 + n, 1.0, 1.0)) as dst:
+            dst.write(np.full((1, n, n), 10.0, np.float32))
+        return mem.read()
+
+
+def categories(info: dict[str, Any]) -> dict[str, list[tuple[str, str, dict[str, Any]]]]:
+    """``{category: [(method, url, httpx kwargs), ...]}``."""
+    mid = info["map_id"]
+    x0, y0, x1, y1 = info["bounds"]["bbox"]
+    s, g = {"x": x0 + 20, "y": y0 + 20}, {"x": x1 - 20, "y": y1 - 20}
+    path = {"map": mid, "band": "lte1800", "planner": "caastar", "start": s, "goal": g}
+    bad_ids = ["..", "%2e%2e", "%00", "a" * 300, "ABCDEF0123456789", "0123456789abcde", "demo2", "x y",
+               "%ff", "0123456789abcdefg"]
+    out: dict[str, list[tuple[str, str, dict[str, Any]]]] = {
+        "ids (cities, maps, jobs)": [
+            *(("GET", f"/v1/cities/{i}", {}) for i in bad_ids),
+            *(("GET", f"/v1/maps/{i}", {}) for i in bad_ids),
+            *(("GET", f"/v1/jobs/{i}", {}) for i in bad_ids),
+            *(("POST", "/v1/maps", {"json": {"city": i}}) for i in bad_ids),
+            *(("POST", "/v1/paths", {"json": {**path, "map": i}}) for i in bad_ids),
+        ],
+        "non-finite and out-of-range numbers": [
+            *(("POST", "/v1/maps", {"content": f'{{"area": [{v}, 0, 10, 10]}}', "headers": J})
+              for v in ("Infinity", "-Infinity", "NaN", "1e400")),
+            *(("POST", "/v1/maps", {"content": f'{{"top_agl": {v}}}', "headers": J})
+              for v in ("Infinity", "NaN", "-5", "1e9")),
+            *(("POST", "/v1/paths", {"content": f'{{"map": "{mid}", "band": "lte1800", "start": '
+                                                f'{{"x": {v}, "y": 1}}, "goal": {{"x": 1, "y": 2}}}}',
+                                     "headers": J}) for v in ("Infinity", "NaN", "1e400")),
+            *(("GET", f"/v1/maps/{mid}/point?band=lte1800&x={s['x']}&y={s['y']}&agl={v}", {})
+              for v in ("nan", "inf", "-1", "1e6")),
+            *(("POST", "/v1/paths", {"json": {**path, "start": {"lon": v, "lat": 51}}}) for v in (200, -181)),
+        ],
+        "malformed bodies": [
+            ("POST", "/v1/paths", {"content": b"{not json", "headers": J}),
+            ("POST", "/v1/paths", {"content": b'{"map": "\xff\xfe"}', "headers": J}),
+            ("POST", "/v1/paths", {"content": b"[" * 3000 + b"]" * 3000, "headers": J}),
+            ("POST", "/v1/maps", {"content": b'{"top_agl": 1' + b"0" * 5000 + b"}", "headers": J}),
+            ("POST", "/v1/paths", {"content": b"", "headers": J}),
+            ("POST", "/v1/paths", {"content": b"[]", "headers": J}),
+            ("POST", "/v1/paths", {"json": {**path, "extra": 1, "params": {"bogus": 1}}}),
+            ("POST", "/v1/cities", {"files": {"sites": ("s.csv", b"id,x\n1,2\n")}}),
+            ("POST", "/v1/cities", {"files": {"dsm": ("d.tif", b"not a tiff"), "sites": ("s.csv", b"x")}}),
+        ],
+        "unknown names": [
+            ("POST", "/v1/paths", {"json": {**path, "planner": "dijkstra"}}),
+            ("POST", "/v1/paths?format=gpx", {"json": path}),
+            ("POST", "/v1/paths", {"json": {**path, "band": "lte900"}}),
+            ("POST", "/v1/maps", {"json": {"bands": ["lte900"]}}),
+            ("POST", "/v1/maps", {"json": {"antenna": "yagi"}}),
+            ("GET", "/v1/no-such-route", {}),
+            ("DELETE", "/v1/maps", {}),
+        ],
+        "positions": [
+            ("POST", "/v1/paths", {"json": {**path, "start": {"x": 0, "y": 0}}}),
+            ("POST", "/v1/paths", {"json": {**path, "start": {"x": s["x"]}}}),
+            ("POST", "/v1/paths", {"json": {**path, "start": {**s, "agl": 600}}}),
+            ("POST", "/v1/paths", {"json": {**path, "start": {**s, "agl": 1, "z": 3}}}),
+            ("POST", "/v1/paths", {"json": {**path, "start": {**s, "lon": 3.7, "lat": 51}}}),
+        ],
+        "cost limits": [
+            ("POST", "/v1/paths", {"content": b" " * 2_000_000, "headers": J}),
+            ("POST", "/v1/paths", {"content": (b" " * 1000 for _ in range(2000)), "headers": J}),
+            ("POST", "/v1/paths/batch", {"json": {"requests": [path] * 1001}}),
+            ("POST", "/v1/maps", {"json": {"antenna": "sector3", "area": None, "top_agl": 500,
+                                           "bands": ["lte1800", "nr3500", "mmw28"]}}),
+            ("POST", "/v1/paths", {"json": {**path, "planner": "caa3d",
+                                            "params": {"lattice_m": 1, "corridor_width_m": 2000}}}),
+            ("POST", "/v1/cities", {"files": {"dsm": ("d.tif", tif(200)), "sites": (
+                "s.csv", "id,x,y,height\n" + "".join(f"s{k},{100050 + k % 90},200050,20\n"
+                                                     for k in range(2500)))}}),
+        ],
+        "auth": [
+            ("GET", "/v1/cities", {"headers": {"X-API-Key": ""}}),
+            ("GET", "/v1/cities", {"headers": {"X-API-Key": "wrong-key-but-long-enough"}}),
+            ("GET", "/v1/cities", {"headers": {"X-API-Key": KEY.upper()}}),
+            ("POST", "/v1/paths", {"headers": {"X-API-Key": "x" * 300}, "json": path}),
+        ],
+    }
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--write", action="store_true")
+    args = ap.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="covpath-probe-") as tmp:
+        stack = Stack(Path(tmp), workers=1, demo_size=400, demo_sites=4, api_keys=KEY, log_level="WARNING",
+                      max_cells=10, max_map_voxels=10**7, max_search_nodes=10**6)
+        try:
+            stack.start()
+            with httpx.Client(base_url=stack.base_url, timeout=60, headers={"X-API-Key": KEY}) as c:
+                r = c.post("/v1/maps", json={"bands": ["lte1800"]})
+                job = r.json()
+                while job.get("status") not in ("successful", "failed") and "map_id" not in job:
+                    job = c.get(f"/v1/jobs/{job['jobID']}").json()
+                mid = job.get("mapID") or job.get("map_id")
+                info = c.get(f"/v1/maps/{mid}").json()
+                total_5xx = 0
+                for cat, reqs in categories(info).items():
+                    counts: Counter[int] = Counter()
+                    unnamed = 0
+                    for method, url, kw in reqs:
+                        if "X-API-Key" in kw.get("headers", {}):  # the probe's own key, not the client's
+                            with httpx.Client(base_url=stack.base_url, timeout=60) as bare:
+                                resp = bare.request(method, url, **kw)
+                        else:
+                            resp = c.request(method, url, **kw)
+                        counts[resp.status_code] += 1
+                        if resp.status_code >= 400:
+                            ok = resp.headers.get("content-type", "").startswith("application/problem+json")
+                            named = ok and resp.json().get("field")
+                            if not ok or (resp.status_code in (400, 413, 422) and not named):
+                                unnamed += 1
+                    n5 = sum(v for k, v in counts.items() if k >= 500 and k != 503)
+                    total_5xx += n5
+                    rows.append((cat, sum(counts.values()), dict(sorted(counts.items())), n5, unnamed))
+                    print(cat, dict(sorted(counts.items())), "5xx:", n5, "no field:", unnamed, flush=True)
+        finally:
+            stack.stop()
+    md = "\n".join([
+        f"Machine: {machine()}. A real stack (Redis, one worker, the API with an API key) on a 400 m demo "
+        "city; limits lowered where a category needs them (max_cells 10, max_map_voxels 1e7, "
+        "max_search_nodes 1e6). Every 4xx is problem+json; the last column counts 400/413/422 answers "
+        "without a field.", "",
+        "| category | requests | answers by status | 5xx | 4xx without problem+json or field |",
+        "|---|---|---|---|---|",
+        *(f"| {c} | {n} | {s} | {n5} | {u} |" for c, n, s, n5, u in rows),
+        "", f"Total: {sum(r[1] for r in rows)} requests, {sum(r[3] for r in rows)} 5xx.",
+    ])
+    print(md)
+    if args.write:
+        write_section(SECTION, md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
