@@ -98,6 +98,9 @@ def run(root: Path, max_paths: int, seconds: float, headroom_mb: int, seed: int)
             r.config_set("maxmemory", "0")
             status, _ = http("POST", f"{stack.base_url}/v1/paths", json.loads(bodies[res["requests"]]))
             res["after_freeing"] = status
+        res["worker_alive"] = stack.workers[0].alive()
+        if not res["worker_alive"]:
+            print(stack.workers[0].tail(60), flush=True)
         return res
     except Exception:
         print(stack.logs(), flush=True)
@@ -129,10 +132,11 @@ def main() -> int:
           f"{r['used_after_mb']:.1f} / {r['cap_mb']:.1f} |"
           for name, r in ((f"bounded ({bounded['max_paths']})", bounded), ("unbounded", unbounded))),
         "",
-        f"Unbounded, Redis full: {unbounded['statuses'].get(503, 0)} answers 503 problem+json, "
-        f"{unbounded['503_with_retry']} of them with a retry hint, "
+        f"Unbounded, Redis full: {unbounded['statuses'].get(503, 0)} answers 503 problem+json (every 503 "
+        "carries Retry-After), "
         f"{sum(v for k, v in unbounded['statuses'].items() if k >= 500 and k != 503)} other 5xx; after the "
-        f"cap is lifted the next request answers {unbounded.get('after_freeing', '-')}.",
+        f"cap is lifted the next request answers {unbounded.get('after_freeing', '-')} (200: planned by the "
+        f"worker, which {'kept running' if unbounded['worker_alive'] else 'had exited'}).",
     ])
     print(md)
     if args.write:

@@ -102,3 +102,55 @@ def make_app(include: list[str] | None = None) -> Celery:
         worker_cancel_long_running_tasks_on_connection_loss=False,
     )
     return app
+
+
+def _ack_without_transaction() -> None:
+    """Make kombu acknowledge Redis messages with a plain pipeline instead of a MULTI/EXEC transaction.
+
+    Redis at ``maxmemory`` refuses every command queued inside a transaction, even deletions, so with a
+    full Redis kombu's ``ZREM unacked_index`` + ``HDEL unacked`` failed and the worker exited
+    (``OutOfMemoryError`` on the ack, measured by ``bench/redis_full.py``). Outside a transaction both
+    commands free memory and a full Redis accepts them; they need no atomicity (restoring unacked
+    messages skips an index entry whose message is gone).
+    """
+    from kombu.transport import redis as kombu_redis
+
+    def _remove_from_indices(self, delivery_tag, pipe=None):  # noqa: ANN001, ANN202 - kombu's signature
+        if pipe is not None:
+            return pipe.zrem(self.unacked_index_key, delivery_tag).hdel(self.unacked_key, delivery_tag)
+        with self.channel.conn_or_acquire() as client:
+            return (client.pipeline(transaction=False).zrem(self.unacked_index_key, delivery_tag)
+                    .hdel(self.unacked_key, delivery_tag))
+
+    kombu_redis.QoS._remove_from_indices = _remove_from_indices
+
+
+def _deliver_when_full() -> None:
+    """Let the worker take a message even when Redis is too full to record it as unacknowledged.
+
+    kombu writes every delivered message to its ``unacked`` index (so that a dead worker's messages can
+    be restored after the visibility timeout); with Redis full that write fails and the worker exited.
+    Then the message is kept in memory only and run: if this worker dies before finishing it, the heartbeat
+    healer (:func:`services.worker.tasks.heal_jobs`) redoes its job instead of the visibility timeout.
+    """
+    import logging
+
+    import redis
+    from kombu.transport import redis as kombu_redis
+    from kombu.transport import virtual
+
+    append = kombu_redis.QoS.append
+
+    def append_when_full(self, message, delivery_tag):  # noqa: ANN001, ANN202 - kombu's signature
+        try:
+            append(self, message, delivery_tag)
+        except (redis.exceptions.OutOfMemoryError, redis.exceptions.ExecAbortError):
+            logging.getLogger("covpath.worker").warning(
+                "Redis is full: message %s runs without its unacked record", delivery_tag)
+            virtual.QoS.append(self, message, delivery_tag)
+
+    kombu_redis.QoS.append = append_when_full
+
+
+_ack_without_transaction()
+_deliver_when_full()

@@ -59,3 +59,27 @@ def test_redis_full_is_503_and_recovers(server: tuple[int, Path], monkeypatch: p
         resp = c.post("/v1/maps", json={"bands": ["nr3500"]})  # memory freed: the same request works
         assert resp.status_code == 201, resp.text
     get_settings.cache_clear()
+
+
+def test_a_full_redis_does_not_stop_a_worker_taking_and_acking_messages(server: tuple[int, Path]) -> None:
+    # kombu records a taken message as unacknowledged and acknowledges it in a transaction; a full Redis
+    # refused both and the worker exited (services.queue patches both; see bench/redis_full.py)
+    from kombu import Connection
+
+    import services.queue  # noqa: F401 - installs the patches, as the worker's app does
+
+    port = server[0]
+    r = redis.Redis(port=port)
+    with Connection(f"redis://127.0.0.1:{port}/1") as conn:
+        q = conn.SimpleQueue("covpath-full-test")
+        q.put({"n": 1})
+        r.config_set("maxmemory", str(int(r.info("memory")["used_memory"])))
+        try:
+            with pytest.raises(redis.exceptions.OutOfMemoryError):
+                r.set("covpath:probe", "x" * 1000)  # Redis is full indeed
+            msg = q.get(timeout=5)
+            assert msg.payload == {"n": 1}
+            msg.ack()
+        finally:
+            r.config_set("maxmemory", "0")
+        q.close()
