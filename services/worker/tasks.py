@@ -256,6 +256,25 @@ def job_lease(client: redis.Redis, job_id: str, stall_s: float) -> Iterator[None
         t.join()
 
 
+def _lost(client: redis.Redis, watch: str, job_id: str, stall_s: float, started_only: bool) -> bool:
+    """Whether the job ``job_id`` of the watch list ``watch`` lost its worker and this caller heals it:
+    live (``running``, or also ``accepted`` unless ``started_only``), no update and no lease
+    (:func:`job_lease`) for ``stall_s`` seconds, and the heal lock taken (one worker heals a job per
+    ``stall_s``). A job that is no longer live leaves the watch list."""
+    status, updated = client.hmget(keys.job(job_id), "status", "updated_ts")
+    state = status.decode() if status is not None else None
+    if state not in ("accepted", "running"):
+        client.hdel(watch, job_id)
+        return False
+    if started_only and state != "running":
+        return False
+    if updated is not None and time.time() - float(updated) < stall_s:
+        return False
+    if client.exists(keys.job_lease(job_id)):  # a task of it runs: slow, not lost
+        return False
+    return bool(client.set(keys.heal_lock(job_id), "1", nx=True, ex=max(1, int(stall_s))))
+
+
 def heal_builds(client: redis.Redis, stall_s: float) -> int:
     """Enqueue again the missing tiles of every running build with no tile written for ``stall_s``
     seconds and no tile being computed (its lease lapsed; :func:`job_lease`), or its ``finalize_map``
@@ -269,15 +288,7 @@ def heal_builds(client: redis.Redis, stall_s: float) -> int:
     n = 0
     for raw_id, raw in client.hgetall(keys.BUILDS).items():
         job_id = raw_id.decode()
-        status, updated = client.hmget(keys.job(job_id), "status", "updated_ts")
-        if status is None or status.decode() not in ("accepted", "running"):
-            client.hdel(keys.BUILDS, job_id)
-            continue
-        if updated is not None and time.time() - float(updated) < stall_s:
-            continue
-        if client.exists(keys.job_lease(job_id)):  # a tile is being computed: slow, not lost
-            continue
-        if not client.set(keys.heal_lock(job_id), "1", nx=True, ex=max(1, int(stall_s))):
+        if not _lost(client, keys.BUILDS, job_id, stall_s, started_only=False):
             continue
         build = json.loads(raw)
         done = {m.decode() for m in client.smembers(keys.tiles_done(build["map_id"]))}
@@ -301,15 +312,7 @@ def heal_jobs(client: redis.Redis, stall_s: float) -> int:
     n = 0
     for raw_id, raw in client.hgetall(keys.WATCH).items():
         job_id = raw_id.decode()
-        status, updated = client.hmget(keys.job(job_id), "status", "updated_ts")
-        if status is None or status.decode() not in ("accepted", "running"):
-            client.hdel(keys.WATCH, job_id)
-            continue
-        if status.decode() != "running" or client.exists(keys.job_lease(job_id)):
-            continue
-        if updated is not None and time.time() - float(updated) < stall_s:
-            continue
-        if not client.set(keys.heal_lock(job_id), "1", nx=True, ex=max(1, int(stall_s))):
+        if not _lost(client, keys.WATCH, job_id, stall_s, started_only=True):
             continue
         w = json.loads(raw)
         log.warning("job %s (%s): its worker stopped for %.0f s; sending its task again", job_id, w["task"],
