@@ -43,34 +43,30 @@ async def unique_load(host: str, port: int, bodies: list[bytes], seconds: float,
                       clients: int = 4) -> dict[str, Any]:
     """Closed loop of distinct requests for ``seconds``: answers by status."""
     statuses: dict[int, int] = {}
-    retry_after = 0
     nxt = 0
     t_end = time.perf_counter() + seconds
 
     async def client() -> None:
-        nonlocal nxt, retry_after
+        nonlocal nxt
         c = Conn(host, port)
         try:
             while time.perf_counter() < t_end and nxt < len(bodies):
                 body = bodies[nxt]
                 nxt += 1
                 try:
-                    status, raw = await c.post("/v1/paths", body)
+                    status, _ = await c.post("/v1/paths", body)
                 except (ConnectionError, asyncio.IncompleteReadError):
-                    status, raw = 0, b""  # the connection was reset: counted as status 0
+                    status = 0  # the connection was reset: counted as status 0
                     c.close()
                     c = Conn(host, port)
                 statuses[status] = statuses.get(status, 0) + 1
-                if status == 503 and b"retry" in raw.lower():
-                    retry_after += 1
         finally:
             c.close()
 
     t0 = time.perf_counter()
     await asyncio.gather(*(client() for _ in range(clients)))
     n = sum(statuses.values())
-    return {"requests": n, "statuses": dict(sorted(statuses.items())), "rps": n / (time.perf_counter() - t0),
-            "503_with_retry": retry_after}
+    return {"requests": n, "statuses": dict(sorted(statuses.items())), "rps": n / (time.perf_counter() - t0)}
 
 
 def run(root: Path, max_paths: int, seconds: float, headroom_mb: int, seed: int) -> dict[str, Any]:

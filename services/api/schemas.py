@@ -12,12 +12,13 @@ from fastapi import Query
 from pydantic import BaseModel, ConfigDict, Field
 
 from covpath.bands import DEFAULT_BANDS
+from covpath.city import CONTENT_ID
 from covpath.formats import FORMATS
 from covpath.request import PlanRequest
 from services.api.errors import PROBLEM_JSON
 
-MapId = Annotated[str, Field(pattern=r"^[0-9a-f]{16}$", description="a map's content-addressed id")]
-CityRef = Annotated[str, Field(pattern=r"^(demo|[0-9a-f]{16})$", max_length=16,
+MapId = Annotated[str, Field(pattern=f"^{CONTENT_ID}$", description="a map's content-addressed id")]
+CityRef = Annotated[str, Field(pattern=f"^(demo|{CONTENT_ID})$", max_length=16,
                                description="'demo' or a city's content-addressed id (16 hex digits)")]
 JobId = Annotated[str, Field(pattern=r"^[0-9a-f]{32}$", description="a job's id (32 hex digits)")]
 Finite = Annotated[float, Field(allow_inf_nan=False)]

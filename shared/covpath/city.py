@@ -24,6 +24,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from covpath.errors import InvalidInput
 
+CONTENT_ID = r"[0-9a-f]{16}"
+"""The form of every content-addressed id (cities, maps): 16 lower-case hex digits of a SHA-256."""
+
 MAX_HOLE_SHARE = 0.01
 """Largest share of NaN/nodata pixels a DSM may have; smaller holes are filled from their neighbours."""
 

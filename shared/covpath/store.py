@@ -38,7 +38,7 @@ import zarr
 from zarr.codecs import BloscCodec
 
 from covpath import _kernels
-from covpath.city import City, CityMeta
+from covpath.city import CONTENT_ID, City, CityMeta
 from covpath.coverage import CoverageMap
 from covpath.errors import InvalidInput, MapNotReady, NotFound
 from covpath.metrics import OUTAGE_DB
@@ -66,13 +66,13 @@ def _write_concurrently(writes: list[tuple[zarr.Array, tuple, np.ndarray]]) -> N
         f.result()
 
 
-CONTENT_ID = re.compile(r"[0-9a-f]{16}")
-"""City and map ids: 16 lower-case hex digits (a content hash). Nothing else names a store path."""
+_CONTENT_ID = re.compile(CONTENT_ID)
+"""City and map ids (:data:`covpath.city.CONTENT_ID`): nothing else names a store path."""
 
 
 def is_content_id(value: object) -> bool:
     """Whether ``value`` is a city or map id (so it can never name another path of the store)."""
-    return isinstance(value, str) and CONTENT_ID.fullmatch(value) is not None
+    return isinstance(value, str) and _CONTENT_ID.fullmatch(value) is not None
 
 
 class Store:

@@ -41,7 +41,7 @@ from pydantic import Field, model_validator
 from covpath import _kernels
 from covpath.antennas import AntennaModel, sector_gain_db
 from covpath.bands import BandConfig
-from covpath.city import Area, City, Frozen
+from covpath.city import CONTENT_ID, Area, City, Frozen
 from covpath.errors import InputTooLarge
 from covpath.propagation import MODELS, path_loss_db
 
@@ -73,7 +73,7 @@ class FarField(Frozen):
 class MapSpec(Frozen):
     """Everything a map's content depends on; hashed into the map id."""
 
-    city_id: Annotated[str, Field(pattern=r"^[0-9a-f]{16}$")]
+    city_id: Annotated[str, Field(pattern=f"^{CONTENT_ID}$")]
     bands: tuple[BandConfig, ...] = Field(min_length=1)
     antenna: AntennaModel = AntennaModel()
     area: Area
