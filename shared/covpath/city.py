@@ -98,6 +98,9 @@ class CityMeta(Frozen):
     sites: tuple[Site, ...]
     area: Area = Field(description="default evaluation area; a map build may choose another")
     ground_source: str = Field(default="dtm", description="'dtm', 'footprints', 'estimated:<method>'")
+    vertical_crs: str | None = Field(
+        default=None, description="vertical CRS of the heights when the input named one ('EPSG:5717')"
+    )
 
 
 def default_area(shape: tuple[int, int], margin: int = DEFAULT_MARGIN_M) -> Area:

@@ -22,6 +22,13 @@ def transformer(src: int, dst: int) -> Transformer:
     return Transformer.from_crs(f"EPSG:{int(src)}", f"EPSG:{int(dst)}", always_xy=True)
 
 
+def utm_epsg(lon: float, lat: float) -> int:
+    """EPSG code of the WGS 84 UTM zone containing ``(lon, lat)`` (326zz north, 327zz south; the
+    standard 6-degree zones, without the Norway/Svalbard exceptions)."""
+    zone = min(int((float(lon) + 180.0) // 6.0) + 1, 60)
+    return (32600 if float(lat) >= 0 else 32700) + zone
+
+
 def to_lonlat(epsg: int | None, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """WGS 84 lon/lat of map coordinates (``None`` for a local grid without CRS)."""
     if epsg is None:

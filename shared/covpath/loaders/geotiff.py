@@ -27,7 +27,9 @@ from typing import Any, Literal
 
 import numpy as np
 import rasterio
+import rasterio.crs
 import rasterio.errors
+import rasterio.warp
 from pyproj import CRS
 from pyproj.exceptions import CRSError
 from rasterio.enums import Resampling
@@ -37,13 +39,14 @@ from rasterio.warp import reproject
 from scipy import ndimage
 
 from covpath.city import MAX_HOLE_SHARE, Area, City
+from covpath.crs import utm_epsg
 from covpath.errors import CovpathError, InputTooLarge, InvalidInput
 from covpath.loaders._common import (
     _PIXEL_RTOL,
     _RASTER_ERRORS,
     SitesInput,
+    _epsg_checked,
     _local_file,
-    _metric_epsg,
     _short,
 )
 from covpath.loaders.ground import estimate_ground, ground_method
@@ -58,6 +61,7 @@ class _Raster:
     transform: Affine
     crs: rasterio.crs.CRS
     epsg: int
+    vertical: str | None = None
 
     @property
     def pixel(self) -> float:
@@ -168,6 +172,7 @@ def load_geotiff_city(
         area=area,
         max_sites=max_sites,
         ground_source=ground_source,
+        vertical_crs=surf.vertical,
     )
 
 
@@ -196,7 +201,7 @@ def _read_geotiff(data: str | Path | bytes, field: str, max_pixels: int) -> _Ras
 def _read_open(src: Any, field: str, max_pixels: int) -> _Raster:
     if src.count < 1:
         raise InvalidInput("has no raster band", field)
-    epsg = _raster_epsg(src.crs, field)
+    epsg, vertical = _raster_crs(src, field)
     t = src.transform
     if abs(t.b) > 1e-12 * abs(t.a) or abs(t.d) > 1e-12 * abs(t.e):
         raise InvalidInput(f"has a rotated or sheared transform {tuple(t)[:6]}; only north-up grids", field)
@@ -221,18 +226,84 @@ def _read_open(src: Any, field: str, max_pixels: int) -> _Raster:
     if a < 0:  # east-to-west: flip the columns
         values, c, a = values[:, ::-1], c + a * cols, -a
     transform = Affine(a, 0.0, c, 0.0, e, f)
-    return _Raster(np.ascontiguousarray(values), transform, src.crs, epsg)
+    return _Raster(np.ascontiguousarray(values), transform, src.crs, epsg, vertical)
 
 
-def _raster_epsg(rio_crs: Any, field: str) -> int:
-    """The EPSG code of a raster's CRS, which must be projected with metre axes."""
+def _raster_crs(src: Any, field: str) -> tuple[int, str | None]:
+    """The horizontal EPSG code of a raster's CRS and its vertical CRS (``"EPSG:5717"``, a name or None).
+
+    rasterio (GDAL and its own PROJ database) identifies the CRS: the GeoTIFF's keys name it by EPSG
+    code, and the PROJ database bundled with pyproj may be older and fail to recognise the same
+    definition (EPSG:3067 and 3879 with PROJ 9.5 against 9.7), so pyproj is only asked to split a
+    compound CRS. The horizontal part must be projected with metre axes; one in feet is refused with the
+    commands that convert it.
+    """
+    rio_crs = src.crs
     if rio_crs is None:
         raise InvalidInput("has no CRS; a DSM must be georeferenced in a projected metric CRS", field)
+    horizontal, vertical = rio_crs, None
+    wkt = rio_crs.to_wkt()
+    if wkt.lstrip().upper().startswith(("COMPD_CS", "COMPOUNDCRS")):
+        try:
+            parts = CRS.from_wkt(wkt).sub_crs_list
+            horizontal = rasterio.crs.CRS.from_wkt(parts[0].to_wkt())
+        except (CRSError, rasterio.errors.CRSError, IndexError, ValueError) as exc:
+            raise InvalidInput(f"has a compound CRS that cannot be split: {_short(exc)}", field) from exc
+        vertical = _crs_label(parts[1]) if len(parts) > 1 else None
+    label = _crs_name(horizontal)
+    if not horizontal.is_projected:
+        raise InvalidInput(
+            f"CRS {label!r} is not projected (geographic coordinates in degrees); "
+            "reproject to a projected metric CRS such as the local UTM zone",
+            field,
+        )
+    epsg = horizontal.to_epsg()
+    unit, factor = horizontal.linear_units_factor
+    if abs(factor - 1.0) > 1e-12:
+        raise InvalidInput(_not_metres(src, label, epsg, unit, factor), field)
+    if vertical is not None and _vertical_factor(parts[1]) not in (None, 1.0):
+        raise InvalidInput(f"vertical CRS {vertical!r} is not in metres", field)
+    if epsg is None:
+        raise InvalidInput(f"CRS {label!r} has no EPSG code; use an EPSG-registered CRS", field)
+    return _epsg_checked(int(epsg), field), vertical
+
+
+def _crs_name(crs: Any) -> str:
     try:
-        crs = CRS.from_wkt(rio_crs.to_wkt())
-    except (CRSError, ValueError) as exc:
-        raise InvalidInput(f"has a CRS pyproj cannot read: {_short(exc)}", field) from exc
-    return _metric_epsg(crs, field)
+        return str(CRS.from_wkt(crs.to_wkt()).name)
+    except (CRSError, ValueError):
+        return str(crs)
+
+
+def _crs_label(crs: CRS) -> str:
+    """``"EPSG:5717"`` when the CRS names its code, else its name."""
+    auth = crs.to_json_dict().get("id") or {}
+    if auth.get("authority") and auth.get("code"):
+        return f"{auth['authority']}:{auth['code']}"
+    found = crs.to_authority(min_confidence=90)
+    return f"{found[0]}:{found[1]}" if found else str(crs.name)
+
+
+def _vertical_factor(crs: CRS) -> float | None:
+    factors = {ax.unit_conversion_factor for ax in crs.axis_info}
+    return factors.pop() if len(factors) == 1 else None
+
+
+def _not_metres(src: Any, label: str, epsg: int | None, unit: str, factor: float) -> str:
+    """How to convert a raster whose CRS is in feet (or another unit) to metres."""
+    code = f"EPSG:{epsg}" if epsg else label
+    try:
+        left, bottom, right, top = src.bounds
+        lon, lat = rasterio.warp.transform(src.crs, "EPSG:4326", [(left + right) / 2], [(top + bottom) / 2])
+        target = f"EPSG:{utm_epsg(lon[0], lat[0])}"
+    except (rasterio.errors.RasterioError, ValueError, CRSError):
+        target = "EPSG:<the local UTM zone>"
+    return (
+        f"CRS {label!r} ({code}) has its axes in {unit}, not metres (1 {unit} = {factor:.7g} m). "
+        f"Reproject to a metric CRS first, e.g. `gdalwarp -t_srs {target} -tr 1 1 -r max "
+        f"dsm.tif dsm_m.tif` ({target} is the UTM zone of its centre), and if its heights are in "
+        f"{unit} too, scale them: `gdal_calc.py -A dsm_m.tif --calc=A*{factor:.7g} --outfile=dsm_m2.tif`"
+    )
 
 
 def _one_metre_grid(r: _Raster, field: str, max_pixels: int) -> tuple[Affine, tuple[int, int]]:

@@ -327,6 +327,7 @@ def _make_city(
     area: Area | None,
     ground_source: str,
     max_sites: int = MAX_SITES,
+    vertical_crs: str | None = None,
 ) -> City:
     dsm = np.ascontiguousarray(dsm, dtype=np.float32)
     ground = np.minimum(np.ascontiguousarray(ground, dtype=np.float32), dsm)
@@ -357,6 +358,7 @@ def _make_city(
             sites=site_list,
             area=area if area is not None else default_area(dsm.shape),
             ground_source=ground_source,
+            vertical_crs=vertical_crs,
         )
     except pydantic.ValidationError as exc:
         raise _from_validation(exc, "", {}) from exc
