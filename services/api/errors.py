@@ -217,8 +217,11 @@ def problem_of(exc: BaseException, instance: str | None = None) -> JSONResponse:
         title = getattr(exc, "title", None) if isinstance(exc, ServiceError) else None
         if title is None:
             title = next((_TITLES[c] for c in type(exc).__mro__ if c in _TITLES), "Error")
+        extra = {}
+        if len(exc.problems) > 1:  # an input checked as a whole: every problem found
+            extra["errors"] = [{"field": f, "reason": r} for f, r in exc.problems]
         return problem(status, title, exc.code, detail=str(exc), field=exc.field, reason=exc.reason,
-                       instance=instance, type_uri=getattr(exc, "type_uri", None))
+                       instance=instance, type_uri=getattr(exc, "type_uri", None), **extra)
     if _redis_full(exc):
         return problem(503, ServiceUnavailable.title, ServiceUnavailable.code, instance=instance,
                        reason="Redis is full (maxmemory) and refuses new writes; retry shortly")

@@ -101,6 +101,9 @@ class CityMeta(Frozen):
     vertical_crs: str | None = Field(
         default=None, description="vertical CRS of the heights when the input named one ('EPSG:5717')"
     )
+    notes: tuple[str, ...] = Field(
+        default=(), description="what the import did with the inputs: defaults filled, cells merged, ..."
+    )
 
 
 def default_area(shape: tuple[int, int], margin: int = DEFAULT_MARGIN_M) -> Area:

@@ -13,10 +13,23 @@ class CovpathError(Exception):
 
     code = "covpath-error"
 
-    def __init__(self, reason: str, field: str | None = None) -> None:
+    def __init__(
+        self, reason: str, field: str | None = None, problems: tuple[tuple[str | None, str], ...] = ()
+    ) -> None:
         super().__init__(reason if field is None else f"{field}: {reason}")
         self.reason = reason
         self.field = field
+        self.problems: tuple[tuple[str | None, str], ...] = problems or ((field, reason),)
+        """Every ``(field, reason)`` found, for inputs checked as a whole (a sites file): the first is
+        ``field``/``reason``."""
+
+    @classmethod
+    def many(cls, problems: list[tuple[str | None, str]]) -> CovpathError:
+        """One error for several problems: named by the first, carrying all in :attr:`problems`."""
+        field, reason = problems[0]
+        if len(problems) > 1:
+            reason = f"{reason} (and {len(problems) - 1} more problem(s) in this input)"
+        return cls(reason, field, tuple(problems))
 
 
 class InvalidInput(CovpathError):

@@ -11,7 +11,7 @@ from loaders_support import EPSG, assert_invalid, fc
 from pyproj import Transformer
 
 from covpath.errors import InvalidInput
-from covpath.loaders import load_sites
+from covpath.loaders import SitesOptions, load_sites, read_sites
 
 SITES_XY = [
     ("A1", 150_123.25, 169_876.5, 30.0),
@@ -107,7 +107,6 @@ def test_sites_geojson_lonlat_and_map() -> None:
     [
         ("id,x,height\na,1,20\n", "sites"),  # missing y
         ("id,x,y\na,1,2\n", "sites"),  # missing height
-        ("id,x,y,height,colour\na,1,2,20,red\n", "sites"),  # unknown column
         ("id,x,y,lon,lat,height\na,1,2,3,4,20\n", "sites"),  # both positions
         ("id,x,y,height\n", "sites"),  # no sites
         ("", "sites"),
@@ -130,12 +129,6 @@ def test_sites_geojson_lonlat_and_map() -> None:
             ' "properties": {"id": "a", "height": 3},'
             ' "geometry": {"type": "LineString", "coordinates": [[0, 0], [1, 1]]}}]}',
             "sites[0].geometry",
-        ),
-        (
-            '{"type": "FeatureCollection", "features": [{"type": "Feature",'
-            ' "properties": {"id": "a", "height": 3, "colour": 1},'
-            ' "geometry": {"type": "Point", "coordinates": [4, 50]}}]}',
-            "sites[0].properties",
         ),
     ],
 )
@@ -168,3 +161,114 @@ def test_sites_over_the_limit_are_refused() -> None:
     with pytest.raises(InputTooLarge) as e:
         load_sites(text, max_sites=5)
     assert e.value.field == "sites" and "6 sites" in e.value.reason
+
+
+def test_sites_columns_by_alias_and_by_mapping() -> None:
+    to_ll = Transformer.from_crs(f"EPSG:{EPSG}", "EPSG:4326", always_xy=True)
+    lon, lat = to_ll.transform(150_123.25, 169_876.5)
+    text = ("Site ID,Longitude,LAT,antenna_height_agl,Azimuth,operator\n"
+            f"A1,{lon:.10f},{lat:.10f},30,0;180,Elisa\n")
+    sites, notes = read_sites(text, crs_epsg=EPSG)
+    assert sites[0].id == "A1" and abs(sites[0].x - 150_123.25) < 0.01 and sites[0].height_agl == 30
+    assert [s.azimuth_deg for s in sites[0].sectors] == [0.0, 180.0]
+    assert any("ignored column(s) ['operator']" in n for n in notes), notes
+    # a CSV whose names are not aliases, mapped explicitly
+    text = "tower,east,nrth,ant_h\nT1,150500,169500,42\n"
+    with pytest.raises(InvalidInput) as ei:
+        load_sites(text, crs_epsg=EPSG)
+    reasons = [r for _, r in ei.value.problems]  # "east" and "ant_h" are aliases of x and height
+    assert len(reasons) == 2 and "missing column 'id'" in reasons[0] and "missing column 'y'" in reasons[1]
+    opts = SitesOptions(columns={"id": "tower", "x": "east", "y": "nrth", "height": "ant_h"})
+    (site_,) = load_sites(text, crs_epsg=EPSG, options=opts)
+    assert (site_.id, site_.x, site_.y, site_.height_agl) == ("T1", 150500, 169500, 42)
+    with pytest.raises(InvalidInput) as ei:
+        load_sites(text, crs_epsg=EPSG, options=SitesOptions(columns={"heigth": "ant_h", "x": "nope"}))
+    assert ei.value.field == "sites_columns" and len(ei.value.problems) >= 2
+    # two columns that both give one field
+    with pytest.raises(InvalidInput) as ei:
+        load_sites("id,lon,longitude,lat,height\na,4,4,50,20\n", crs_epsg=EPSG)
+    assert "choose one" in ei.value.reason
+
+
+def test_sites_crs_column() -> None:
+    # x,y in UTM 31N, the map in Belgian Lambert 72: converted; EPSG:4326 means lon/lat
+    to_utm = Transformer.from_crs(f"EPSG:{EPSG}", "EPSG:32631", always_xy=True)
+    to_ll = Transformer.from_crs(f"EPSG:{EPSG}", "EPSG:4326", always_xy=True)
+    ux, uy = to_utm.transform(150_500.0, 169_500.0)
+    lon, lat = to_ll.transform(150_500.0, 169_500.0)
+    for text in (f"id,x,y,height,crs\na,{ux:.4f},{uy:.4f},20,EPSG:32631\n",
+                 f"id,x,y,height,crs\na,{lon:.10f},{lat:.10f},20,EPSG:4326\n"):
+        (s,) = load_sites(text, crs_epsg=EPSG)
+        assert abs(s.x - 150_500) < 0.01 and abs(s.y - 169_500) < 0.01, text
+    with pytest.raises(InvalidInput) as ei:
+        load_sites(f"id,x,y,height,crs\na,1,2,20,EPSG:32631\nb,1,2,20,EPSG:{EPSG}\n", crs_epsg=EPSG)
+    assert ei.value.field == "sites.crs"
+
+
+def test_every_problem_of_a_sites_file_is_reported_at_once() -> None:
+    text = ("id,x,y,height,height_ref,downtilt\n"
+            "a,150100,169900,25,agl,10\n"
+            "b,150200,zz,30,agl,10\n"        # bad y
+            "c,150300,169700,nan,roofs,95\n"  # bad height, reference and tilt
+            "a,150400,169600,25,agl,10\n"    # duplicate id
+            ",150500,169500,600,agl,10\n"    # no id, too high
+            "f,150600,169400\n")             # short row
+    with pytest.raises(InvalidInput) as ei:
+        load_sites(text, crs_epsg=EPSG)
+    got = [(f, r) for f, r in ei.value.problems]
+    assert got[0][0] == "sites[5]" and "line 7" in got[0][1]  # the row problems come first
+    with pytest.raises(InvalidInput) as ei:
+        load_sites(text.rsplit("f,", 1)[0], crs_epsg=EPSG)
+    fields = [f for f, _ in ei.value.problems]
+    assert fields == ["sites[1].y", "sites[2].height", "sites[2].height_ref", "sites[2].downtilt",
+                      "sites[3].id", "sites[4].id"], ei.value.problems
+    assert all("line " in r for _, r in ei.value.problems)
+    assert "line 3" in ei.value.problems[0][1] and "5 more problem" in ei.value.reason
+
+
+def _ocid_city() -> tuple[np.ndarray, np.ndarray, tuple]:
+    """A 600 m x 600 m city in EPSG:31370 with a 20 m building in its north-west quarter."""
+    dsm = np.full((600, 600), 50.0, np.float32)
+    dsm[100:200, 100:200] = 70.0
+    return dsm, np.full_like(dsm, 50.0), (1.0, 0.0, 150_000.0, 0.0, -1.0, 170_000.0)
+
+
+def test_opencellid_export_is_filtered_merged_and_given_heights() -> None:
+    dsm, ground, t = _ocid_city()
+    to_ll = Transformer.from_crs(f"EPSG:{EPSG}", "EPSG:4326", always_xy=True)
+
+    def row(radio: str, net: int, cell: int, x: float, y: float, samples: int) -> str:
+        lon, lat = to_ll.transform(x, y)
+        return (f"{radio},206,{net},1001,{cell},0,{lon:.6f},{lat:.6f},500,{samples},1,"
+                "1600000000,1700000000,0\n")
+
+    header = "radio,mcc,net,area,cell,unit,lon,lat,range,samples,changeable,created,updated,averageSignal\n"
+    rows = [
+        row("LTE", 1, 11, 150_150, 169_850, 10),  # three cells of one mast on the roof, 20-35 m apart
+        row("LTE", 1, 12, 150_170, 169_850, 30),
+        row("NR", 1, 13, 150_160, 169_880, 10),
+        row("LTE", 1, 21, 150_450, 169_450, 5),   # a mast on bare ground
+        row("GSM", 1, 31, 150_300, 169_300, 5),   # another radio
+        row("LTE", 10, 41, 150_300, 169_300, 5),  # another operator
+        row("LTE", 1, 51, 160_000, 160_000, 5),   # off the map
+    ]
+    text = header + "".join(rows)
+    with pytest.raises(InvalidInput) as ei:  # two operators: which one?
+        read_sites(text, crs_epsg=EPSG, dsm=dsm, ground=ground, transform=t)
+    assert ei.value.field == "sites_operator" and "206-1 (5 cells)" in ei.value.reason
+    opts = SitesOptions(operator=(206, 1))
+    for body in (text, "".join(rows)):  # with and without the header
+        sites, notes = read_sites(body, crs_epsg=EPSG, dsm=dsm, ground=ground, transform=t, options=opts)
+        assert [s.id for s in sites] == ["206-1-1001-12", "206-1-1001-21"]
+        roof, mast = sites
+        # sample-weighted mean position: (10*150150 + 30*150170 + 10*150160) / 50
+        assert abs(roof.x - 150_164.0) < 0.05 and abs(roof.y - 169_856.0) < 0.05
+        assert roof.height_agl == pytest.approx(23.0) and mast.height_agl == pytest.approx(25.0)
+        text_notes = " ".join(notes)
+        assert "7 cells read" in text_notes and "1 cells outside the DSM dropped" in text_notes
+        assert "4 cells -> 2 sites (1 merged" in text_notes
+    # a mistake in a row is reported with its line
+    with pytest.raises(InvalidInput) as ei:
+        read_sites(header + rows[0].replace(",206,", ",x,"), crs_epsg=EPSG, dsm=dsm, ground=ground,
+                   transform=t, options=opts)
+    assert ei.value.field == "sites[0]" and "line 2" in ei.value.reason

@@ -63,8 +63,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._fn(args))
     except CovpathError as e:
-        where = f"{e.field}: " if e.field else ""
-        print(f"error: {where}{e.reason}", file=sys.stderr)
+        if len(e.problems) > 1:
+            print(f"error: {len(e.problems)} problems:", file=sys.stderr)
+            for field, reason in e.problems:
+                print(f"  {field + ': ' if field else ''}{reason}", file=sys.stderr)
+        else:
+            print(f"error: {e.field + ': ' if e.field else ''}{e.reason}", file=sys.stderr)
         return 2
     except BrokenPipeError:
         # the reader went away (`covpath maps | head -1`): stop quietly; point stdout at devnull so the

@@ -26,7 +26,7 @@ from covpath.loaders._common import Coords, SitesInput
 from covpath.loaders.footprints import MAX_BUILDING_HEIGHT_M, METRES_PER_LEVEL, load_footprints_city
 from covpath.loaders.geotiff import load_geotiff_city
 from covpath.loaders.ground import GROUND_TOL_M, estimate_ground, ground_method
-from covpath.loaders.sites import load_sites
+from covpath.loaders.sites import SitesOptions, load_sites, read_sites
 
 __all__ = [
     "GROUND_TOL_M",
@@ -39,4 +39,6 @@ __all__ = [
     "load_footprints_city",
     "load_geotiff_city",
     "load_sites",
+    "read_sites",
+    "SitesOptions",
 ]

@@ -215,7 +215,11 @@ def _number_list(value: Any, field: str) -> list[float]:
 
 
 def _from_validation(exc: pydantic.ValidationError, prefix: str, rename: Mapping[str, str]) -> InvalidInput:
-    err = exc.errors()[0]
+    return _from_validation_one(exc.errors()[0], prefix, rename)
+
+
+def _from_validation_one(err: Any, prefix: str, rename: Mapping[str, str]) -> InvalidInput:
+    """The :class:`InvalidInput` of one pydantic error, its location under ``prefix``."""
     path = prefix
     for part in err.get("loc", ()):
         if isinstance(part, int):
@@ -223,7 +227,7 @@ def _from_validation(exc: pydantic.ValidationError, prefix: str, rename: Mapping
         else:
             part = rename.get(str(part), str(part))
             path = f"{path}.{part}" if path else part
-    return InvalidInput(err.get("msg", str(exc)), path or None)
+    return InvalidInput(err.get("msg", "invalid"), path or None)
 
 
 def _short(exc: BaseException) -> str:

@@ -18,7 +18,7 @@ import math
 import re
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import shapely
@@ -42,7 +42,7 @@ from covpath.loaders._common import (
     _resolve_coords,
     _short,
 )
-from covpath.loaders.sites import MAX_SITES, _make_city
+from covpath.loaders.sites import MAX_SITES, SitesOptions, _make_city
 
 METRES_PER_LEVEL = 3.0
 """Building height per storey when a footprint gives ``building:levels`` instead of ``height``."""
@@ -64,7 +64,7 @@ def load_footprints_city(
     max_pixels: int = 25_000_000,
     max_sites: int = MAX_SITES,
     area: Area | None = None,
-    sites_format: Literal["csv", "geojson"] | None = None,
+    sites_options: SitesOptions | None = None,
 ) -> City:
     """Build a city by rasterising building footprints onto a terrain.
 
@@ -93,7 +93,7 @@ def load_footprints_city(
         Coordinates of the footprints: ``"lonlat"`` (WGS 84, the RFC 7946 default) or ``"map"`` (already
         in the map CRS). None: from the document's legacy ``crs`` member if it has one, else lon/lat.
         Lon/lat is converted to ``crs_epsg``, which it therefore needs.
-    name, max_pixels, max_sites, area, sites_format
+    name, max_pixels, max_sites, area, sites_options
         As for :func:`load_geotiff_city`; ``max_pixels`` limits the grid.
 
     Returns
@@ -175,7 +175,7 @@ def load_footprints_city(
         dsm=dsm,
         ground=ground,
         sites=sites,
-        sites_format=sites_format,
+        sites_options=sites_options,
         area=area,
         max_sites=max_sites,
         ground_source="footprints",

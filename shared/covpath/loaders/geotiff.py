@@ -23,7 +23,7 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import rasterio
@@ -50,7 +50,7 @@ from covpath.loaders._common import (
     _short,
 )
 from covpath.loaders.ground import estimate_ground, ground_method
-from covpath.loaders.sites import MAX_SITES, _make_city
+from covpath.loaders.sites import MAX_SITES, SitesOptions, _make_city
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,7 @@ def load_geotiff_city(
     max_sites: int = MAX_SITES,
     area: Area | None = None,
     window_m: int = 151,
-    sites_format: Literal["csv", "geojson"] | None = None,
+    sites_options: SitesOptions | None = None,
 ) -> City:
     """Load a city from a GeoTIFF DSM and, optionally, a GeoTIFF DTM.
 
@@ -118,8 +118,9 @@ def load_geotiff_city(
         Default evaluation area; :func:`~covpath.city.default_area` of the DSM when None.
     window_m
         Window of :func:`estimate_ground` (unused with a DTM).
-    sites_format
-        Format of ``sites`` when it is a file and the format cannot be told from its name.
+    sites_options
+        How to read ``sites`` when it is a file: format, column mapping, OpenCelliD rules
+        (:class:`~covpath.loaders.sites.SitesOptions`).
 
     Returns
     -------
@@ -168,7 +169,7 @@ def load_geotiff_city(
         dsm=surface,
         ground=ground,
         sites=sites,
-        sites_format=sites_format,
+        sites_options=sites_options,
         area=area,
         max_sites=max_sites,
         ground_source=ground_source,

@@ -20,12 +20,13 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import pydantic
+from pydantic import Field
 
-from covpath.city import Area, City, CityMeta, Sector, Site, default_area
+from covpath.city import Area, City, CityMeta, Frozen, Sector, Site, default_area
 from covpath.crs import WGS84, transformer
 from covpath.errors import InputTooLarge, InvalidInput
 from covpath.loaders._common import (
@@ -34,6 +35,7 @@ from covpath.loaders._common import (
     _check_epsg,
     _feature_list,
     _from_validation,
+    _from_validation_one,
     _load_text,
     _number,
     _number_list,
@@ -42,7 +44,39 @@ from covpath.loaders._common import (
     _short,
 )
 
-_CSV_COLUMNS = {"id", "x", "y", "lon", "lat", "height", "height_ref", "azimuths", "downtilt"}
+SiteFormat = Literal["csv", "geojson", "opencellid"]
+
+ALIASES: dict[str, tuple[str, ...]] = {
+    "id": ("id", "site_id", "site", "name", "site_name", "cell_id", "enodeb_id", "gnodeb_id"),
+    "x": ("x", "easting", "east", "x_m"),
+    "y": ("y", "northing", "north", "y_m"),
+    "lon": ("lon", "lng", "long", "longitude"),
+    "lat": ("lat", "latitude"),
+    "height": ("height", "height_m", "height_agl", "agl", "antenna_height", "antenna_height_agl",
+               "ant_height", "ant_h", "mast_height"),
+    "height_ref": ("height_ref", "height_reference"),
+    "azimuths": ("azimuths", "azimuth", "azimuth_deg", "az", "bearing"),
+    "downtilt": ("downtilt", "tilt", "downtilt_deg", "tilt_deg", "mechanical_tilt"),
+    "crs": ("crs", "epsg", "srid"),
+}
+"""CSV column names understood for each field (after lower-casing, blanks and hyphens as ``_``)."""
+
+
+class SitesOptions(Frozen):
+    """How to read a sites file: its format, a column mapping, and the OpenCelliD filters and rules.
+
+    ``columns`` maps a field (a key of :data:`ALIASES`) to the name of the column that holds it, for a
+    CSV whose names are not among the aliases (``{"height": "ant_h", "x": "east"}``)."""
+
+    format: SiteFormat | None = None
+    columns: dict[str, str] = Field(default_factory=dict)
+    radios: tuple[str, ...] = ("LTE", "NR")
+    operator: tuple[int, int] | None = Field(
+        default=None, description="OpenCelliD (mcc, net) to keep; needed when the file has several"
+    )
+    merge_m: Annotated[float, Field(ge=0, le=500)] = 50.0
+    roof_offset_m: Annotated[float, Field(ge=0, le=50)] = 3.0
+    mast_height_m: Annotated[float, Field(gt=0, le=300)] = 25.0
 
 
 @dataclass
@@ -58,31 +92,40 @@ class _SiteRecord:
     azimuths: Any = None
     downtilt: Any = None
     bands: Any = None
+    crs: Any = None
+    where: str = ""
+    """Where the record is in the file, for messages (``"line 5"``)."""
 
 
+_GEOJSON_PROPERTIES = {"id", "height", "height_ref", "azimuths", "downtilt", "bands"}
 
 MAX_SITES = 2000
 """Default limit of sites per city (a setting of the service: ``COVPATH_MAX_SITES``)."""
 
+
 def load_sites(
     data: str | Path | bytes,
     *,
-    fmt: Literal["csv", "geojson"] | None = None,
+    fmt: SiteFormat | None = None,
     crs_epsg: int | None = None,
     coords: Coords | None = None,
     ground: np.ndarray | None = None,
     dsm: np.ndarray | None = None,
     transform: Sequence[float] | None = None,
     max_sites: int = MAX_SITES,
+    options: SitesOptions | None = None,
 ) -> tuple[Site, ...]:
-    """Read base-station sites from CSV or GeoJSON (at most ``max_sites``).
+    """Read base-station sites from CSV, GeoJSON or an OpenCelliD export (at most ``max_sites``).
 
-    CSV: a header row, then one site per row. Columns (case-insensitive, no others allowed): ``id``;
-    the position as ``x,y`` (map CRS) or ``lon,lat`` (WGS 84 degrees); ``height`` (m); optional
-    ``height_ref`` (``agl``, the default: above the ground; ``roof``: above the DSM surface at the site's
-    pixel); optional ``azimuths`` (degrees clockwise from grid north, ``"0;120;240"``, one sector each;
-    empty: three sectors at 0/120/240) and ``downtilt`` (degrees, one value for all sectors or one per
-    azimuth; default 10).
+    CSV: a header row, then one site per row. Columns are matched case-insensitively through
+    :data:`ALIASES` (``lon``/``lng``/``longitude``, ``height``/``antenna_height_agl``/``agl``, ...) or
+    ``options.columns``; other columns are ignored (and listed in the notes of :func:`read_sites`). The
+    fields: ``id``; the position as ``x,y`` (map CRS) or ``lon,lat`` (WGS 84 degrees); ``height`` (m);
+    optional ``height_ref`` (``agl``, the default: above the ground; ``roof``: above the DSM surface at
+    the site's pixel); optional ``azimuths`` (degrees clockwise from grid north, ``"0;120;240"``, one
+    sector each; empty: three sectors at 0/120/240) and ``downtilt`` (degrees, one value for all sectors
+    or one per azimuth; default 10); optional ``crs`` (the same in every row: ``EPSG:<code>`` of the
+    ``x,y`` columns when they are not in the map CRS; ``EPSG:4326`` means they are lon/lat).
 
     GeoJSON: a FeatureCollection of Point features with the same properties (``id`` may also be the
     feature's ``id``; ``azimuths``/``downtilt`` may be JSON lists; an optional ``bands`` object of
@@ -90,21 +133,29 @@ def load_sites(
     document's legacy ``crs`` member names the map CRS (``{"type": "name", "properties": {"name":
     "EPSG:31370"}}``); a ``crs`` member naming EPSG:4326/CRS84 means lon/lat (always in lon, lat order).
 
+    OpenCelliD: see :mod:`covpath.loaders.opencellid` (it needs the city's rasters).
+
+    Every problem of the file is reported at once: the :class:`~covpath.errors.InvalidInput` raised
+    names the first and carries all in ``problems`` (``sites[k].<field>``, with the line and column).
+
     Parameters
     ----------
     data
         Path, bytes or text (a ``str`` with a newline or starting with ``{`` is content, else a path).
     fmt
-        ``"csv"`` or ``"geojson"``; None: from the file suffix (``.csv``/``.txt``, ``.geojson``/``.json``)
-        or else the content (``{`` first means GeoJSON).
+        ``"csv"``, ``"geojson"`` or ``"opencellid"``; None: ``options.format``, else from the file suffix
+        (``.csv``/``.txt``, ``.geojson``/``.json``) or the content (``{`` first means GeoJSON; an
+        OpenCelliD header or row means OpenCelliD).
     crs_epsg
         EPSG code of the map CRS (projected, metres); lon/lat positions are converted to it with pyproj
         (``always_xy``), so they need it. None: a local grid, map coordinates only.
     coords
         GeoJSON only, see above.
     ground, dsm, transform
-        The city's rasters and GDAL transform (north-up), needed only for ``height_ref=roof``:
-        ``height_agl = dsm - ground + height`` at the pixel containing the site.
+        The city's rasters and GDAL transform (north-up), needed only for ``height_ref=roof`` and
+        OpenCelliD: ``height_agl = dsm - ground + height`` at the pixel containing the site.
+    options
+        Column mapping and OpenCelliD rules (:class:`SitesOptions`).
 
     Returns
     -------
@@ -114,80 +165,198 @@ def load_sites(
     Raises
     ------
     InvalidInput
-        ``field="sites"`` for an unreadable file, a missing or unknown column, no sites; ``"sites[k]..."``
-        (k counts sites from 0) for a bad number, duplicate id, bad height reference or sector;
-        ``"crs_epsg"`` for lon/lat without a CRS or a non-metric CRS.
+        ``field="sites"`` for an unreadable file, a missing or ambiguous column, no sites;
+        ``"sites[k]..."`` (k counts sites from 0) for a bad number, duplicate id, bad height reference or
+        sector; ``"crs_epsg"`` for lon/lat without a CRS or a non-metric CRS.
     """
+    return read_sites(data, fmt=fmt, crs_epsg=crs_epsg, coords=coords, ground=ground, dsm=dsm,
+                      transform=transform, max_sites=max_sites, options=options)[0]
+
+
+def read_sites(
+    data: str | Path | bytes,
+    *,
+    fmt: SiteFormat | None = None,
+    crs_epsg: int | None = None,
+    coords: Coords | None = None,
+    ground: np.ndarray | None = None,
+    dsm: np.ndarray | None = None,
+    transform: Sequence[float] | None = None,
+    max_sites: int = MAX_SITES,
+    options: SitesOptions | None = None,
+) -> tuple[tuple[Site, ...], tuple[str, ...]]:
+    """:func:`load_sites` and its notes: what was ignored, merged or dropped, in words."""
     field = "sites"
+    opts = options or SitesOptions()
     text, suffix = _load_text(data, field)
-    if fmt is None:
-        if suffix in (".csv", ".txt"):
-            fmt = "csv"
-        elif suffix in (".geojson", ".json"):
-            fmt = "geojson"
-        else:
-            fmt = "geojson" if text.lstrip().startswith("{") else "csv"
+    fmt = fmt or opts.format or _sniff(text, suffix)
+    if crs_epsg is not None:
+        crs_epsg = _check_epsg(crs_epsg, "crs_epsg")
+    notes: list[str] = []
+    if fmt == "opencellid":
+        from covpath.loaders.opencellid import read_opencellid
+
+        if coords is not None:
+            raise InvalidInput("applies to GeoJSON only; OpenCelliD positions are lon/lat", "coords")
+        return read_opencellid(text, crs_epsg=crs_epsg, dsm=dsm, ground=ground, transform=transform,
+                               options=opts, max_sites=max_sites)
     if fmt == "csv":
         if coords is not None:
             raise InvalidInput("applies to GeoJSON only; CSV says x,y or lon,lat in its header", "coords")
-        records = _csv_records(text, field)
+        records = _csv_records(text, field, opts.columns, notes)
     elif fmt == "geojson":
         doc = _parse_json(text, field)
         features = _feature_list(doc, field)
         coords = _resolve_coords(doc, coords, crs_epsg, field)
-        records = [_geojson_record(k, feat, coords) for k, feat in enumerate(features)]
+        problems: list[tuple[str | None, str]] = []
+        records = []
+        for k, feat in enumerate(features):
+            try:
+                records.append(_geojson_record(k, feat, coords))
+            except InvalidInput as exc:
+                problems.extend(exc.problems)
+        if problems:
+            raise InvalidInput.many(problems)
+        ignored = sorted({p for f in features for p in (f.get("properties") or {})} - _GEOJSON_PROPERTIES)
+        if ignored:
+            notes.append(f"sites: ignored propert(ies) {ignored}")
     else:
-        raise InvalidInput(f"must be 'csv' or 'geojson', got {fmt!r}", "fmt")
+        raise InvalidInput(f"must be 'csv', 'geojson' or 'opencellid', got {fmt!r}", "fmt")
     if not records:
         raise InvalidInput("contains no sites", field)
     if len(records) > max_sites:
         raise InputTooLarge(f"has {len(records)} sites, more than the limit of {max_sites}", field)
-    if crs_epsg is not None:
-        crs_epsg = _check_epsg(crs_epsg, "crs_epsg")
+    src_epsg = _records_crs(records, crs_epsg)
     out: list[Site] = []
+    problems = []
     seen: dict[str, int] = {}
-    for rec in records:
-        site = _make_site(rec, crs_epsg, ground, dsm, transform)
+    for k, rec in enumerate(records):
+        site = _make_site(rec, crs_epsg, src_epsg, ground, dsm, transform, problems)
+        if site is None:
+            continue
         if site.id in seen:
-            raise InvalidInput(
-                f"duplicate site id {site.id!r} (first at sites[{seen[site.id]}])", f"{rec.field}.id"
-            )
-        seen[site.id] = len(out)
+            problems.append((f"{rec.field}.id", _at(rec, f"duplicate site id {site.id!r} (first at "
+                                                        f"sites[{seen[site.id]}])")))
+            continue
+        seen[site.id] = k
         out.append(site)
-    return tuple(out)
+    if problems:
+        raise InvalidInput.many(problems)
+    return tuple(out), tuple(notes)
 
 
-def _csv_records(text: str, field: str) -> list[_SiteRecord]:
+def _sniff(text: str, suffix: str) -> SiteFormat:
+    """The format of a sites file from its name or, failing that, its content."""
+    from covpath.loaders.opencellid import looks_like_opencellid
+
+    if suffix in (".geojson", ".json"):
+        return "geojson"
+    if text.lstrip().startswith("{"):
+        return "geojson"
+    return "opencellid" if looks_like_opencellid(text) else "csv"
+
+
+def _at(rec: _SiteRecord, reason: str) -> str:
+    return f"{reason} ({rec.where})" if rec.where else reason
+
+
+def _norm(name: str) -> str:
+    return "_".join(name.strip().lower().replace("-", " ").split())
+
+
+def _csv_rows(text: str, field: str) -> list[tuple[int, list[str]]]:
+    """The non-blank rows of a CSV with their line numbers (1-based)."""
     try:
         reader = csv.reader(io.StringIO(text))
-        rows = [row for row in reader if any(cell.strip() for cell in row)]
+        return [(reader.line_num, row) for row in reader if any(cell.strip() for cell in row)]
     except csv.Error as exc:
         raise InvalidInput(f"is not valid CSV: {_short(exc)}", field) from exc
+
+
+def _csv_columns(header: list[str], columns: Mapping[str, str], field: str,
+                 notes: list[str]) -> dict[str, int]:
+    """Field -> column index, from the explicit mapping first, then the aliases."""
+    names = [_norm(h) for h in header]
+    problems: list[tuple[str | None, str]] = []
+    out: dict[str, int] = {}
+    for key, col in columns.items():
+        if key not in ALIASES:
+            problems.append(("sites_columns", f"{key!r} is not a field; the fields are {sorted(ALIASES)}"))
+        elif _norm(col) not in names:
+            problems.append(("sites_columns", f"{key}={col!r}: no such column; the file has {header}"))
+        else:
+            out[key] = names.index(_norm(col))
+    taken = set(out.values())
+    for key, aliases in ALIASES.items():
+        if key in out:
+            continue
+        hits = [i for i, n in enumerate(names) if n in aliases and i not in taken]
+        if len(hits) > 1:
+            problems.append((field, f"columns {[header[i].strip() for i in hits]} all give {key!r}; "
+                                    f"choose one with sites_columns {key}=<column>"))
+        elif hits:
+            out[key] = hits[0]
+    dupes = sorted({n for n in names if names.count(n) > 1 and n})
+    if dupes:
+        problems.append((field, f"repeated column(s) {dupes}"))
+    has_xy, has_ll = bool(out.keys() & {"x", "y"}), bool(out.keys() & {"lon", "lat"})
+    if has_xy and has_ll:
+        problems.append((field, "has both x/y and lon/lat columns; give one position (or map one with "
+                                "sites_columns)"))
+    required = ["id", "height"] + (["lon", "lat"] if has_ll else ["x", "y"])
+    for key in required:
+        if key not in out:
+            problems.append((field, f"missing column {key!r}: name it one of {list(ALIASES[key])} or map "
+                                    f"it with sites_columns {key}=<column>; the file has {header}"))
+    if problems:
+        raise InvalidInput.many(problems)
+    ignored = [header[i].strip() for i in range(len(header)) if i not in out.values()]
+    if ignored:
+        notes.append(f"sites: ignored column(s) {ignored}")
+    renamed = {k: header[i].strip() for k, i in out.items() if _norm(header[i]) != k}
+    if renamed:
+        notes.append("sites: columns read as " + ", ".join(f"{k}={v!r}" for k, v in renamed.items()))
+    return out
+
+
+def _csv_records(text: str, field: str, columns: Mapping[str, str], notes: list[str]) -> list[_SiteRecord]:
+    rows = _csv_rows(text, field)
     if not rows:
         raise InvalidInput("is empty (expected a header row and one row per site)", field)
-    header = [h.strip().lower() for h in rows[0]]
-    unknown = [h for h in header if h not in _CSV_COLUMNS]
-    if unknown:
-        raise InvalidInput(f"unknown column(s) {unknown}; allowed: {sorted(_CSV_COLUMNS)}", field)
-    dupes = sorted({h for h in header if header.count(h) > 1})
-    if dupes:
-        raise InvalidInput(f"repeated column(s) {dupes}", field)
-    cols = set(header)
-    has_xy, has_ll = bool(cols & {"x", "y"}), bool(cols & {"lon", "lat"})
-    if has_xy and has_ll:
-        raise InvalidInput("has both x/y and lon/lat columns; give one position", field)
-    required = ["id", "height"] + (["lon", "lat"] if has_ll else ["x", "y"])
-    missing = [c for c in required if c not in cols]
-    if missing:
-        raise InvalidInput(f"missing column(s) {missing} (needs id, x,y or lon,lat, height)", field)
-    records = []
-    for k, row in enumerate(rows[1:]):
+    header = rows[0][1]
+    cols = _csv_columns(header, columns, field, notes)
+    records, problems = [], []
+    for k, (line, row) in enumerate(rows[1:]):
         where = f"{field}[{k}]"
         if len(row) != len(header):
-            raise InvalidInput(f"has {len(row)} values, the header has {len(header)} columns", where)
-        values = {h: cell.strip() for h, cell in zip(header, row, strict=True)}
-        records.append(_SiteRecord(field=where, **values))
+            problems.append((where, f"has {len(row)} values, the header has {len(header)} columns "
+                                    f"(line {line})"))
+            continue
+        values = {key: row[i].strip() for key, i in cols.items()}
+        records.append(_SiteRecord(field=where, where=f"line {line}", **values))
+    if problems:
+        raise InvalidInput.many(problems)
     return records
+
+
+def _records_crs(records: list[_SiteRecord], crs_epsg: int | None) -> int | None:
+    """The EPSG code of the ``x,y`` of the records from their ``crs`` column (None: the map CRS)."""
+    values = {str(r.crs).strip().upper() for r in records if r.crs not in (None, "")}
+    if not values:
+        return None
+    if len(values) > 1:
+        raise InvalidInput(f"must be the same in every row, got {sorted(values)}", "sites.crs")
+    value = values.pop()
+    code = value.removeprefix("EPSG:")
+    if not code.isdigit():
+        raise InvalidInput(f"must be EPSG:<code>, got {value!r}", "sites.crs")
+    epsg = int(code)
+    if epsg == WGS84:
+        return WGS84
+    epsg = _check_epsg(epsg, "sites.crs")
+    if crs_epsg is None and epsg is not None:
+        raise InvalidInput(f"says EPSG:{epsg}, but the map has no CRS to convert to", "sites.crs")
+    return epsg
 
 
 def _geojson_record(k: int, feat: Any, coords: Coords) -> _SiteRecord:
@@ -204,12 +373,6 @@ def _geojson_record(k: int, feat: Any, coords: Coords) -> _SiteRecord:
     props = feat.get("properties") or {}
     if not isinstance(props, Mapping):
         raise InvalidInput("must be an object", f"{where}.properties")
-    allowed = {"id", "height", "height_ref", "azimuths", "downtilt", "bands"}
-    unknown = sorted(set(props) - allowed)
-    if unknown:
-        raise InvalidInput(
-            f"unknown propert(ies) {unknown}; allowed: {sorted(allowed)}", f"{where}.properties"
-        )
     pos = {"lon": xy[0], "lat": xy[1]} if coords == "lonlat" else {"x": xy[0], "y": xy[1]}
     return _SiteRecord(
         field=where,
@@ -226,15 +389,62 @@ def _geojson_record(k: int, feat: Any, coords: Coords) -> _SiteRecord:
 def _make_site(
     rec: _SiteRecord,
     crs_epsg: int | None,
+    src_epsg: int | None,
     ground: np.ndarray | None,
     dsm: np.ndarray | None,
     transform: Sequence[float] | None,
-) -> Site:
+    problems: list[tuple[str | None, str]],
+) -> Site | None:
+    """The site of a record, or None with every problem of the record appended to ``problems``."""
     where = rec.field
+    found: list[tuple[str | None, str]] = []
+
+    def get(fn: Any, *args: Any) -> Any:
+        try:
+            return fn(*args)
+        except InvalidInput as exc:
+            found.append((exc.field, _at(rec, exc.reason)))
+            return None
+
+    site_id = None
     if rec.id is None or isinstance(rec.id, bool) or str(rec.id).strip() == "":
-        raise InvalidInput("is missing", f"{where}.id")
-    site_id = str(rec.id).strip()
-    if rec.lon is not None or rec.lat is not None:
+        found.append((f"{where}.id", _at(rec, "is missing")))
+    else:
+        site_id = str(rec.id).strip()
+    lonlat = rec.lon is not None or rec.lat is not None
+    if src_epsg == WGS84 and not lonlat:  # x,y columns said to be lon/lat by the crs column
+        rec.lon, rec.lat, rec.x, rec.y, lonlat = rec.x, rec.y, None, None, True
+    xy = get(_position, rec, lonlat, crs_epsg, src_epsg)
+    height = get(_number, rec.height, f"{where}.height")
+    ref = "agl" if rec.height_ref in (None, "") else str(rec.height_ref).strip().lower()
+    if ref not in ("agl", "roof"):
+        found.append((f"{where}.height_ref", _at(rec, f"must be 'agl' or 'roof', got {rec.height_ref!r}")))
+    elif ref == "roof" and xy is not None and height is not None:
+        roof = get(_roof_height, xy[0], xy[1], ground, dsm, transform, where)
+        height = None if roof is None else height + roof
+    sectors = get(_sectors, rec.azimuths, rec.downtilt, where)
+    if found or xy is None or height is None or site_id is None:
+        problems.extend(found)
+        return None
+    kwargs: dict[str, Any] = {}
+    if sectors is not None:
+        kwargs["sectors"] = sectors
+    if rec.bands is not None:
+        kwargs["bands"] = rec.bands
+    try:
+        return Site(id=site_id, x=float(xy[0]), y=float(xy[1]), height_agl=height, **kwargs)
+    except pydantic.ValidationError as exc:
+        for e in exc.errors():
+            one = _from_validation_one(e, where, {"height_agl": "height"})
+            problems.append((one.field, _at(rec, one.reason)))
+        return None
+
+
+def _position(rec: _SiteRecord, lonlat: bool, crs_epsg: int | None, src_epsg: int | None
+              ) -> tuple[float, float]:
+    """A record's position in the map CRS."""
+    where = rec.field
+    if lonlat:
         lon, lat = _number(rec.lon, f"{where}.lon"), _number(rec.lat, f"{where}.lat")
         if not -180.0 <= lon <= 180.0:
             raise InvalidInput(f"must be in [-180, 180] degrees, got {lon}", f"{where}.lon")
@@ -247,24 +457,13 @@ def _make_site(
         x, y = transformer(WGS84, crs_epsg).transform(lon, lat)
         if not (math.isfinite(x) and math.isfinite(y)):
             raise InvalidInput(f"({lon}, {lat}) has no position in EPSG:{crs_epsg}", f"{where}.lon")
-    else:
-        x, y = _number(rec.x, f"{where}.x"), _number(rec.y, f"{where}.y")
-    height = _number(rec.height, f"{where}.height")
-    ref = "agl" if rec.height_ref in (None, "") else str(rec.height_ref).strip().lower()
-    if ref == "roof":
-        height += _roof_height(x, y, ground, dsm, transform, where)
-    elif ref != "agl":
-        raise InvalidInput(f"must be 'agl' or 'roof', got {rec.height_ref!r}", f"{where}.height_ref")
-    kwargs: dict[str, Any] = {}
-    sectors = _sectors(rec.azimuths, rec.downtilt, where)
-    if sectors is not None:
-        kwargs["sectors"] = sectors
-    if rec.bands is not None:
-        kwargs["bands"] = rec.bands
-    try:
-        return Site(id=site_id, x=float(x), y=float(y), height_agl=height, **kwargs)
-    except pydantic.ValidationError as exc:
-        raise _from_validation(exc, where, {"height_agl": "height"}) from exc
+        return float(x), float(y)
+    x, y = _number(rec.x, f"{where}.x"), _number(rec.y, f"{where}.y")
+    if src_epsg is not None and crs_epsg is not None and src_epsg != crs_epsg:
+        x, y = transformer(src_epsg, crs_epsg).transform(x, y)
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise InvalidInput(f"has no position in the map CRS EPSG:{crs_epsg}", f"{where}.x")
+    return float(x), float(y)
 
 
 def _sectors(azimuths: Any, downtilt: Any, where: str) -> tuple[Sector, ...] | None:
@@ -323,25 +522,27 @@ def _make_city(
     dsm: np.ndarray,
     ground: np.ndarray,
     sites: SitesInput,
-    sites_format: Literal["csv", "geojson"] | None,
+    sites_options: SitesOptions | None,
     area: Area | None,
     ground_source: str,
     max_sites: int = MAX_SITES,
     vertical_crs: str | None = None,
+    extra_notes: tuple[str, ...] = (),
 ) -> City:
     dsm = np.ascontiguousarray(dsm, dtype=np.float32)
     ground = np.minimum(np.ascontiguousarray(ground, dtype=np.float32), dsm)
     if isinstance(sites, str | Path | bytes | bytearray):
-        site_list = load_sites(
+        site_list, notes = read_sites(
             bytes(sites) if isinstance(sites, bytearray) else sites,
-            fmt=sites_format,
             crs_epsg=crs_epsg,
             ground=ground,
             dsm=dsm,
             transform=transform,
             max_sites=max_sites,
+            options=sites_options,
         )
     else:
+        notes = ()
         try:
             site_list = tuple(sites)
         except TypeError as exc:
@@ -359,6 +560,7 @@ def _make_city(
             area=area if area is not None else default_area(dsm.shape),
             ground_source=ground_source,
             vertical_crs=vertical_crs,
+            notes=(*extra_notes, *notes),
         )
     except pydantic.ValidationError as exc:
         raise _from_validation(exc, "", {}) from exc
