@@ -73,6 +73,9 @@ class MapRequest(BaseModel):
     area: tuple[Finite, Finite, Finite, Finite] | None = Field(
         None, description="[xmin, ymin, xmax, ymax] in the city's CRS; default: the city's evaluation area"
     )
+    area_lonlat: tuple[Finite, Finite, Finite, Finite] | None = Field(
+        None, description="the area as [lon0, lat0, lon1, lat1] (WGS 84): the map-CRS box enclosing it"
+    )
     top_agl: float = Field(120.0, gt=10.0, le=500.0, allow_inf_nan=False,
                            description="volume top above the highest ground, m")
     tile: int = Field(512, ge=8, le=1024, description="tile edge (columns) of the build's fan-out: at most "

@@ -68,6 +68,8 @@ def city_document(city_id: str, meta: Any, builtin: bool = False) -> dict[str, A
         "bounds": {"bbox": bbox, "bbox_lonlat": lonlat_bbox(bbox, meta.crs_epsg)},
         "area": {**a.model_dump(), "bbox": area_bbox(meta.transform, a.row0, a.row1, a.col0, a.col1)},
         "ground_source": meta.ground_source,
+        "vertical_crs": meta.vertical_crs,
+        "notes": list(meta.notes),
         "sites": [{"id": s.id, "x": s.x, "y": s.y, "height_agl": s.height_agl, "sectors": len(s.sectors)}
                   for s in meta.sites],
         "links": [{"rel": "self", "href": f"/v1/cities/{city_id}", "type": "application/json"},

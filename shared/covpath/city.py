@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field
 from typing import Annotated
 
@@ -104,6 +105,54 @@ class CityMeta(Frozen):
     notes: tuple[str, ...] = Field(
         default=(), description="what the import did with the inputs: defaults filled, cells merged, ..."
     )
+
+
+MIN_AREA_M = 100
+"""The smallest default evaluation area an import leaves inside the margin (see :func:`import_area`)."""
+
+
+def import_area(shape: tuple[int, int]) -> tuple[Area, str | None]:
+    """The default evaluation area of an imported city and a note when it is not the usual one.
+
+    The area is the grid minus :data:`DEFAULT_MARGIN_M` (250 m) on every side, for every input (a DSM,
+    footprints, OpenStreetMap): the margin holds the buildings and sites that shadow or serve the area's
+    edge. A grid too small to keep :data:`MIN_AREA_M` inside the margin (under 600 m on a side) gets the
+    whole grid as its area, and the note says so, instead of an area of a few metres.
+    """
+    rows, cols = shape
+    m = DEFAULT_MARGIN_M
+    if rows >= 2 * m + MIN_AREA_M and cols >= 2 * m + MIN_AREA_M:
+        return Area(row0=m, row1=rows - m, col0=m, col1=cols - m), None
+    return Area(row0=0, row1=rows, col0=0, col1=cols), (
+        f"area: the grid ({cols} x {rows} m) is too small for the default {m} m margin around a "
+        f"{MIN_AREA_M} m area; the area is the whole grid, so what lies beyond its edges is not seen "
+        "(give an area, or a larger input)"
+    )
+
+
+def area_from_bounds(transform: tuple[float, ...], shape: tuple[int, int],
+                     bounds: tuple[float, float, float, float], field: str = "area") -> Area:
+    """The pixels whose centres lie in ``bounds`` = ``(xmin, ymin, xmax, ymax)`` (map CRS) of a north-up
+    1 m grid, checked to be inside the grid and at least 8 m x 8 m (:class:`InvalidInput` naming
+    ``field`` otherwise)."""
+    try:
+        xmin, ymin, xmax, ymax = (float(v) for v in bounds)
+    except (TypeError, ValueError):
+        raise InvalidInput("must be four numbers xmin, ymin, xmax, ymax", field) from None
+    if not all(math.isfinite(v) for v in (xmin, ymin, xmax, ymax)):
+        raise InvalidInput("must be four finite numbers", field)
+    if not (xmax > xmin and ymax > ymin):
+        raise InvalidInput("must be [xmin, ymin, xmax, ymax] with xmax > xmin and ymax > ymin", field)
+    c, f = transform[2], transform[5]
+    col0, col1 = math.ceil(xmin - c - 0.5), math.floor(xmax - c - 0.5) + 1
+    row0, row1 = math.ceil(f - ymax - 0.5), math.floor(f - ymin - 0.5) + 1
+    rows, cols = shape
+    if col0 < 0 or row0 < 0 or col1 > cols or row1 > rows:
+        raise InvalidInput(f"{[xmin, ymin, xmax, ymax]} is not inside the city's extent "
+                           f"[{c}, {f - rows}, {c + cols}, {f}]", field)
+    if col1 - col0 < 8 or row1 - row0 < 8:
+        raise InvalidInput("must be at least 8 m x 8 m", field)
+    return Area(row0=row0, row1=row1, col0=col0, col1=col1)
 
 
 def default_area(shape: tuple[int, int], margin: int = DEFAULT_MARGIN_M) -> Area:

@@ -26,11 +26,12 @@ def square(x: float, y: float, side: float) -> list:
 def test_footprint_rasterised_to_exact_pixels() -> None:
     doc = fc(feature(square(1000, 2000, 20), height=15))
     s = Site(id="a", x=1010, y=2010, height_agl=30)
-    city = load_footprints_city(doc, sites=[s], coords="map", crs_epsg=EPSG)
-    # default bounds: footprint +- 250 m, whole metres
+    city = load_footprints_city(doc, sites=[s], coords="map", crs_epsg=EPSG, margin_m=250)
+    # bounds: footprint +- 250 m, whole metres; too small for the default area's margin: all of it
     assert city.meta.transform == (1.0, 0.0, 750.0, 0.0, -1.0, 2270.0)
     assert city.meta.shape == (520, 520)
-    assert city.meta.area == Area(row0=250, row1=270, col0=250, col1=270)
+    assert city.meta.area == Area(row0=0, row1=520, col0=0, col1=520)
+    assert any("too small for the default 250 m margin" in n for n in city.meta.notes)
     assert city.meta.ground_source == "footprints"
     assert city.meta.crs_epsg == EPSG
     building = city.dsm > 0
@@ -145,7 +146,7 @@ def test_footprint_parameter_errors() -> None:
         load_footprints_city(doc, sites=s, coords="map", terrain=np.zeros((10, 10)), bounds=(0, 0, 20, 20))
     assert_invalid(ei, "terrain")
     with pytest.raises(InputTooLarge) as ei:
-        load_footprints_city(doc, sites=s, coords="map", max_pixels=1000)
+        load_footprints_city(doc, sites=s, coords="map", max_pixels=1000, margin_m=50)
     assert_invalid(ei, "bounds")
     with pytest.raises(InvalidInput) as ei:
         load_footprints_city(doc, sites=s, coords="map", bounds=(100, 100, 200, 200))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, File, Form, Path, Response, UploadFile
 
@@ -41,45 +41,63 @@ async def _read(f: UploadFile | None) -> bytes | None:
 @router.post(
     "",
     status_code=201,
-    summary="Create a city from a DSM GeoTIFF (optional DTM) or building footprints, plus sites",
+    summary="Create a city from a DSM GeoTIFF (optional DTM), footprints or OpenStreetMap, plus sites",
     description=(
-        "Multipart form. Give exactly one of `dsm` (GeoTIFF, projected metric CRS with an EPSG code) or "
+        "Multipart form. Give exactly one of `dsm` (GeoTIFF, any EPSG projected CRS in metres), "
         "`footprints` (GeoJSON polygons with `height` or `building:levels`; lon/lat unless the document "
-        "names its CRS, converted to `crs_epsg`). `sites` is CSV (`id,x,y,height[,height_ref,azimuths,"
-        "downtilt]` or `lon,lat` instead of `x,y`) or GeoJSON points. The answer carries the city's "
-        "content-addressed id: uploading the same inputs again gives the same id (200)."
+        "names its CRS, converted to `crs_epsg`) or `osm` (an OpenStreetMap extract, .osm.pbf or .osm: its "
+        "buildings, heights from tags, levels or a default per type, cut to `bbox`, in `crs_epsg` or the "
+        "local UTM zone). `sites` is CSV (columns `id`, `x,y` or `lon,lat`, `height`, optional `height_ref`, "
+        "`azimuths`, `downtilt`, `crs`, or their aliases; `sites_columns` maps others), GeoJSON points or "
+        "an OpenCelliD export (`sites_radios`, `sites_operator`, `sites_merge_m`). Every problem of a "
+        "sites file is listed in `errors`. The answer carries the city's content-addressed id and `notes` "
+        "on what the import did: uploading the same inputs again gives the same id (200)."
     ),
     responses={**PROBLEMS, 200: {"description": "the city already existed"}},
 )
 async def create_city(
     svc: ServicesDep,
     response: Response,
-    sites: Annotated[UploadFile, File(description="sites, CSV or GeoJSON")],
+    sites: Annotated[UploadFile, File(description="sites: CSV, GeoJSON or OpenCelliD CSV")],
     dsm: Annotated[UploadFile | None, File(description="surface model, GeoTIFF")] = None,
     dtm: Annotated[UploadFile | None, File(description="terrain model, GeoTIFF (optional)")] = None,
     footprints: Annotated[UploadFile | None, File(description="building footprints, GeoJSON")] = None,
+    osm: Annotated[UploadFile | None, File(description="OpenStreetMap extract (.osm.pbf, .osm)")] = None,
     name: Annotated[str, Form(min_length=1, max_length=128)] = "city",
-    crs_epsg: Annotated[int | None, Form(description="map CRS for footprints (EPSG code)")] = None,
+    crs_epsg: Annotated[int | None, Form(description="map CRS for footprints or osm (EPSG code)")] = None,
+    bbox: Annotated[str | None, Form(description="osm: LON0,LAT0,LON1,LAT1 to cut", max_length=200)] = None,
+    sites_format: Annotated[Literal["csv", "geojson", "opencellid"] | None, Form()] = None,
+    sites_columns: Annotated[str | None, Form(description="CSV columns by field: id=name,height=ant_h",
+                                              max_length=1000)] = None,
+    sites_radios: Annotated[str | None, Form(description="OpenCelliD radios (LTE,NR)",
+                                             max_length=100)] = None,
+    sites_operator: Annotated[str | None, Form(description="OpenCelliD MCC-NET", max_length=20)] = None,
+    sites_merge_m: Annotated[float | None, Form(description="OpenCelliD merge distance, m (50)")] = None,
 ) -> dict[str, Any]:
-    from covpath.loaders import load_footprints_city, load_geotiff_city
+    from covpath.loaders import load_footprints_city, load_geotiff_city, load_osm_city, sites_options
 
-    if (dsm is None) == (footprints is None):
-        raise InvalidInput("give exactly one of 'dsm' (GeoTIFF) or 'footprints' (GeoJSON)", "dsm")
-    if dtm is not None and dsm is None:
-        raise InvalidInput("a DTM goes with a DSM", "dtm")
+    if sum(f is not None for f in (dsm, footprints, osm)) != 1:
+        raise InvalidInput("give exactly one of 'dsm' (GeoTIFF), 'footprints' (GeoJSON) or 'osm'", "dsm")
+    if dtm is not None and dsm is None and osm is None:
+        raise InvalidInput("a DTM goes with a DSM or an OSM extract", "dtm")
+    if bbox is not None and osm is None:
+        raise InvalidInput("applies to an OSM extract only", "bbox")
     lim = svc.settings
     sites_b = await _read(sites)
-    sites_fmt = _sites_format(sites.filename, sites_b)
+    opts = sites_options(sites_format or _sites_format(sites.filename), sites_columns, sites_radios,
+                         sites_operator, sites_merge_m)
+    common = {"sites": sites_b, "name": name, "sites_options": opts, "max_pixels": lim.max_dsm_pixels,
+              "max_sites": lim.max_sites}
     if dsm is not None:
         dsm_b, dtm_b = await _read(dsm), await _read(dtm)
-        city = await svc.in_thread(load_geotiff_city, dsm_b, sites=sites_b, dtm=dtm_b, name=name,
-                                   sites_format=sites_fmt, max_pixels=lim.max_dsm_pixels,
-                                   max_sites=lim.max_sites)
+        city = await svc.in_thread(load_geotiff_city, dsm_b, dtm=dtm_b, **common)
+    elif osm is not None:
+        box = _bbox(bbox)
+        city = await svc.in_thread(load_osm_city, await _read(osm), bbox=box, crs_epsg=crs_epsg,
+                                   dtm=await _read(dtm), **common)
     else:
         fp_b = await _read(footprints)
-        city = await svc.in_thread(load_footprints_city, fp_b, sites=sites_b, crs_epsg=crs_epsg, name=name,
-                                   sites_format=sites_fmt, max_pixels=lim.max_dsm_pixels,
-                                   max_sites=lim.max_sites)
+        city = await svc.in_thread(load_footprints_city, fp_b, crs_epsg=crs_epsg, **common)
     existed = await svc.in_thread(svc.store.has_city, city.city_id)
     response.headers["Location"] = f"/v1/cities/{city.city_id}"
     if existed:  # the same inputs: the stored city, as it is (its name is the first upload's)
@@ -90,10 +108,20 @@ async def create_city(
     return city_document(cid, city.meta)
 
 
-def _sites_format(filename: str | None, data: bytes | None) -> str:
+def _bbox(text: str | None) -> tuple[float, float, float, float] | None:
+    if text is None or not text.strip():
+        return None
+    try:
+        v = tuple(float(t) for t in text.split(","))
+    except ValueError:
+        raise InvalidInput(f"{text[:50]!r} is not LON0,LAT0,LON1,LAT1", "bbox") from None
+    if len(v) != 4:
+        raise InvalidInput(f"{text[:50]!r} is not LON0,LAT0,LON1,LAT1", "bbox")
+    return v  # type: ignore[return-value]
+
+
+def _sites_format(filename: str | None) -> str | None:
     name = (filename or "").lower()
     if name.endswith((".geojson", ".json")):
         return "geojson"
-    if name.endswith((".csv", ".txt")):
-        return "csv"
-    return "geojson" if (data or b"").lstrip().startswith(b"{") else "csv"
+    return None  # from the content: GeoJSON, OpenCelliD or CSV

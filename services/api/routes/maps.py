@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query
@@ -11,6 +10,8 @@ from fastapi.responses import JSONResponse, Response
 
 from covpath.antennas import AntennaModel
 from covpath.bands import resolve_bands
+from covpath.city import area_from_bounds
+from covpath.crs import map_bbox
 from covpath.errors import InvalidInput, NotFound
 from covpath.request import Position
 from covpath.volume import FarField, MapSpec, check_map_cost, snap_area
@@ -22,26 +23,6 @@ from services.api.views import status_info
 
 router = APIRouter()
 AglQuery = Annotated[float, Query(ge=0.0, le=500.0, allow_inf_nan=False, description="m above ground")]
-
-
-def area_of(meta: Any, bbox: tuple[float, float, float, float]):  # noqa: ANN201 - covpath.city.Area
-    """The pixels whose centres lie in ``bbox`` (map CRS), checked to be inside the DSM."""
-    from covpath.city import Area
-
-    xmin, ymin, xmax, ymax = bbox
-    if not (xmax > xmin and ymax > ymin):
-        raise InvalidInput("must be [xmin, ymin, xmax, ymax] with xmax > xmin and ymax > ymin", "area")
-    c, f = meta.transform[2], meta.transform[5]
-    col0, col1 = math.ceil(xmin - c - 0.5), math.floor(xmax - c - 0.5) + 1
-    row0, row1 = math.ceil(f - ymax - 0.5), math.floor(f - ymin - 0.5) + 1
-    rows, cols = meta.shape
-    if col0 < 0 or row0 < 0 or col1 > cols or row1 > rows:
-        raise InvalidInput(
-            f"{list(bbox)} is not inside the city's extent [{c}, {f - rows}, {c + cols}, {f}]", "area"
-        )
-    if col1 - col0 < 8 or row1 - row0 < 8:
-        raise InvalidInput("must be at least 8 m x 8 m", "area")
-    return Area(row0=row0, row1=row1, col0=col0, col1=col1)
 
 
 @router.post(
@@ -60,7 +41,12 @@ def area_of(meta: Any, bbox: tuple[float, float, float, float]):  # noqa: ANN201
 async def build_map(body: MapRequest, svc: ServicesDep) -> JSONResponse:
     cid = await svc.city_id(body.city)
     meta = await svc.city_meta(cid)
-    area = snap_area(meta.area if body.area is None else area_of(meta, body.area), body.resolution_m)
+    if body.area is not None and body.area_lonlat is not None:
+        raise InvalidInput("give area or area_lonlat, not both", "area")
+    bounds = map_bbox(meta.crs_epsg, body.area_lonlat) if body.area_lonlat is not None else body.area
+    area = meta.area if bounds is None else area_from_bounds(meta.transform, meta.shape, bounds,
+                                                             "area_lonlat" if body.area is None else "area")
+    area = snap_area(area, body.resolution_m)
     spec = MapSpec(city_id=cid, bands=resolve_bands(body.bands), antenna=AntennaModel(kind=body.antenna),
                    area=area, top_agl=body.top_agl, tile=body.tile,
                    far_field=None if body.exact else FarField(), resolution_m=body.resolution_m)

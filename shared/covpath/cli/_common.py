@@ -74,13 +74,14 @@ DEFAULT_BANDS = ",".join(_bands.DEFAULT_BANDS)
 
 
 def map_spec(city, bands: str = DEFAULT_BANDS, antenna: str = "omni", top_agl: float = 120.0,  # noqa: ANN001
-             exact: bool = False, resolution: int = 1):  # noqa: ANN201 - MapSpec
-    """The :class:`~covpath.volume.MapSpec` that ``covpath build-map`` builds for these options."""
+             exact: bool = False, resolution: int = 1, area=None):  # noqa: ANN001, ANN201 - MapSpec
+    """The :class:`~covpath.volume.MapSpec` that ``covpath build-map`` builds for these options (``area``:
+    the city's evaluation area when None)."""
     from covpath.antennas import AntennaModel
     from covpath.volume import FarField, MapSpec, snap_area
 
     return MapSpec(city_id=city.city_id, bands=parse_bands(bands), antenna=AntennaModel(kind=antenna),
-                   area=snap_area(city.meta.area, resolution), top_agl=top_agl,
+                   area=snap_area(area or city.meta.area, resolution), top_agl=top_agl,
                    far_field=None if exact else FarField(), resolution_m=resolution)
 
 

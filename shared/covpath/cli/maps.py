@@ -7,11 +7,13 @@ import argparse
 import json
 import sys
 
+from covpath.city import DEFAULT_MARGIN_M
 from covpath.cli._common import (
     DEFAULT_BANDS,
     command,
     map_spec,
     open_store,
+    parse_numbers,
     resolve_city,
     say,
 )
@@ -47,32 +49,126 @@ def _demo_city(args: argparse.Namespace) -> int:
 
 
 def _cfg_import(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--dsm", help="GeoTIFF surface model (projected CRS in metres)")
-    p.add_argument("--dtm", help="GeoTIFF terrain model (optional; estimated from the DSM without it)")
-    p.add_argument("--footprints", help="GeoJSON building footprints (instead of --dsm)")
-    p.add_argument("--footprints-epsg", type=int, help="map CRS (EPSG code) for footprints given in lon/lat")
-    p.add_argument("--sites", required=True, help="sites CSV or GeoJSON")
+    src = p.add_argument_group("the city (one of --dsm, --footprints, --osm)")
+    src.add_argument("--dsm", help="GeoTIFF surface model (any EPSG projected CRS in metres)")
+    src.add_argument("--dtm", help="GeoTIFF terrain model (optional; with --dsm estimated without it, "
+                     "with --osm flat at 0 m without it)")
+    src.add_argument("--footprints", help="GeoJSON building footprints")
+    src.add_argument("--footprints-epsg", type=int, help="map CRS (EPSG) for footprints given in lon/lat")
+    src.add_argument("--osm", help="OpenStreetMap extract (.osm.pbf, .osm, ...): its buildings")
+    src.add_argument("--bbox", help="with --osm: LON0,LAT0,LON1,LAT1 to cut (default: all its buildings)")
+    src.add_argument("--crs", type=int, help="with --osm: the map CRS (EPSG; default: the local UTM zone)")
+    st = p.add_argument_group("the sites")
+    st.add_argument("--sites", required=True, help="sites: CSV, GeoJSON or an OpenCelliD export")
+    st.add_argument("--sites-format", choices=["csv", "geojson", "opencellid"],
+                    help="format of --sites (default: from its name and content)")
+    st.add_argument("--sites-columns", help="CSV columns by field, e.g. id=name,x=east,y=north,height=ant_h")
+    st.add_argument("--sites-radios", help="OpenCelliD radios to keep (default LTE,NR)")
+    st.add_argument("--sites-operator", help="OpenCelliD operator to keep, MCC-NET (e.g. 244-91)")
+    st.add_argument("--sites-merge-m", type=float, help="OpenCelliD: cells this close are one site (50)")
     p.add_argument("--name", default="city", help="the city's name")
+    _area_options(p, "the city's evaluation area (default: the grid minus a 250 m margin)")
+    b = p.add_argument_group("build a map of it at once")
+    b.add_argument("--build", action="store_true", help="build a map after the import; prints its id last")
+    _build_options(b)
+
+
+def _area_options(p: argparse.ArgumentParser | argparse._ArgumentGroup, what: str) -> None:
+    p.add_argument("--area", help=f"{what}: XMIN,YMIN,XMAX,YMAX in the map CRS")
+    p.add_argument("--area-lonlat", help="the same as LON0,LAT0,LON1,LAT1 (WGS 84)")
+
+
+def _build_options(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    p.add_argument("--bands", default=DEFAULT_BANDS, help="comma-separated band ids")
+    p.add_argument("--antenna", choices=["omni", "sector3"], default="omni", help="antenna model")
+    p.add_argument("--top-agl", type=float, default=120.0, help="volume top above the highest ground, m")
+    p.add_argument("--exact", action="store_true",
+                   help="every cell exactly at every voxel (no far-field aggregation; the reference)")
+    p.add_argument("--resolution", type=int, choices=[1, 2, 5], default=1,
+                   help="horizontal voxel size, m (obstacles kept as the maximum they cover)")
+
+
+def _bounds(text: str | None, name: str) -> tuple[float, float, float, float] | None:
+    if not text:
+        return None
+    v = parse_numbers(text, name)
+    if len(v) != 4:
+        raise InvalidInput(f"{text!r} is not four comma-separated numbers", name)
+    return v  # type: ignore[return-value]
+
+
+def _area(city, args: argparse.Namespace):  # noqa: ANN001, ANN202 - City -> Area | None
+    """The area of ``--area`` or ``--area-lonlat`` on ``city``'s grid (None: neither given)."""
+    from covpath.city import area_from_bounds
+    from covpath.crs import map_bbox
+
+    box, ll = _bounds(args.area, "area"), _bounds(args.area_lonlat, "area_lonlat")
+    if box and ll:
+        raise InvalidInput("give --area or --area-lonlat, not both", "area")
+    if ll:
+        box = map_bbox(city.meta.crs_epsg, ll)
+    if box is None:
+        return None
+    return area_from_bounds(city.meta.transform, city.meta.shape, box, "area_lonlat" if ll else "area")
 
 
 @command("import-city", _cfg_import)
 def _import_city(args: argparse.Namespace) -> int:
-    """Store a real city from a DSM GeoTIFF (or building footprints) and a site list; prints its id.
+    """Store a real city from a DSM GeoTIFF, building footprints or an OpenStreetMap extract and a site
+    list; prints what the import did and the city id (with --build, then builds a map and prints its id
+    last).
 
-    Give exactly one of --dsm or --footprints.
+    Examples:
+      covpath import-city --dsm helsinki_dsm.tif --sites sites.csv
+      covpath import-city --osm helsinki.osm.pbf --bbox 24.93,60.16,24.96,60.18 \
+          --sites cells.csv --sites-operator 244-91 --build --bands nr3500
     """
-    from covpath.loaders import load_footprints_city, load_geotiff_city
+    from covpath.city import City
+    from covpath.loaders import load_footprints_city, load_geotiff_city, load_osm_city, sites_options
 
-    if bool(args.dsm) == bool(args.footprints):
-        raise InvalidInput("give exactly one of --dsm or --footprints", "dsm")
+    given = [n for n in ("dsm", "footprints", "osm") if getattr(args, n)]
+    if len(given) != 1:
+        raise InvalidInput("give exactly one of --dsm, --footprints or --osm", "dsm")
+    opts = sites_options(args.sites_format, args.sites_columns, args.sites_radios, args.sites_operator,
+                         args.sites_merge_m)
+    common = {"sites": args.sites, "name": args.name, "sites_options": opts}
     if args.dsm:
-        city = load_geotiff_city(args.dsm, sites=args.sites, dtm=args.dtm, name=args.name)
+        city = load_geotiff_city(args.dsm, dtm=args.dtm, **common)
+    elif args.footprints:
+        city = load_footprints_city(args.footprints, crs_epsg=args.footprints_epsg, **common)
     else:
-        city = load_footprints_city(
-            args.footprints, sites=args.sites, crs_epsg=args.footprints_epsg, name=args.name
-        )
-    say(open_store(args).put_city(city))
+        bbox = _bounds(args.bbox, "bbox")
+        if bbox is None and args.area_lonlat:  # the area and its margin
+            bbox = _widen(_bounds(args.area_lonlat, "area_lonlat"), DEFAULT_MARGIN_M)
+        city = load_osm_city(args.osm, bbox=bbox, crs_epsg=args.crs, dtm=args.dtm, **common)
+    area = _area(city, args)
+    if area is not None:
+        notes = tuple(n for n in city.meta.notes if not n.startswith("area:"))
+        city = City(meta=city.meta.model_copy(update={"area": area, "notes": notes}), dsm=city.dsm,
+                    ground=city.ground)
+    for note in city.meta.notes:
+        say(note)
+    a = city.meta.area
+    say(f"city {city.meta.name}: {city.meta.shape[1]} x {city.meta.shape[0]} m in EPSG:{city.meta.crs_epsg}, "
+        f"{len(city.meta.sites)} sites, area {a.shape[1]} x {a.shape[0]} m")
+    store = open_store(args)
+    cid = store.put_city(city)
+    say(cid)
+    if args.build:
+        _build(store, city, map_spec(city, args.bands, args.antenna, args.top_agl, args.exact,
+                                     args.resolution))
     return 0
+
+
+def _widen(box: tuple[float, float, float, float] | None, metres: float) -> tuple[float, float, float, float]:
+    """A lon/lat box widened by ``metres`` on every side."""
+    import math
+
+    assert box is not None
+    dlat = metres / 111_320.0
+    dlon = dlat / max(math.cos(math.radians((box[1] + box[3]) / 2)), 1e-6)
+    return (max(box[0] - dlon, -180.0), max(box[1] - dlat, -90.0), min(box[2] + dlon, 180.0),
+            min(box[3] + dlat, 90.0))
 
 
 def _cfg_list(p: argparse.ArgumentParser) -> None:
@@ -111,13 +207,8 @@ def _maps(args: argparse.Namespace) -> int:
 
 def _cfg_build(p: argparse.ArgumentParser) -> None:
     p.add_argument("--city", default="demo", help="'demo' or a stored city id")
-    p.add_argument("--bands", default=DEFAULT_BANDS, help="comma-separated band ids")
-    p.add_argument("--antenna", choices=["omni", "sector3"], default="omni", help="antenna model")
-    p.add_argument("--top-agl", type=float, default=120.0, help="volume top above the highest ground, m")
-    p.add_argument("--exact", action="store_true",
-                   help="every cell exactly at every voxel (no far-field aggregation; the reference)")
-    p.add_argument("--resolution", type=int, choices=[1, 2, 5], default=1,
-                   help="horizontal voxel size, m (obstacles kept as the maximum they cover)")
+    _build_options(p)
+    _area_options(p, "the map's area (default: the city's evaluation area)")
 
 
 @command("build-map", _cfg_build)
@@ -126,11 +217,17 @@ def _build_map(args: argparse.Namespace) -> int:
 
     The id is a content address of the inputs: building the same map twice does nothing.
     """
-    from tqdm import tqdm
-
     store = open_store(args)
     city = resolve_city(store, args.city)
-    spec = map_spec(city, args.bands, args.antenna, args.top_agl, args.exact, args.resolution)
+    _build(store, city, map_spec(city, args.bands, args.antenna, args.top_agl, args.exact, args.resolution,
+                                 area=_area(city, args)))
+    return 0
+
+
+def _build(store, city, spec) -> None:  # noqa: ANN001 - Store, City, MapSpec
+    """Build ``spec`` with a progress bar (on a terminal); print the map id last."""
+    from tqdm import tqdm
+
     if store.map_state(spec.map_id) == "complete":
         say(f"map {spec.map_id} is already built")
     else:
@@ -146,7 +243,6 @@ def _build_map(args: argparse.Namespace) -> int:
         t = store.open_map(spec.map_id).info()["timings"]
         say(f"built map {spec.map_id} in {t.get('total_s', 0):.1f} s")
     say(spec.map_id)
-    return 0
 
 
 def _cfg_info(p: argparse.ArgumentParser) -> None:

@@ -6,10 +6,13 @@ Three ways in, each ending in a validated :class:`~covpath.city.City`:
   the 1 m north-up grid covpath works on; without a DTM the ground is estimated by :func:`estimate_ground`.
 - :func:`load_footprints_city`: building footprints (GeoJSON polygons with a ``height`` or
   ``building:levels`` property) rasterised onto a terrain.
-- :func:`load_sites`: base-station sites from CSV or GeoJSON, in map coordinates or lon/lat, with antenna
-  heights above ground or above the roof.
+- :func:`load_osm_city`: the buildings of an OpenStreetMap extract (heights from tags, levels or a
+  default per building type) rasterised to a 1 m DSM in the local UTM zone.
+- :func:`load_sites`: base-station sites from CSV (column aliases or a mapping), GeoJSON or an
+  OpenCelliD export, in map coordinates or lon/lat, with antenna heights above ground or above the roof.
 
-The code is split by input: :mod:`.geotiff`, :mod:`.ground`, :mod:`.footprints`, :mod:`.sites`,
+The code is split by input: :mod:`.geotiff`, :mod:`.ground`, :mod:`.footprints`, :mod:`.osm`,
+:mod:`.sites`, :mod:`.opencellid`,
 with the helpers they share in :mod:`._common`.
 
 Every problem with the caller's input is raised as :class:`~covpath.errors.InvalidInput` (or
@@ -26,7 +29,8 @@ from covpath.loaders._common import Coords, SitesInput
 from covpath.loaders.footprints import MAX_BUILDING_HEIGHT_M, METRES_PER_LEVEL, load_footprints_city
 from covpath.loaders.geotiff import load_geotiff_city
 from covpath.loaders.ground import GROUND_TOL_M, estimate_ground, ground_method
-from covpath.loaders.sites import SitesOptions, load_sites, read_sites
+from covpath.loaders.osm import load_osm_city
+from covpath.loaders.sites import SitesOptions, load_sites, read_sites, sites_options
 
 __all__ = [
     "GROUND_TOL_M",
@@ -38,7 +42,9 @@ __all__ = [
     "ground_method",
     "load_footprints_city",
     "load_geotiff_city",
+    "load_osm_city",
     "load_sites",
     "read_sites",
+    "sites_options",
     "SitesOptions",
 ]

@@ -27,7 +27,7 @@ from rasterio.features import rasterize
 from rasterio.transform import Affine
 from shapely.geometry import shape as shapely_shape
 
-from covpath.city import DEFAULT_MARGIN_M, Area, City
+from covpath.city import Area, City
 from covpath.errors import InputTooLarge, InvalidInput
 from covpath.loaders._common import (
     _PIXEL_RTOL,
@@ -57,7 +57,7 @@ def load_footprints_city(
     sites: SitesInput,
     terrain: np.ndarray | float = 0.0,
     bounds: tuple[float, float, float, float] | None = None,
-    margin_m: float = DEFAULT_MARGIN_M,
+    margin_m: float = 0.0,
     crs_epsg: int | None = None,
     coords: Coords | None = None,
     name: str = "city",
@@ -85,8 +85,9 @@ def load_footprints_city(
         terrain array. Default: the footprints' bounds plus ``margin_m`` on every side, snapped outwards
         to whole metres (sites are not included: give ``bounds`` when sites lie farther out).
     margin_m
-        Margin around the footprints for the default bounds (250 m, so the default evaluation area is
-        the footprints' extent).
+        Margin of bare terrain added around the footprints for the default bounds (0: the grid is the
+        footprints' extent, and the default evaluation area that minus the 250 m margin, as for a DSM:
+        :func:`~covpath.city.import_area`).
     crs_epsg
         EPSG code of the map CRS (projected, metres), or None for a local metric grid.
     coords
@@ -130,6 +131,34 @@ def load_footprints_city(
             geom = _lonlat_to_map_geom(geom, crs_epsg, f"{where}.geometry")
         shapes.append((geom, _footprint_height(feat.get("properties"), where)))
 
+    return buildings_city(
+        shapes, sites=sites, terrain=terrain, bounds=bounds, margin_m=margin_m, crs_epsg=crs_epsg, name=name,
+        max_pixels=max_pixels, max_sites=max_sites, area=area, sites_options=sites_options,
+        ground_source="footprints", field=field,
+    )
+
+
+def buildings_city(
+    shapes: list[tuple[Any, float]],
+    *,
+    sites: SitesInput,
+    terrain: np.ndarray | float,
+    bounds: tuple[float, float, float, float] | None,
+    margin_m: float,
+    crs_epsg: int | None,
+    name: str,
+    max_pixels: int,
+    max_sites: int,
+    area: Area | None,
+    sites_options: SitesOptions | None,
+    ground_source: str,
+    field: str,
+    notes: tuple[str, ...] = (),
+) -> City:
+    """The city of building shapes ``(polygon in map coordinates, height above ground in m)`` on a 1 m
+    grid over ``bounds`` (default: the shapes' bounds plus ``margin_m``, snapped outwards to whole metres);
+    the rasterising that :func:`load_footprints_city` and :func:`covpath.loaders.osm.load_osm_city`
+    share."""
     if bounds is None:
         if np.ndim(terrain) != 0:
             raise InvalidInput("a terrain array needs bounds to place it", "bounds")
@@ -178,7 +207,8 @@ def load_footprints_city(
         sites_options=sites_options,
         area=area,
         max_sites=max_sites,
-        ground_source="footprints",
+        ground_source=ground_source,
+        extra_notes=notes,
     )
 
 

@@ -26,7 +26,7 @@ import numpy as np
 import pydantic
 from pydantic import Field
 
-from covpath.city import Area, City, CityMeta, Frozen, Sector, Site, default_area
+from covpath.city import Area, City, CityMeta, Frozen, Sector, Site, import_area
 from covpath.crs import WGS84, transformer
 from covpath.errors import InputTooLarge, InvalidInput
 from covpath.loaders._common import (
@@ -77,6 +77,35 @@ class SitesOptions(Frozen):
     merge_m: Annotated[float, Field(ge=0, le=500)] = 50.0
     roof_offset_m: Annotated[float, Field(ge=0, le=50)] = 3.0
     mast_height_m: Annotated[float, Field(gt=0, le=300)] = 25.0
+
+
+def sites_options(format: str | None = None, columns: str | None = None, radios: str | None = None,
+                  operator: str | None = None, merge_m: float | None = None) -> SitesOptions:
+    """:class:`SitesOptions` from the text of command-line options or form fields: ``columns``
+    ``"height=ant_h,x=east"``, ``radios`` ``"LTE,NR"``, ``operator`` ``"244-91"`` (MCC-NET)."""
+    kw: dict[str, Any] = {}
+    if format:
+        kw["format"] = format
+    if columns:
+        pairs = [p.partition("=") for p in columns.split(",") if p.strip()]
+        bad = [k for k, sep, v in pairs if not sep or not k.strip() or not v.strip()]
+        if bad:
+            raise InvalidInput(f"must be FIELD=COLUMN pairs separated by commas, got {columns!r}",
+                               "sites_columns")
+        kw["columns"] = {k.strip(): v.strip() for k, _, v in pairs}
+    if radios:
+        kw["radios"] = tuple(r.strip().upper() for r in radios.split(",") if r.strip())
+    if operator:
+        mcc, sep, net = operator.partition("-")
+        if not (sep and mcc.strip().isdigit() and net.strip().isdigit()):
+            raise InvalidInput(f"must be MCC-NET (e.g. 244-91), got {operator!r}", "sites_operator")
+        kw["operator"] = (int(mcc), int(net))
+    if merge_m is not None:
+        kw["merge_m"] = merge_m
+    try:
+        return SitesOptions(**kw)
+    except pydantic.ValidationError as exc:
+        raise _from_validation(exc, "", {"format": "sites_format", "merge_m": "sites_merge_m"}) from exc
 
 
 @dataclass
@@ -232,14 +261,15 @@ def read_sites(
     seen: dict[str, int] = {}
     for k, rec in enumerate(records):
         site = _make_site(rec, crs_epsg, src_epsg, ground, dsm, transform, problems)
-        if site is None:
+        sid = None if rec.id is None else str(rec.id).strip()
+        if sid and sid in seen:
+            problems.append((f"{rec.field}.id", _at(rec, f"duplicate site id {sid!r} (first at "
+                                                        f"sites[{seen[sid]}])")))
             continue
-        if site.id in seen:
-            problems.append((f"{rec.field}.id", _at(rec, f"duplicate site id {site.id!r} (first at "
-                                                        f"sites[{seen[site.id]}])")))
-            continue
-        seen[site.id] = k
-        out.append(site)
+        if sid:
+            seen[sid] = k
+        if site is not None:
+            out.append(site)
     if problems:
         raise InvalidInput.many(problems)
     return tuple(out), tuple(notes)
@@ -550,6 +580,9 @@ def _make_city(
         for k, s in enumerate(site_list):
             if not isinstance(s, Site):
                 raise InvalidInput(f"must be a Site, got {type(s).__name__}", f"sites[{k}]")
+    if area is None:
+        area, note = import_area(dsm.shape)
+        extra_notes = (*extra_notes, note) if note else extra_notes
     try:
         meta = CityMeta(
             name=name,
@@ -557,7 +590,7 @@ def _make_city(
             transform=transform,
             shape=(int(dsm.shape[0]), int(dsm.shape[1])),
             sites=site_list,
-            area=area if area is not None else default_area(dsm.shape),
+            area=area,
             ground_source=ground_source,
             vertical_crs=vertical_crs,
             notes=(*extra_notes, *notes),

@@ -1,0 +1,278 @@
+"""OpenStreetMap buildings: :func:`load_osm_city` rasterises the buildings of an OSM extract to a 1 m DSM.
+
+Input: an OSM file (``.osm.pbf``, ``.osm``, ``.osm.bz2``, ...; read by libosmium through pyosmium).
+Buildings are the areas tagged ``building=*`` or ``building:part=*``: closed ways and multipolygon
+relations, assembled by libosmium, so a courtyard (an inner ring) stays at ground level.
+
+Height above ground of a building or part (metres), the first rule that applies:
+
+1. ``height`` (``12``, ``12 m``, ``12.5m``; feet as ``40'``, ``40 ft`` converted, x 0.3048);
+2. ``building:levels`` x :data:`STOREY_M` (3.0 m) plus the roof: ``roof:height``, else ``roof:levels``
+   x :data:`STOREY_M` (OSM counts levels without the roof);
+3. a default by ``building`` type (:data:`DEFAULT_HEIGHT_BY_TYPE`; a part without a type, any other
+   type: :data:`DEFAULT_HEIGHT_M`, 9 m, three storeys).
+
+A DSM holds one surface per pixel: where shapes overlap the tallest wins, and a part that starts above
+the ground (``min_height``, ``building:min_level``: bridges, overhangs) is filled down to it, which is
+conservative (no path is planned under it). Heights are capped at 1000 m.
+
+Grid: 1 m north-up in ``crs_epsg`` (default: the WGS 84 UTM zone of the box's centre) over ``bbox``
+(``lon0, lat0, lon1, lat1``; default: the buildings' extent), its projected bounds snapped outwards to
+whole metres. The ground is flat at 0 m (OSM has no terrain) unless a DTM GeoTIFF is given, which then
+fixes the CRS and must cover the grid. The default evaluation area is the grid minus the 250 m margin
+(:func:`~covpath.city.import_area`).
+
+The city's ``notes`` report how many buildings and parts were read, how many had a height tag, levels,
+or a default (by type), and how many float above the ground.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tempfile
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+import shapely.errors
+from rasterio.enums import Resampling
+from rasterio.transform import Affine
+
+from covpath.city import Area, City
+from covpath.crs import WGS84, transformer, utm_epsg
+from covpath.errors import CovpathError, InputTooLarge, InvalidInput
+from covpath.loaders._common import SitesInput, _check_epsg, _local_file, _short
+from covpath.loaders.footprints import MAX_BUILDING_HEIGHT_M, buildings_city
+from covpath.loaders.geotiff import _check_covers, _read_geotiff, _resample
+from covpath.loaders.sites import MAX_SITES, SitesOptions
+
+STOREY_M = 3.0
+"""Height of one storey (``building:levels``, ``roof:levels``, ``building:min_level``)."""
+
+DEFAULT_HEIGHT_M = 9.0
+"""Height of a building without height or levels tags whose type is not in the table (3 storeys)."""
+
+DEFAULT_HEIGHT_BY_TYPE: dict[str, float] = {
+    **dict.fromkeys(("shed", "hut", "kiosk", "garage", "garages", "carport", "roof", "toilets", "cabin",
+                     "container", "service", "transformer_tower", "greenhouse", "bunker"), 3.0),
+    **dict.fromkeys(("house", "detached", "semidetached_house", "terrace", "bungalow", "farm", "barn",
+                     "static_caravan", "houseboat"), 6.0),
+    **dict.fromkeys(("industrial", "warehouse", "retail", "supermarket", "farm_auxiliary", "hangar",
+                     "train_station", "sports_hall", "sports_centre", "manufacture", "parking"), 8.0),
+    **dict.fromkeys(("apartments", "residential", "commercial", "office", "hotel", "school", "university",
+                     "college", "hospital", "public", "civic", "government", "block", "dormitory"), 12.0),
+    **dict.fromkeys(("church", "cathedral", "mosque", "temple", "synagogue", "chapel"), 15.0),
+}
+"""Default height (m) of an untagged building by its ``building`` value."""
+
+_FOOT_M = 0.3048
+_HEIGHT_RE = re.compile(r"^\s*([0-9]+(?:[.,][0-9]+)?)\s*(m|meters?|metres?|ft|feet|')?\s*$", re.IGNORECASE)
+
+
+def load_osm_city(
+    osm: str | Path | bytes,
+    *,
+    sites: SitesInput,
+    bbox: tuple[float, float, float, float] | None = None,
+    crs_epsg: int | None = None,
+    dtm: str | Path | bytes | None = None,
+    name: str = "city",
+    max_pixels: int = 25_000_000,
+    max_sites: int = MAX_SITES,
+    area: Area | None = None,
+    sites_options: SitesOptions | None = None,
+) -> City:
+    """Build a city from the buildings of an OpenStreetMap file (the module docstring gives the rules).
+
+    Parameters
+    ----------
+    osm
+        Path of an OSM file (PBF, or XML optionally compressed), or its content.
+    sites
+        :class:`~covpath.city.Site` objects or a sites file (:func:`~covpath.loaders.load_sites`), read
+        against the rasterised city.
+    bbox
+        ``(lon0, lat0, lon1, lat1)``, WGS 84 degrees; buildings are kept when they intersect it and cut
+        at its edges. Default: the extent of all the buildings in the file.
+    crs_epsg
+        Map CRS (projected, metres). Default: the DTM's CRS, else the UTM zone of the box's centre.
+    dtm
+        Optional GeoTIFF terrain model covering the grid (its CRS is the map's).
+    name, max_pixels, max_sites, area, sites_options
+        As for :func:`~covpath.loaders.load_geotiff_city`.
+
+    Raises
+    ------
+    InvalidInput
+        ``field="osm"``: unreadable, no buildings (in the box); ``"bbox"``, ``"crs_epsg"``, ``"dtm"``
+        and the sites' fields.
+    InputTooLarge
+        The grid has more than ``max_pixels`` pixels.
+    """
+    field = "osm"
+    box = _check_bbox(bbox) if bbox is not None else None
+    if isinstance(osm, bytes | bytearray | memoryview):
+        buildings = _read_bytes(bytes(osm), box, field)
+    else:
+        buildings = _read_buildings(_local_file(osm, field), box, field)
+    if not buildings:
+        where = f" in {list(box)}" if box else ""
+        raise InvalidInput(f"has no buildings (building=* or building:part=*){where}", field)
+    terr = _read_geotiff(dtm, "dtm", max_pixels) if dtm is not None else None
+    if terr is not None and crs_epsg is not None and terr.epsg != _check_epsg(crs_epsg, "crs_epsg"):
+        raise InvalidInput(f"is in EPSG:{terr.epsg}, not crs_epsg EPSG:{crs_epsg}", "dtm")
+    lon0, lat0, lon1, lat1 = box or tuple(shapely.total_bounds([g for g, _ in buildings]))
+    if terr is not None:
+        epsg = terr.epsg
+    elif crs_epsg is not None:
+        epsg = _check_epsg(crs_epsg, "crs_epsg")
+    else:
+        epsg = utm_epsg((lon0 + lon1) / 2, (lat0 + lat1) / 2)
+    to_map = transformer(WGS84, epsg)
+    xmin, ymin, xmax, ymax = to_map.transform_bounds(lon0, lat0, lon1, lat1, densify_pts=21)
+    bounds = (math.floor(xmin), math.floor(ymin), math.ceil(xmax), math.ceil(ymax))
+    if not all(math.isfinite(v) for v in bounds):
+        raise InvalidInput(f"has no position in EPSG:{epsg}", "bbox")
+    cols, rows = bounds[2] - bounds[0], bounds[3] - bounds[1]
+    if rows * cols > max_pixels:
+        raise InputTooLarge(f"gives a grid of {rows} x {cols} = {rows * cols} pixels at 1 m, more than "
+                            f"{max_pixels}; give a smaller bbox", "bbox" if box else field)
+
+    def project(xy: np.ndarray) -> np.ndarray:
+        x, y = to_map.transform(xy[:, 0], xy[:, 1])
+        return np.column_stack([x, y])
+
+    shapes, notes = [], _report(buildings)
+    for geom, tags in buildings:
+        shapes.append((shapely.transform(geom, project), _height(tags)[0]))
+    terrain: np.ndarray | float = 0.0
+    if terr is not None:
+        grid = Affine(1.0, 0.0, float(bounds[0]), 0.0, -1.0, float(bounds[3]))
+        _check_covers(terr, grid, (rows, cols))
+        terrain = _resample(terr, grid, (rows, cols), "dtm", fine=Resampling.average)
+    else:
+        notes.append("osm: ground flat at 0 m (OpenStreetMap has no terrain; give a DTM for one)")
+    return buildings_city(
+        shapes, sites=sites, terrain=terrain, bounds=bounds, margin_m=0.0, crs_epsg=epsg, name=name,
+        max_pixels=max_pixels, max_sites=max_sites, area=area, sites_options=sites_options,
+        ground_source="osm" if terr is None else "osm+dtm", field=field, notes=tuple(notes),
+    )
+
+
+def _check_bbox(bbox: Any) -> tuple[float, float, float, float]:
+    try:
+        b = tuple(float(v) for v in bbox)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput("must be four numbers lon0,lat0,lon1,lat1", "bbox") from exc
+    if len(b) != 4 or not all(math.isfinite(v) for v in b):
+        raise InvalidInput("must be four finite numbers lon0,lat0,lon1,lat1", "bbox")
+    if not (-180 <= b[0] < b[2] <= 180 and -90 <= b[1] < b[3] <= 90):
+        raise InvalidInput(f"needs -180 <= lon0 < lon1 <= 180 and -90 <= lat0 < lat1 <= 90, got {list(b)}",
+                           "bbox")
+    return b  # type: ignore[return-value]
+
+
+def _read_bytes(data: bytes, box: tuple[float, float, float, float] | None, field: str
+                ) -> list[tuple[Any, dict[str, str]]]:
+    """:func:`_read_buildings` of a file's content (an upload), through a temporary file named by its
+    format (libosmium tells formats by name)."""
+    head = data[:64].lstrip()
+    if b"OSMHeader" in data[:32]:
+        suffix = ".osm.pbf"
+    elif head.startswith((b"<?xml", b"<osm")):
+        suffix = ".osm"
+    elif data[:3] == b"BZh":
+        suffix = ".osm.bz2"
+    elif data[:2] == b"\x1f\x8b":
+        suffix = ".osm.gz"
+    else:
+        raise InvalidInput("is not an OSM file (PBF, or XML plain, .bz2 or .gz)", field)
+    with tempfile.TemporaryDirectory(prefix="covpath-osm-") as tmp:
+        path = Path(tmp) / f"upload{suffix}"
+        path.write_bytes(data)
+        return _read_buildings(path, box, field)
+
+
+def _read_buildings(path: Path, box: tuple[float, float, float, float] | None, field: str
+                    ) -> list[tuple[Any, dict[str, str]]]:
+    """``(lon/lat polygon, tags)`` of every building and part (cut to ``box``)."""
+    import osmium
+
+    keep = ("building", "building:part", "height", "min_height", "building:levels", "building:min_level",
+            "roof:height", "roof:levels")
+    clip = shapely.box(*box) if box else None
+    wkb = osmium.geom.WKBFactory()
+    out = []
+    try:
+        fp = osmium.FileProcessor(str(path)).with_areas(osmium.filter.KeyFilter("building", "building:part"))
+        for obj in fp.with_filter(osmium.filter.EntityFilter(osmium.osm.AREA)):
+            tags = {k: obj.tags[k] for k in keep if k in obj.tags}
+            if "building" not in tags and "building:part" not in tags:
+                continue
+            if tags.get("building") == "no" or tags.get("building:part") == "no":
+                continue
+            try:
+                geom = shapely.from_wkb(wkb.create_multipolygon(obj))
+            except (RuntimeError, shapely.errors.ShapelyError):  # an area libosmium could not close
+                continue
+            if clip is not None:
+                if not geom.intersects(clip):
+                    continue
+                geom = geom.intersection(clip)
+            if not geom.is_empty:
+                out.append((geom, tags))
+    except CovpathError:
+        raise
+    except (RuntimeError, OSError, ValueError) as exc:
+        raise InvalidInput(f"cannot be read as an OSM file: {_short(exc)}", field) from exc
+    return out
+
+
+def _metres(text: str | None) -> float | None:
+    """Metres of an OSM length (``12``, ``12 m``, ``40'``, ``40 ft``), None when absent or unreadable."""
+    if text is None:
+        return None
+    m = _HEIGHT_RE.match(text)
+    if not m:
+        return None
+    value = float(m.group(1).replace(",", "."))
+    return value * _FOOT_M if (m.group(2) or "").lower() in ("ft", "feet", "'") else value
+
+
+def _height(tags: dict[str, str]) -> tuple[float, str]:
+    """Height above ground of a building (module docstring) and where it came from."""
+    h = _metres(tags.get("height"))
+    source = "height"
+    if h is None or h <= 0:
+        levels = _metres(tags.get("building:levels"))
+        if levels is not None and levels > 0:
+            roof = _metres(tags.get("roof:height"))
+            if roof is None:
+                roof = (_metres(tags.get("roof:levels")) or 0.0) * STOREY_M
+            h, source = levels * STOREY_M + roof, "levels"
+        else:
+            kind = tags.get("building", "")
+            h = DEFAULT_HEIGHT_BY_TYPE.get(kind, DEFAULT_HEIGHT_M)
+            source = f"default:{kind if kind in DEFAULT_HEIGHT_BY_TYPE else 'other'}"
+    return min(max(h, 0.5), MAX_BUILDING_HEIGHT_M), source
+
+
+def _report(buildings: list[tuple[Any, dict[str, str]]]) -> list[str]:
+    """The notes of an import: counts of buildings and parts by where their height came from."""
+    n_parts = sum("building" not in t for _, t in buildings)
+    sources = Counter(_height(t)[1] for _, t in buildings)
+    floating = sum(("min_height" in t) or ("building:min_level" in t) for _, t in buildings)
+    defaults = {k.split(":", 1)[1]: v for k, v in sources.items() if k.startswith("default:")}
+    filled = ", ".join(f"{k} {v} ({DEFAULT_HEIGHT_BY_TYPE.get(k, DEFAULT_HEIGHT_M):g} m)"
+                       for k, v in sorted(defaults.items(), key=lambda kv: -kv[1]))
+    notes = [
+        f"osm: {len(buildings) - n_parts} buildings and {n_parts} building parts; height from a height tag: "
+        f"{sources['height']}, from levels x {STOREY_M:g} m: {sources['levels']}, default: "
+        f"{sum(defaults.values())}" + (f" ({filled})" if filled else "")
+    ]
+    if floating:
+        notes.append(f"osm: {floating} parts start above the ground (min_height); filled down to it")
+    return notes
