@@ -218,8 +218,9 @@ def problem_of(exc: BaseException, instance: str | None = None) -> JSONResponse:
         if title is None:
             title = next((_TITLES[c] for c in type(exc).__mro__ if c in _TITLES), "Error")
         extra = {}
-        if len(exc.problems) > 1:  # an input checked as a whole: every problem found
-            extra["errors"] = [{"field": f, "reason": r} for f, r in exc.problems]
+        problems = getattr(exc, "problems", ())
+        if len(problems) > 1:  # an input checked as a whole: every problem found
+            extra["errors"] = [{"field": f, "reason": r} for f, r in problems]
         return problem(status, title, exc.code, detail=str(exc), field=exc.field, reason=exc.reason,
                        instance=instance, type_uri=getattr(exc, "type_uri", None), **extra)
     if _redis_full(exc):

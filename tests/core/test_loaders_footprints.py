@@ -154,3 +154,28 @@ def test_footprint_parameter_errors() -> None:
     with pytest.raises(InvalidInput) as ei:
         load_footprints_city(doc, sites=s, coords="map", crs_epsg=4326)
     assert_invalid(ei, "crs_epsg")
+
+
+def test_dsm_and_footprints_of_one_city_get_one_area(tmp_path) -> None:  # noqa: ANN001
+    """The same buildings as footprints and as a DSM GeoTIFF over the same grid: the same area (the grid
+    minus the 250 m margin); a grid too small for the margin is taken whole, with a note."""
+    import rasterio
+    from rasterio.transform import Affine
+
+    from covpath.loaders import load_geotiff_city
+
+    feats = [feature(square(1000 + 90 * k, 2000 + 70 * k, 20), height=10 + k) for k in range(8)]
+    feats.append(feature(square(1000, 2000, 700), height=1))  # a podium: the footprints span 700 m
+    s = [Site(id="a", x=1300, y=2300, height_agl=30)]
+    fp = load_footprints_city(fc(*feats), sites=s, coords="map", crs_epsg=EPSG)
+    a, _, c, _, e, f = fp.meta.transform
+    path = tmp_path / "dsm.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=fp.meta.shape[1], height=fp.meta.shape[0], count=1,
+                       dtype="float32", crs=f"EPSG:{EPSG}", transform=Affine(a, 0, c, 0, e, f)) as dst:
+        dst.write(fp.dsm, 1)
+    dsm = load_geotiff_city(path, sites=s)
+    assert fp.meta.shape == dsm.meta.shape == (700, 700)
+    assert fp.meta.area == dsm.meta.area == Area(row0=250, row1=450, col0=250, col1=450)
+    small = load_footprints_city(fc(feature(square(1000, 2000, 550), height=5)), sites=s, coords="map")
+    assert small.meta.area == Area(row0=0, row1=550, col0=0, col1=550)
+    assert any(n.startswith("area: the grid (550 x 550 m) is too small") for n in small.meta.notes)

@@ -11,7 +11,7 @@ from loaders_support import EPSG, assert_invalid, fc
 from pyproj import Transformer
 
 from covpath.errors import InvalidInput
-from covpath.loaders import SitesOptions, load_sites, read_sites
+from covpath.loaders import SitesOptions, load_sites
 
 SITES_XY = [
     ("A1", 150_123.25, 169_876.5, 30.0),
@@ -168,10 +168,10 @@ def test_sites_columns_by_alias_and_by_mapping() -> None:
     lon, lat = to_ll.transform(150_123.25, 169_876.5)
     text = ("Site ID,Longitude,LAT,antenna_height_agl,Azimuth,operator\n"
             f"A1,{lon:.10f},{lat:.10f},30,0;180,Elisa\n")
-    sites, notes = read_sites(text, crs_epsg=EPSG)
+    sites = load_sites(text, crs_epsg=EPSG)
     assert sites[0].id == "A1" and abs(sites[0].x - 150_123.25) < 0.01 and sites[0].height_agl == 30
     assert [s.azimuth_deg for s in sites[0].sectors] == [0.0, 180.0]
-    assert any("ignored column(s) ['operator']" in n for n in notes), notes
+    assert any("ignored column(s) ['operator']" in n for n in sites.notes), sites.notes
     # a CSV whose names are not aliases, mapped explicitly
     text = "tower,east,nrth,ant_h\nT1,150500,169500,42\n"
     with pytest.raises(InvalidInput) as ei:
@@ -254,21 +254,21 @@ def test_opencellid_export_is_filtered_merged_and_given_heights() -> None:
     ]
     text = header + "".join(rows)
     with pytest.raises(InvalidInput) as ei:  # two operators: which one?
-        read_sites(text, crs_epsg=EPSG, dsm=dsm, ground=ground, transform=t)
+        load_sites(text, crs_epsg=EPSG, dsm=dsm, ground=ground, transform=t)
     assert ei.value.field == "sites_operator" and "206-1 (5 cells)" in ei.value.reason
     opts = SitesOptions(operator=(206, 1))
     for body in (text, "".join(rows)):  # with and without the header
-        sites, notes = read_sites(body, crs_epsg=EPSG, dsm=dsm, ground=ground, transform=t, options=opts)
+        sites = load_sites(body, crs_epsg=EPSG, dsm=dsm, ground=ground, transform=t, options=opts)
         assert [s.id for s in sites] == ["206-1-1001-12", "206-1-1001-21"]
         roof, mast = sites
         # sample-weighted mean position: (10*150150 + 30*150170 + 10*150160) / 50
         assert abs(roof.x - 150_164.0) < 0.05 and abs(roof.y - 169_856.0) < 0.05
         assert roof.height_agl == pytest.approx(23.0) and mast.height_agl == pytest.approx(25.0)
-        text_notes = " ".join(notes)
+        text_notes = " ".join(sites.notes)
         assert "7 cells read" in text_notes and "1 cells outside the DSM dropped" in text_notes
         assert "4 cells -> 2 sites (1 merged" in text_notes
     # a mistake in a row is reported with its line
     with pytest.raises(InvalidInput) as ei:
-        read_sites(header + rows[0].replace(",206,", ",x,"), crs_epsg=EPSG, dsm=dsm, ground=ground,
+        load_sites(header + rows[0].replace(",206,", ",x,"), crs_epsg=EPSG, dsm=dsm, ground=ground,
                    transform=t, options=opts)
     assert ei.value.field == "sites[0]" and "line 2" in ei.value.reason

@@ -30,7 +30,7 @@ from covpath.loaders.footprints import MAX_BUILDING_HEIGHT_M, METRES_PER_LEVEL, 
 from covpath.loaders.geotiff import load_geotiff_city
 from covpath.loaders.ground import GROUND_TOL_M, estimate_ground, ground_method
 from covpath.loaders.osm import load_osm_city
-from covpath.loaders.sites import SitesOptions, load_sites, read_sites, sites_options
+from covpath.loaders.sites import SiteList, SitesOptions, load_sites, sites_options
 
 __all__ = [
     "GROUND_TOL_M",
@@ -44,7 +44,7 @@ __all__ = [
     "load_geotiff_city",
     "load_osm_city",
     "load_sites",
-    "read_sites",
+    "SiteList",
     "sites_options",
     "SitesOptions",
 ]

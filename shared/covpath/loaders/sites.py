@@ -132,6 +132,18 @@ MAX_SITES = 2000
 """Default limit of sites per city (a setting of the service: ``COVPATH_MAX_SITES``)."""
 
 
+class SiteList(tuple):
+    """The sites read from a file (a ``tuple`` of :class:`~covpath.city.Site`) and the ``notes`` of the
+    reading: columns ignored, cells merged or dropped."""
+
+    notes: tuple[str, ...]
+
+    def __new__(cls, sites: Sequence[Site] = (), notes: Sequence[str] = ()) -> SiteList:
+        out = super().__new__(cls, sites)
+        out.notes = tuple(notes)
+        return out
+
+
 def load_sites(
     data: str | Path | bytes,
     *,
@@ -143,12 +155,12 @@ def load_sites(
     transform: Sequence[float] | None = None,
     max_sites: int = MAX_SITES,
     options: SitesOptions | None = None,
-) -> tuple[Site, ...]:
+) -> SiteList:
     """Read base-station sites from CSV, GeoJSON or an OpenCelliD export (at most ``max_sites``).
 
     CSV: a header row, then one site per row. Columns are matched case-insensitively through
     :data:`ALIASES` (``lon``/``lng``/``longitude``, ``height``/``antenna_height_agl``/``agl``, ...) or
-    ``options.columns``; other columns are ignored (and listed in the notes of :func:`read_sites`). The
+    ``options.columns``; other columns are ignored (and listed in the ``notes``). The
     fields: ``id``; the position as ``x,y`` (map CRS) or ``lon,lat`` (WGS 84 degrees); ``height`` (m);
     optional ``height_ref`` (``agl``, the default: above the ground; ``roof``: above the DSM surface at
     the site's pixel); optional ``azimuths`` (degrees clockwise from grid north, ``"0;120;240"``, one
@@ -188,8 +200,9 @@ def load_sites(
 
     Returns
     -------
-    tuple[Site, ...]
-        In input order. Whether they lie on the map is checked by :class:`~covpath.city.City`.
+    SiteList
+        The sites in input order (a tuple; whether they lie on the map is checked by
+        :class:`~covpath.city.City`) and its ``notes``: what was ignored, merged or dropped, in words.
 
     Raises
     ------
@@ -198,23 +211,6 @@ def load_sites(
         ``"sites[k]..."`` (k counts sites from 0) for a bad number, duplicate id, bad height reference or
         sector; ``"crs_epsg"`` for lon/lat without a CRS or a non-metric CRS.
     """
-    return read_sites(data, fmt=fmt, crs_epsg=crs_epsg, coords=coords, ground=ground, dsm=dsm,
-                      transform=transform, max_sites=max_sites, options=options)[0]
-
-
-def read_sites(
-    data: str | Path | bytes,
-    *,
-    fmt: SiteFormat | None = None,
-    crs_epsg: int | None = None,
-    coords: Coords | None = None,
-    ground: np.ndarray | None = None,
-    dsm: np.ndarray | None = None,
-    transform: Sequence[float] | None = None,
-    max_sites: int = MAX_SITES,
-    options: SitesOptions | None = None,
-) -> tuple[tuple[Site, ...], tuple[str, ...]]:
-    """:func:`load_sites` and its notes: what was ignored, merged or dropped, in words."""
     field = "sites"
     opts = options or SitesOptions()
     text, suffix = _load_text(data, field)
@@ -227,8 +223,8 @@ def read_sites(
 
         if coords is not None:
             raise InvalidInput("applies to GeoJSON only; OpenCelliD positions are lon/lat", "coords")
-        return read_opencellid(text, crs_epsg=crs_epsg, dsm=dsm, ground=ground, transform=transform,
-                               options=opts, max_sites=max_sites)
+        return SiteList(*read_opencellid(text, crs_epsg=crs_epsg, dsm=dsm, ground=ground,
+                                         transform=transform, options=opts, max_sites=max_sites))
     if fmt == "csv":
         if coords is not None:
             raise InvalidInput("applies to GeoJSON only; CSV says x,y or lon,lat in its header", "coords")
@@ -272,7 +268,7 @@ def read_sites(
             out.append(site)
     if problems:
         raise InvalidInput.many(problems)
-    return tuple(out), tuple(notes)
+    return SiteList(out, notes)
 
 
 def _sniff(text: str, suffix: str) -> SiteFormat:
@@ -562,7 +558,7 @@ def _make_city(
     dsm = np.ascontiguousarray(dsm, dtype=np.float32)
     ground = np.minimum(np.ascontiguousarray(ground, dtype=np.float32), dsm)
     if isinstance(sites, str | Path | bytes | bytearray):
-        site_list, notes = read_sites(
+        site_list = load_sites(
             bytes(sites) if isinstance(sites, bytearray) else sites,
             crs_epsg=crs_epsg,
             ground=ground,
@@ -571,6 +567,7 @@ def _make_city(
             max_sites=max_sites,
             options=sites_options,
         )
+        notes = site_list.notes
     else:
         notes = ()
         try:
