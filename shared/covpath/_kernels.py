@@ -37,8 +37,9 @@ Maths, all float32 and branch-free:
   ``10^(A_V/10)`` once per site, level and tilt; the cells of a site are reduced to their largest gain,
   the sum of the others and the index of the largest, so each site costs one ``2^q`` per voxel and band
   however many sectors it has.
-- ``fastmath`` (reassociation, reciprocal estimates with one Newton step) and
-  ``error_model='numpy'`` (no zero-division checks in vector loops).
+- the fast-math flags :data:`_FAST` (no NaN/inf, no signed zeros; no reassociation or contraction, so
+  a build's bits do not depend on how numba compiled or cached the kernel) and ``error_model='numpy'``
+  (no zero-division checks in vector loops).
 
 Measured error against :func:`covpath.volume.sinr_reference` (float64), every column and level of
 whole 128 x 128 tiles of the demo city: max |dSINR| 4e-5 dB (omni) and 7e-5 dB (sector3), the bar being
@@ -75,7 +76,16 @@ MODEL_CLOSE_IN = 1
 
 _C_LIGHT = 299_792_458.0
 _KAPPA = math.log2(10.0) / 10.0  # dBm -> log2(mW)
-_FM = {"cache": True, "fastmath": True, "error_model": "numpy"}
+_FAST = {"nnan", "ninf", "nsz"}
+"""The fast-math flags of the SINR kernels: no NaN or infinity reaches them, and the sign of a zero does not
+matter. Not ``reassoc``, ``contract``, ``arcp`` or ``afn``: those let LLVM compile the same source
+differently depending on what it inlined, so up to model version 3 a freshly compiled kernel and the one
+numba loaded from its cache gave different float32 bits (16 % of the voxels, <= 4e-6 dB; a float16
+ulp in a few voxels of a map), and a content-addressed map depended on the JIT cache. With these flags
+the bits are the same (tests/core/test_volume.py) at the same speed (13.2-13.8 s against 13.1 s for
+every tile of a 1.1 km city, 3 bands, omni and sector3)."""
+
+_FM = {"cache": True, "fastmath": _FAST, "error_model": "numpy"}
 f32 = np.float32
 
 
@@ -112,7 +122,7 @@ def _box_exit(sc, sr, ux, uy, x0, x1, y0, y1):
     return tf
 
 
-@nb.njit(cache=True, fastmath=True)
+@nb.njit(cache=True, fastmath=_FAST)
 def _atan2_rad(y, x):
     """atan2(y, x) in radians, float64, abs error < 2e-7 (octant reduction, odd polynomial)."""
     ax = abs(x)
@@ -596,7 +606,7 @@ def _acc(pw, rest, bj, oj, aj, kc):
     return max(pw, bj), oj + (min(pw, bj) + rest), kc if pw > bj else aj
 
 
-@nb.njit(cache=True, fastmath=True, parallel=True, error_model="numpy")
+@nb.njit(cache=True, fastmath=_FAST, parallel=True, error_model="numpy")
 def sinr_tile(
     dsm: np.ndarray,
     ground: np.ndarray,
@@ -893,7 +903,7 @@ def sinr_tile(
                     out_serv[b, k, i, j] = np.int16(arg[src, j]) if zk >= top[j] else np.int16(-1)
 
 
-@nb.njit(cache=True, fastmath=True, parallel=True, error_model="numpy")
+@nb.njit(cache=True, fastmath=_FAST, parallel=True, error_model="numpy")
 def far_tile(
     hor: np.ndarray,
     row_start: np.ndarray,

@@ -45,8 +45,10 @@ from covpath.city import CONTENT_ID, Area, City, Frozen
 from covpath.errors import InputTooLarge
 from covpath.propagation import MODELS, path_loss_db
 
-MODEL_VERSION = "3"
-"""Bumped whenever a change alters computed values; part of every map id."""
+MODEL_VERSION = "4"
+"""Bumped whenever a change alters computed values; part of every map id. 4: the SINR kernels without
+reassociation and contraction (:data:`covpath._kernels._FAST`), so a map's bits no longer depend on the
+JIT cache."""
 CHUNK = 128
 """Largest chunk edge (columns): reads of a path, point or slice touch chunks of at most this width."""
 

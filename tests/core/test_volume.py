@@ -346,3 +346,46 @@ def test_map_cost_limits_name_the_field() -> None:
     check_map_cost(coarse, 19, max_voxels=3 * 200 * 200 * 121)
     with pytest.raises(InputTooLarge):  # the int16 serving array holds at most MAX_CELLS cells
         check_map_cost(sector, MAX_CELLS // 3 + 1, max_cells=10**6)
+
+
+def _tile_digest() -> str:
+    """sha256 of the float32 SINR and serving cells of two tiles of a city with near and far cells, for
+    omni and sector3, far field and exact (every SINR kernel runs)."""
+    import hashlib
+
+    city = demo_city(700, n_sites=8, seed=3)
+    h = hashlib.sha256()
+    for kind in ("omni", "sector3"):
+        for far in (FarField(radius_m=150.0), None):
+            spec = MapSpec(city_id=city.city_id, bands=BANDS, area=city.meta.area, tile=128,
+                           antenna=AntennaModel(kind=kind), far_field=far)
+            grid = VolumeGrid.for_city(city, spec)
+            ctx = TileContext(city, spec, grid)
+            for tile in (grid.tiles()[0], grid.tiles()[-1]):
+                sinr, serv = ctx.compute(tile)
+                h.update(np.ascontiguousarray(sinr).tobytes())
+                h.update(np.ascontiguousarray(serv).tobytes())
+    return h.hexdigest()
+
+
+def test_bits_do_not_depend_on_whether_the_kernels_were_compiled_or_loaded(tmp_path) -> None:  # noqa: ANN001
+    """A content-addressed map must not depend on the JIT cache (model version 4): a process that loaded
+    the kernels from numba's cache and one that compiled them give the same bits. Whichever this process
+    did, a second process does the other (from a fresh run of the suite, this one compiled them)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from covpath import _kernels
+
+    here = _tile_digest()
+    compiled_here = any(k.stats.cache_misses for k in (_kernels.sinr_tile, _kernels.far_tile))
+    env = dict(os.environ)
+    if not compiled_here:  # loaded from the cache here: compile afresh there
+        env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba-cache")
+    code = "from test_volume import _tile_digest; print(_tile_digest())"
+    r = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).parent, env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip().splitlines()[-1] == here, ("compiled here" if compiled_here else "loaded here")
