@@ -31,12 +31,12 @@ KEY = "probe-key-0123456789abcdef"
 J = {"Content-Type": "application/json"}
 
 
-def tif(n: int) -> bytes:
+def tif(n: int, crs: str = "EPSG:31370") -> bytes:
     from rasterio.io import MemoryFile
     from rasterio.transform import from_origin
 
     with MemoryFile() as mem:
-        with mem.open(driver="GTiff", height=n, width=n, count=1, dtype="float32", crs="EPSG:31370",
+        with mem.open(driver="GTiff", height=n, width=n, count=1, dtype="float32", crs=crs,
                       transform=from_origin(100000.0, 200000.0 + n, 1.0, 1.0)) as dst:
             dst.write(np.full((1, n, n), 10.0, np.float32))
         return mem.read()
@@ -108,6 +108,30 @@ def categories(info: dict[str, Any]) -> dict[str, list[tuple[str, str, dict[str,
             ("POST", "/v1/cities", {"files": {"dsm": ("d.tif", tif(200)), "sites": (
                 "s.csv", "id,x,y,height\n" + "".join(f"s{k},{100050 + k % 90},200050,20\n"
                                                      for k in range(2500)))}}),
+        ],
+        "city uploads": [
+            *(("POST", "/v1/cities", {"files": {"dsm": ("d.tif", tif(60)), "sites": ("s.csv", body)},
+                                      "data": data}) for body, data in (
+                (b"id,x,y,height\na,1,zz,20\nb,2,3,-5\na,4,5,20\n", {}),  # every problem listed
+                (b"tower,east,ant_h\nT,100010,20\n", {}),  # no y
+                (b"id,x,y,height\na,100010,200010,20\n", {"sites_columns": "heigth=h"}),
+                (b"id,x,y,height\na,100010,200010,20\n", {"sites_operator": "two-ninety"}),
+                (b"id,x,y,height\na,100010,200010,20\n", {"sites_merge_m": "-5"}),
+                (b"id,x,y,height\na,100010,200010,20\n", {"sites_format": "xml"}),
+                (b"LTE,206,1,1,11,0,4.0,50.0,100,5,1,0,0,0\nLTE,206,10,1,12,0,4.0,50.0,100,5,1,0,0,0\n", {}),
+            )),
+            ("POST", "/v1/cities", {"files": {"dsm": ("d.tif", tif(60, "EPSG:2263")),
+                                              "sites": ("s.csv", b"id,x,y,height\na,1,2,20\n")}}),
+            ("POST", "/v1/cities", {"files": {"osm": ("c.osm.pbf", b"not osm"),
+                                              "sites": ("s.csv", b"id,x,y,height\na,1,2,20\n")}}),
+            ("POST", "/v1/cities", {"files": {"osm": ("c.osm", b'<osm version="0.6"></osm>'),
+                                              "sites": ("s.csv", b"id,x,y,height\na,1,2,20\n")}}),
+            ("POST", "/v1/cities", {"files": {"osm": ("c.osm", b'<osm version="0.6"></osm>'),
+                                              "sites": ("s.csv", b"id,x,y,height\na,1,2,20\n")},
+                                    "data": {"bbox": "25,61,24,60"}}),
+            ("POST", "/v1/cities", {"files": {"dsm": ("d.tif", tif(60)), "osm": ("c.osm", b"<osm/>"),
+                                              "sites": ("s.csv", b"id,x,y,height\na,1,2,20\n")}}),
+            ("POST", "/v1/maps", {"json": {"area_lonlat": [200, 0, 201, 1]}}),
         ],
         "auth": [
             ("GET", "/v1/cities", {"headers": {"X-API-Key": ""}}),

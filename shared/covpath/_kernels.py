@@ -79,11 +79,13 @@ _KAPPA = math.log2(10.0) / 10.0  # dBm -> log2(mW)
 _FAST = {"nnan", "ninf", "nsz"}
 """The fast-math flags of the SINR kernels: no NaN or infinity reaches them, and the sign of a zero does not
 matter. Not ``reassoc``, ``contract``, ``arcp`` or ``afn``: those let LLVM compile the same source
-differently depending on what it inlined, so up to model version 3 a freshly compiled kernel and the one
-numba loaded from its cache gave different float32 bits (16 % of the voxels, <= 4e-6 dB; a float16
-ulp in a few voxels of a map), and a content-addressed map depended on the JIT cache. With these flags
-the bits are the same (tests/core/test_volume.py) at the same speed (13.2-13.8 s against 13.1 s for
-every tile of a 1.1 km city, 3 bands, omni and sector3)."""
+differently depending on how it was compiled, so up to model version 3 a freshly compiled kernel and the
+one numba loaded from its cache gave different float32 bits (16 % of the voxels, <= 4e-6 dB; a float16
+ulp in a few voxels of a map), and a content-addressed map depended on the JIT cache. Tried on every tile
+of a 1.1 km city (3 bands, omni and sector3, fresh against cache-loaded): all flags but ``contract``,
+and ``arcp`` alone, still differ; these three give the same bits (tests/core/test_volume.py). Cost,
+interleaved runs of 2 demo tiles x 3 bands on the 2-core machine: omni 6.05-6.38 s before, 6.05-7.01 s
+after; sector3 7.86-9.83 s before, 8.15-10.56 s after (at most ~10 %, inside its run-to-run noise)."""
 
 _FM = {"cache": True, "fastmath": _FAST, "error_model": "numpy"}
 f32 = np.float32
