@@ -71,3 +71,16 @@ def map_bbox(epsg: int | None, lonlat: tuple[float, float, float, float], field:
     if not all(np.isfinite(box)):
         raise InvalidInput(f"has no position in EPSG:{epsg}", field)
     return tuple(float(v) for v in box)  # type: ignore[return-value]
+
+
+@lru_cache(maxsize=32)
+def cf_grid_mapping(epsg: int) -> dict[str, object]:
+    """The CF ``grid_mapping`` attributes of EPSG:``epsg`` (``grid_mapping_name``, its parameters,
+    ``crs_wkt``) plus GDAL's ``spatial_ref`` (the same WKT), which xarray, rioxarray and GDAL read."""
+    from pyproj import CRS
+
+    crs = CRS.from_epsg(int(epsg))
+    cf = {k: (v.item() if hasattr(v, "item") else v) for k, v in crs.to_cf().items()}
+    cf["spatial_ref"] = cf.get("crs_wkt", crs.to_wkt())
+    cf["epsg"] = int(epsg)
+    return cf

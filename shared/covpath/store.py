@@ -40,12 +40,58 @@ from zarr.codecs import BloscCodec
 from covpath import _kernels
 from covpath.city import CONTENT_ID, City, CityMeta
 from covpath.coverage import CoverageMap
+from covpath.crs import cf_grid_mapping
 from covpath.errors import InvalidInput, MapNotReady, NotFound
 from covpath.metrics import OUTAGE_DB
 from covpath.volume import MapSpec, TileContext, VolumeGrid, cells_of, check_map_cost
 
 _CODEC = BloscCodec(cname="lz4", clevel=5, shuffle="shuffle")
 _ARRAY_CONFIG = {"write_empty_chunks": True}
+
+_VARIABLE_ATTRS: dict[str, dict[str, Any]] = {
+    "sinr": {"long_name": "SINR", "units": "dB", "description": "NaN inside the surface (buildings, ground)"},
+    "serving": {"long_name": "serving cell: index into the map's 'cells' attribute",
+                "description": "-1 inside the surface"},
+    "dsm": {"long_name": "surface height (buildings included)", "units": "m"},
+    "ground": {"long_name": "terrain height", "units": "m"},
+}
+_COORD_ATTRS: dict[str, dict[str, Any]] = {
+    "x": {"standard_name": "projection_x_coordinate", "long_name": "x of the cell centre (map CRS)",
+          "units": "m", "axis": "X"},
+    "y": {"standard_name": "projection_y_coordinate", "long_name": "y of the cell centre (map CRS)",
+          "units": "m", "axis": "Y"},
+    "z": {"standard_name": "altitude", "long_name": "altitude of the voxel (the heights' datum: AMSL for "
+          "real data)", "units": "m", "axis": "Z", "positive": "up"},
+}
+
+
+def _grid_mapping(city: City) -> dict[str, Any]:
+    return {} if city.meta.crs_epsg is None else {"grid_mapping": "spatial_ref"}
+
+
+def _write_coords(g: zarr.Group, city: City, **coords: np.ndarray) -> None:
+    """1D coordinate arrays named by their dimension, and the CF ``spatial_ref`` of the map CRS, so that
+    ``xarray.open_zarr(store, group=...)`` gives labelled, georeferenced variables."""
+    for name, values in coords.items():
+        za = g.create_array(name, shape=values.shape, dtype="float64", chunks=values.shape, overwrite=True,
+                            dimension_names=(name,), attributes=_COORD_ATTRS[name])
+        za[...] = values
+    if city.meta.crs_epsg is not None:
+        ref = g.create_array("spatial_ref", shape=(), dtype="int32", overwrite=True, dimension_names=(),
+                             attributes=cf_grid_mapping(city.meta.crs_epsg))
+        ref[...] = 0
+
+
+def _write_rasters(g: zarr.Group, city: City) -> None:
+    """A city's ``dsm`` and ``ground`` (y, x) with their coordinates, in a city's or a map's group."""
+    for name, arr in (("dsm", city.dsm), ("ground", city.ground)):
+        za = g.create_array(name, shape=arr.shape, dtype="float32", chunks=(512, 512), compressors=_CODEC,
+                            overwrite=True, dimension_names=("y", "x"),
+                            attributes=_VARIABLE_ATTRS[name] | _grid_mapping(city))
+        za[...] = arr
+    rows, cols = city.dsm.shape
+    _, _, c, _, _, f = city.meta.transform
+    _write_coords(g, city, x=c + np.arange(cols) + 0.5, y=f - np.arange(rows) - 0.5)
 
 
 def _add(acc: np.ndarray | None, part: np.ndarray) -> np.ndarray:
@@ -97,11 +143,7 @@ class Store:
         if path in self.root and self.root[path].attrs.get("complete"):
             return cid
         g = self.root.require_group(path)
-        for name, arr in (("dsm", city.dsm), ("ground", city.ground)):
-            a = g.create_array(
-                name, shape=arr.shape, dtype="float32", chunks=(512, 512), compressors=_CODEC, overwrite=True
-            )
-            a[...] = arr
+        _write_rasters(g, city)
         g.attrs.update({"meta": city.meta.model_dump(mode="json")})
         g.attrs["complete"] = True
         return cid
@@ -161,11 +203,7 @@ class Store:
             return grid
         t0 = time.perf_counter()
         g = self.root.require_group(path)
-        for name, arr in (("dsm", city.dsm), ("ground", city.ground)):
-            za = g.create_array(
-                name, shape=arr.shape, dtype="float32", chunks=(512, 512), compressors=_CODEC, overwrite=True
-            )
-            za[...] = arr
+        _write_rasters(g, city)
         ny, nx = grid.columns_shape
         t = grid.chunk
         n_tiles = len(grid.tiles())
@@ -184,11 +222,18 @@ class Store:
                     config=_ARRAY_CONFIG,
                     overwrite=True,
                     dimension_names=("z", "y", "x"),
+                    attributes=_VARIABLE_ATTRS[name] | _grid_mapping(city),
                 )
             bg.create_array(
                 "stats", shape=(n_tiles, grid.nz, 3), dtype="float64", chunks=(1, grid.nz, 3),
-                fill_value=0.0, config=_ARRAY_CONFIG, overwrite=True,
+                fill_value=0.0, config=_ARRAY_CONFIG, overwrite=True, dimension_names=("tile", "z", "stat"),
+                attributes={"long_name": "per tile and level: voxels above ground, sum of SINR (dB), voxels "
+                                         "in outage"},
             )
+            x0, y0 = city.meta.transform[2] + a.col0, city.meta.transform[5] - a.row0
+            r = spec.resolution_m
+            _write_coords(bg, city, x=x0 + (np.arange(nx) + 0.5) * r, y=y0 - (np.arange(ny) + 0.5) * r,
+                          z=np.asarray(grid.z, np.float64))
         g.attrs.update(
             {
                 "spec": spec.model_dump(mode="json"),

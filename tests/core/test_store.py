@@ -139,3 +139,50 @@ def test_a_2_m_map_reads_by_its_columns(tmp_path, city: City) -> None:
     assert p.sinr.shape == (p.n, m.nz)
     assert m.horizontal_slice(BANDS[0].id, 30.0).shape == (-(-a.shape[0] // 2), -(-a.shape[1] // 2))
     assert len(m.height_summary(BANDS[0].id)) > 100
+
+
+def test_the_store_opens_as_labelled_georeferenced_datasets(small_store, small_city) -> None:  # noqa: ANN001
+    """xarray opens a band group as ``sinr(z, y, x)`` in dB with map-CRS x/y, AMSL z and a CF grid
+    mapping; a voxel read through it is the one ``/point`` answers (``covpath.query.point``)."""
+    import xarray as xr
+    from pyproj import CRS
+
+    from covpath.bands import DEFAULT_BANDS
+    from covpath.query import point
+    from covpath.request import Position
+    from covpath.volume import MapSpec
+
+    spec = MapSpec(city_id=small_city.city_id, bands=tuple(DEFAULT_BANDS.values()), area=small_city.meta.area)
+    cmap = small_store.open_map(spec.map_id)
+    root = small_store.root.store
+    ds = xr.open_zarr(root, group=f"maps/{spec.map_id}/nr3500", consolidated=False)
+    assert ds.sinr.dims == ("z", "y", "x") and ds.serving.dims == ("z", "y", "x")
+    assert ds.sinr.attrs["units"] == "dB" and ds.x.attrs["units"] == "m" and ds.z.attrs["positive"] == "up"
+    assert CRS.from_wkt(ds.spatial_ref.attrs["crs_wkt"]).to_epsg() == small_city.meta.crs_epsg == 31370
+    assert ds.sinr.attrs["grid_mapping"] == "spatial_ref"
+    a = small_city.meta.area
+    c, f = small_city.meta.transform[2], small_city.meta.transform[5]
+    assert ds.sizes["x"] == a.col1 - a.col0 and float(ds.x[0]) == c + a.col0 + 0.5
+    assert float(ds.y[0]) == f - a.row0 - 0.5 and np.all(np.diff(ds.z) == 1.0)
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(40):
+        i, j, k = (int(rng.integers(0, ds.sizes[d])) for d in ("x", "y", "z"))
+        x, y, z = float(ds.x[i]), float(ds.y[j]), float(ds.z[k])
+        ground = float(small_city.ground[a.row0 + j, a.col0 + i])
+        if z - ground < 0 or z - ground > 500:
+            continue
+        answer = point(cmap, "nr3500", Position(x=x, y=y), z - ground)
+        v = float(ds.sinr.sel(x=x, y=y, z=z))
+        if answer["sinr_db"] is None:
+            assert np.isnan(v)
+        else:
+            assert abs(v - answer["sinr_db"]) <= 6e-4, (x, y, z, v, answer)
+            assert cmap.cells[int(ds.serving.sel(x=x, y=y, z=z))] == answer["serving_cell"]
+            checked += 1
+    assert checked >= 10
+    # the map's and the city's rasters are labelled too
+    m = xr.open_zarr(root, group=f"maps/{spec.map_id}", consolidated=False)
+    assert m.dsm.dims == ("y", "x") and m.sizes["x"] == small_city.dsm.shape[1]
+    city = xr.open_zarr(root, group=f"cities/{small_city.city_id}", consolidated=False)
+    assert np.array_equal(city.dsm.values, small_city.dsm)
