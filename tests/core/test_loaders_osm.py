@@ -147,3 +147,25 @@ def test_helsinki_extract_builds_and_plans(tmp_path: Path) -> None:
     for (plon, plat, *_), want in ((coords[0], start), (coords[-1], goal)):
         x, y = from_lonlat(city.meta.crs_epsg, plon, plat)
         assert math.hypot(float(x) - want[0], float(y) - want[1]) < 0.5
+
+
+def test_a_self_intersecting_building_and_a_box_touching_one_import(tmp_path: Path) -> None:
+    osm = _Osm()
+    osm.ring(LON0, LAT0, 4 * D, 2 * D, {"building": "yes", "height": "10"})
+    nodes = []  # a bow tie: libosmium may refuse it, shapely repairs it; either way no error
+    for x, y in ((0, 0), (4, 2), (4, 0), (0, 2)):
+        nid = osm._id()
+        osm.nodes.append(f'<node id="{nid}" version="1" lat="{LAT0 + 4 * D + y * D:.9f}" '
+                         f'lon="{LON0 + 6 * D + x * D:.9f}"/>')
+        nodes.append(nid)
+    nds = "".join(f'<nd ref="{r}"/>' for r in [*nodes, nodes[0]])
+    osm.ways.append(f'<way id="{osm._id()}" version="1">{nds}{_tags({"building": "yes"})}</way>')
+    path = tmp_path / "t.osm"
+    path.write_bytes(osm.xml())
+    sites = f"id,lon,lat,height\na,{LON0 + 2 * D},{LAT0 + 1.5 * D},20\n"
+    city = load_osm_city(path, sites=sites, crs_epsg=3067)
+    assert _at(city, LON0 + 2 * D, LAT0 + D) == pytest.approx(10.0)
+    # a box whose edge runs along the first building's east wall: the cut adds no line, the rest stays
+    box = (LON0 - 10 * D, LAT0 - 10 * D, LON0 + 4 * D, LAT0 + 3 * D)
+    cut = load_osm_city(path, sites=sites, crs_epsg=3067, bbox=box)
+    assert cut.dsm.max() == pytest.approx(10.0)

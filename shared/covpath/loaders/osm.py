@@ -218,10 +218,13 @@ def _read_buildings(path: Path, box: tuple[float, float, float, float] | None, f
                 geom = shapely.from_wkb(wkb.create_multipolygon(obj))
             except (RuntimeError, shapely.errors.ShapelyError):  # an area libosmium could not close
                 continue
+            if not geom.is_valid:  # a self-touching ring, say: the area it encloses
+                geom = shapely.make_valid(geom)
             if clip is not None:
                 if not geom.intersects(clip):
                     continue
                 geom = geom.intersection(clip)
+            geom = _polygonal(geom)
             if not geom.is_empty:
                 out.append((geom, tags))
     except CovpathError:
@@ -229,6 +232,14 @@ def _read_buildings(path: Path, box: tuple[float, float, float, float] | None, f
     except (RuntimeError, OSError, ValueError) as exc:
         raise InvalidInput(f"cannot be read as an OSM file: {_short(exc)}", field) from exc
     return out
+
+
+def _polygonal(geom: Any) -> Any:
+    """The polygons of a geometry (a cut or a repaired ring can add lines and points: they cover no area)."""
+    if geom.geom_type in ("Polygon", "MultiPolygon"):
+        return geom
+    parts = [g for g in getattr(geom, "geoms", []) if g.geom_type in ("Polygon", "MultiPolygon")]
+    return shapely.union_all(parts) if parts else shapely.Polygon()
 
 
 def _metres(text: str | None) -> float | None:
