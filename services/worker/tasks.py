@@ -448,13 +448,21 @@ def query_point(self: Task, query_key: str, map_id: str, band: str, position: di
 
 
 @_task(queue.RENDER_SLICE, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
-def render_slice(self: Task, query_key: str, map_id: str, band: str, agl: float) -> str:
-    """PNG of ``band``'s SINR at ``agl`` m above ground, with a colour bar."""
+def render_slice(self: Task, query_key: str, map_id: str, band: str, agl: float | None, fmt: str = "png",
+                 amsl: float | None = None) -> str:
+    """``band``'s SINR at ``agl`` m above ground: a PNG with a colour bar, or (``fmt="tif"``) a
+    Cloud-Optimized GeoTIFF of SINR, serving cell and outage, at ``agl`` or the altitude ``amsl``."""
+    from covpath.exports import slice_geotiff
     from covpath.plots import slice_png
 
     try:
         cmap = R.hot.get(map_id, band)
-        _store_query(query_key, slice_png(cmap, band, float(agl)), "image/png")
+        if fmt == "tif":
+            body = slice_geotiff(cmap, band, agl=None if agl is None else float(agl),
+                                 amsl=None if amsl is None else float(amsl))
+            _store_query(query_key, body, "image/tiff; application=geotiff; profile=cloud-optimized")
+        else:
+            _store_query(query_key, slice_png(cmap, band, float(agl)), "image/png")
     except CovpathError as e:
         _store_query(query_key, error=error_record(e))
     return "ok"

@@ -238,24 +238,33 @@ class CoverageMap:
         sinr, serv = self.columns(band, ri, ci)
         return float(sinr[0, k]), int(serv[0, k])
 
-    def horizontal_slice(self, band: str, agl: float) -> np.ndarray:
-        """SINR (dB) over the area at ``agl`` m above the ground of each column (NaN inside surfaces)."""
+    def horizontal_slice(self, band: str, agl: float | None = None, *, amsl: float | None = None,
+                         array: str = "sinr") -> np.ndarray:
+        """``array`` (``"sinr"``: dB, NaN inside surfaces; ``"serving"``: cell index, -1 inside) over the
+        area at ``agl`` m above the ground of each column, or at the altitude ``amsl`` (the level nearest
+        to it; exactly one of the two)."""
         band = self._band(band)
+        if (agl is None) == (amsl is None):
+            raise InvalidInput("give a height above ground or an altitude, not both", "agl")
+        which = {"sinr": 0, "serving": 1}[array]
         a, r = self.area, self.res
-        if r == 1:
-            g = self.city.ground[a.row0 : a.row1, a.col0 : a.col1]
-        else:  # the columns' own (mean) ground
-            _nz, ny, nx = self.group[f"{band}/sinr"].shape
-            g = coarse_rasters(self.city, r)[1]
-            g = g[a.row0 // r : a.row0 // r + ny, a.col0 // r : a.col0 // r + nx]
-        k = np.clip(np.rint(g + agl - self.z0).astype(np.int64), 0, self.nz - 1)
+        _nz, ny, nx = self.group[f"{band}/{array}"].shape
+        if amsl is not None:
+            k = np.full((ny, nx), int(np.clip(np.rint(amsl - self.z0), 0, self.nz - 1)), np.int64)
+        else:
+            if r == 1:
+                g = self.city.ground[a.row0 : a.row1, a.col0 : a.col1]
+            else:  # the columns' own (mean) ground
+                g = coarse_rasters(self.city, r)[1]
+                g = g[a.row0 // r : a.row0 // r + ny, a.col0 // r : a.col0 // r + nx]
+            k = np.clip(np.rint(g + agl - self.z0).astype(np.int64), 0, self.nz - 1)
         if band in self._vol:
-            return np.take_along_axis(self._vol[band][0], k[:, :, None], axis=2)[:, :, 0]
-        out = np.empty(g.shape, np.float16)
-        arr = self.group[f"{band}/sinr"]
+            return np.take_along_axis(self._vol[band][which], k[:, :, None], axis=2)[:, :, 0]
+        arr = self.group[f"{band}/{array}"]
+        out = np.empty(k.shape, arr.dtype)
         c = self.chunk
-        for r0 in range(0, g.shape[0], c):  # chunk by chunk, through zarr only (the cache stays as it is)
-            for c0 in range(0, g.shape[1], c):
+        for r0 in range(0, k.shape[0], c):  # chunk by chunk, through zarr only (the cache stays as it is)
+            for c0 in range(0, k.shape[1], c):
                 blk = arr[:, r0 : r0 + c, c0 : c0 + c]
                 kk = k[r0 : r0 + c, c0 : c0 + c]
                 out[r0 : r0 + c, c0 : c0 + c] = np.take_along_axis(blk, kk[None], axis=0)[0]

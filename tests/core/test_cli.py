@@ -154,6 +154,11 @@ def test_import_osm_and_build_in_one_command(tmp_path: Path) -> None:
     r = run("plan", "--map", map_id, "--lonlat", "--from", "24.9440,60.1705,40", "--to", "24.9480,60.1720,40",
             "--planner", "straight", store=tmp_path / "st")
     assert r.returncode == 0, r.stderr
+    r = run("export-slice", "--map", map_id, "--band", "nr3500", "--agl", "30", "--out",
+            str(tmp_path / "s.tif"), store=tmp_path / "st")
+    assert r.returncode == 0, r.stderr
+    with rasterio.open(tmp_path / "s.tif") as src:
+        assert src.crs.to_epsg() == 32635 and src.count == 3 and abs(src.res[0] - 1.0) < 1e-9
 
 
 def test_every_sites_problem_is_printed(tmp_path: Path) -> None:

@@ -186,6 +186,19 @@ def test_slice_png(client: httpx.Client, built: dict) -> None:
     assert img.format == "PNG" and img.size[0] > 400 and img.size[1] > 300
 
 
+def test_slice_geotiff(client: httpx.Client, built: dict) -> None:
+    import rasterio
+    from rasterio.io import MemoryFile
+
+    r = client.get(f"/v1/maps/{built['map_id']}/slice.tif", params={"band": "mmw28", "agl": 30})
+    assert r.status_code == 200 and r.headers["content-type"].startswith("image/tiff")
+    with MemoryFile(r.content) as mem, mem.open() as src:
+        assert src.count == 3 and src.descriptions == ("sinr_db", "serving_cell", "outage")
+        assert src.crs == rasterio.crs.CRS.from_epsg(31370) and src.tags()["agl"] == "30"
+    r = client.get(f"/v1/maps/{built['map_id']}/slice.tif", params={"band": "mmw28", "agl": 30, "amsl": 40})
+    assert r.status_code == 422 and r.json()["field"] == "amsl"
+
+
 def test_unfinished_job_results_then_dismiss(client: httpx.Client, built: dict, stack) -> None:
     body = {**MAP_REQUEST, "bands": ["nr3500", "mmw28", "lte1800"], "tile": 8}  # 625 tiles: takes a while
     r = client.post("/v1/maps", json=body)

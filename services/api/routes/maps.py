@@ -1,4 +1,4 @@
-"""``/v1/maps``: build a map (a job), its metadata, point queries and slice images."""
+"""``/v1/maps``: build a map (a job), its metadata, point queries, slice images and GeoTIFFs."""
 
 from __future__ import annotations
 
@@ -153,3 +153,35 @@ async def slice_png(
         raise InvalidInput(f"{agl:g} m is above the map's top of {top:g} m above ground", "agl")
     return await _query(svc, keys.digest("slice", map_id, band, agl), queue.RENDER_SLICE,
                         [map_id, band, agl])
+
+
+@router.get(
+    "/{map_id}/slice.tif",
+    summary="A horizontal slice as a Cloud-Optimized GeoTIFF: SINR (dB), serving cell, outage",
+    description=(
+        "At `agl` m above the ground of each voxel column, or at the altitude `amsl` (the map's vertical "
+        "datum). Three float32 bands (`sinr_db`, `serving_cell`: index into the `cells` tag, `outage`: 1 "
+        "where SINR <= -6 dB), NaN inside buildings and the ground, georeferenced in the map CRS."
+    ),
+    response_class=Response,
+    responses={**PROBLEMS, 200: {"content": {"image/tiff": {}}, "description": "the GeoTIFF"}},
+)
+async def slice_tif(
+    map_id: MapId,
+    svc: ServicesDep,
+    band: Annotated[str, Query(max_length=32)],
+    agl: Annotated[float | None, Query(ge=0.0, le=500.0, allow_inf_nan=False,
+                                       description="m above ground")] = None,
+    amsl: Annotated[float | None, Query(ge=-1000.0, le=10000.0, allow_inf_nan=False,
+                                        description="m, the map's vertical datum")] = None,
+) -> Response:
+    if agl is not None and amsl is not None:
+        raise InvalidInput("give agl or amsl, not both", "amsl")
+    if agl is None and amsl is None:
+        agl = 30.0
+    info = await _band_of(svc, map_id, band)
+    top = info["vertical"]["top_agl"]
+    if agl is not None and agl > top:
+        raise InvalidInput(f"{agl:g} m is above the map's top of {top:g} m above ground", "agl")
+    return await _query(svc, keys.digest("slice.tif", map_id, band, agl, amsl), queue.RENDER_SLICE,
+                        [map_id, band, agl, "tif", amsl])

@@ -277,3 +277,31 @@ def _city_figure(args: argparse.Namespace) -> int:
     city_figure(city, out)
     say(out)
     return 0
+
+
+def _cfg_export_slice(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--map", required=True, help="map id, or 'demo'")
+    p.add_argument("--band", required=True, help="band id")
+    h = p.add_mutually_exclusive_group(required=True)
+    h.add_argument("--agl", type=float, help="height above the ground of each column, m")
+    h.add_argument("--amsl", type=float, help="altitude, m (the map's vertical datum)")
+    p.add_argument("--out", help="GeoTIFF output (default: slice-<map>-<band>-<height>.tif here)")
+
+
+@command("export-slice", _cfg_export_slice)
+def _export_slice(args: argparse.Namespace) -> int:
+    """Write a horizontal slice as a Cloud-Optimized GeoTIFF: SINR (dB), serving cell and outage bands,
+    georeferenced in the map CRS (QGIS, GDAL and rasterio open it); prints the file name."""
+    from pathlib import Path
+
+    from covpath.cli._common import open_map_ref
+    from covpath.exports import slice_geotiff
+
+    cmap = open_map_ref(open_store(args), args.map)
+    body = slice_geotiff(cmap, args.band, agl=args.agl, amsl=args.amsl)
+    height = f"agl{args.agl:g}" if args.agl is not None else f"amsl{args.amsl:g}"
+    out = Path(args.out or f"slice-{cmap.map_id}-{args.band}-{height}.tif")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_bytes(body)
+    say(str(out))
+    return 0
