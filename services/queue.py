@@ -48,6 +48,7 @@ FINALIZE_MAP = "covpath.finalize_map"
 PLAN_PATH = "covpath.plan_path"
 PLAN_BATCH = "covpath.plan_batch"
 QUERY_POINT = "covpath.query_point"
+QUERY_PROFILE = "covpath.query_profile"
 RENDER_SLICE = "covpath.render_slice"
 
 ROUTES: dict[str, dict[str, str]] = {

@@ -447,6 +447,22 @@ def query_point(self: Task, query_key: str, map_id: str, band: str, position: di
     return "ok"
 
 
+@_task(queue.QUERY_PROFILE, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
+def query_profile(self: Task, query_key: str, map_id: str, band: str, start: dict[str, float],
+                  goal: dict[str, float]) -> str:
+    """The full-resolution vertical section along a line (:func:`covpath.query.section`)."""
+    from covpath.query import section
+    from covpath.request import Position
+
+    try:
+        body = section(R.hot.get(map_id, band), band, Position.model_validate(start),
+                       Position.model_validate(goal))
+        _store_query(query_key, json.dumps(body).encode(), "application/json")
+    except CovpathError as e:
+        _store_query(query_key, error=error_record(e))
+    return "ok"
+
+
 @_task(queue.RENDER_SLICE, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
 def render_slice(self: Task, query_key: str, map_id: str, band: str, agl: float | None, fmt: str = "png",
                  amsl: float | None = None) -> str:

@@ -199,6 +199,18 @@ def test_slice_geotiff(client: httpx.Client, built: dict) -> None:
     assert r.status_code == 422 and r.json()["field"] == "amsl"
 
 
+def test_profile_at_full_resolution(client: httpx.Client, built: dict) -> None:
+    x0, y0, x1, y1 = built["bounds"]["bbox"]
+    frm, to = f"{x0 + 10},{y0 + 10}", f"{x1 - 10},{y1 - 10}"
+    r = client.get(f"/v1/maps/{built['map_id']}/profile", params={"band": "mmw28", "from": frm, "to": to})
+    assert r.status_code == 200, r.text
+    doc = r.json()
+    assert doc["samples"] == len(doc["sinr_db"]) == len(doc["ground"])
+    assert len(doc["sinr_db"][0]) == doc["levels"]
+    r = client.get(f"/v1/maps/{built['map_id']}/profile", params={"band": "mmw28", "from": "1,x", "to": to})
+    assert r.status_code == 422 and r.json()["field"] == "from"
+
+
 def test_unfinished_job_results_then_dismiss(client: httpx.Client, built: dict, stack) -> None:
     body = {**MAP_REQUEST, "bands": ["nr3500", "mmw28", "lte1800"], "tile": 8}  # 625 tiles: takes a while
     r = client.post("/v1/maps", json=body)

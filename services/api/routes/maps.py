@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import math
 from typing import Annotated, Any
 
+import pydantic
 from fastapi import APIRouter, Query
 from fastapi.responses import JSONResponse, Response
 
@@ -133,6 +135,42 @@ async def point(
     p = pos.model_dump(exclude_none=True)
     return await _query(svc, keys.digest("point", map_id, band, p, agl), queue.QUERY_POINT,
                         [map_id, band, p, agl])
+
+
+@router.get(
+    "/{map_id}/profile",
+    summary="The vertical section along a line at full resolution: terrain, limits, SINR per 1 m",
+    description=(
+        "`from` and `to` as `X,Y` in the map's CRS (or `LON,LAT` with `lonlat=true`). One sample per ~1 m: "
+        "its position, ground, surface, guard floor and ceiling, and per 1 m level from `z0` the SINR (dB, "
+        "null inside the surface) and the serving cell (index into `cells`, -1 inside)."
+    ),
+    responses=PROBLEMS,
+)
+async def profile(
+    map_id: MapId,
+    svc: ServicesDep,
+    band: Annotated[str, Query(max_length=32)],
+    start: Annotated[str, Query(alias="from", max_length=64, description="X,Y or LON,LAT")],
+    goal: Annotated[str, Query(alias="to", max_length=64, description="X,Y or LON,LAT")],
+    lonlat: bool = False,
+) -> Response:
+    ends = []
+    for text, name in ((start, "from"), (goal, "to")):
+        try:
+            u, v = (float(t) for t in text.split(","))
+        except ValueError:
+            raise InvalidInput(f"{text!r} is not two comma-separated numbers", name) from None
+        if not (math.isfinite(u) and math.isfinite(v)):
+            raise InvalidInput("must be finite", name)
+        p = {"lon": u, "lat": v} if lonlat else {"x": u, "y": v}
+        try:
+            ends.append(Position.model_validate(p).model_dump(exclude_none=True))
+        except pydantic.ValidationError as exc:
+            raise InvalidInput(exc.errors()[0].get("msg", "invalid position"), name) from None
+    await _band_of(svc, map_id, band)
+    return await _query(svc, keys.digest("profile", map_id, band, *ends), queue.QUERY_PROFILE,
+                        [map_id, band, *ends])
 
 
 @router.get(
