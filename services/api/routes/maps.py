@@ -94,6 +94,13 @@ async def _band_of(svc: Services, map_id: str, band: str) -> dict[str, Any]:
     return info
 
 
+def _below_top(info: dict[str, Any], agl: float) -> None:
+    """Refuse a height above the map's top (``info``: the map's metadata)."""
+    top = info["vertical"]["top_agl"]
+    if agl > top:
+        raise InvalidInput(f"{agl:g} m is above the map's top of {top:g} m above ground", "agl")
+
+
 async def _query(svc: Services, qk: str, task: str, args: list[Any]) -> Response:
     """Answer a point/slice query from the cache, or from a worker within ``query_wait_s``."""
     h = await svc.redis.hgetall(keys.query(qk))
@@ -128,10 +135,7 @@ async def point(
     agl: AglQuery = 30.0,
 ) -> Response:
     pos = Position.model_validate({"x": x, "y": y, "lon": lon, "lat": lat})
-    info = await _band_of(svc, map_id, band)
-    top = info["vertical"]["top_agl"]
-    if agl > top:
-        raise InvalidInput(f"{agl:g} m is above the map's top of {top:g} m above ground", "agl")
+    _below_top(await _band_of(svc, map_id, band), agl)
     p = pos.model_dump(exclude_none=True)
     return await _query(svc, keys.digest("point", map_id, band, p, agl), queue.QUERY_POINT,
                         [map_id, band, p, agl])
@@ -185,10 +189,7 @@ async def slice_png(
     band: Annotated[str, Query(max_length=32)],
     agl: AglQuery = 30.0,
 ) -> Response:
-    info = await _band_of(svc, map_id, band)
-    top = info["vertical"]["top_agl"]
-    if agl > top:
-        raise InvalidInput(f"{agl:g} m is above the map's top of {top:g} m above ground", "agl")
+    _below_top(await _band_of(svc, map_id, band), agl)
     return await _query(svc, keys.digest("slice", map_id, band, agl), queue.RENDER_SLICE,
                         [map_id, band, agl])
 
@@ -218,8 +219,7 @@ async def slice_tif(
     if agl is None and amsl is None:
         agl = 30.0
     info = await _band_of(svc, map_id, band)
-    top = info["vertical"]["top_agl"]
-    if agl is not None and agl > top:
-        raise InvalidInput(f"{agl:g} m is above the map's top of {top:g} m above ground", "agl")
+    if agl is not None:
+        _below_top(info, agl)
     return await _query(svc, keys.digest("slice.tif", map_id, band, agl, amsl), queue.RENDER_SLICE,
                         [map_id, band, agl, "tif", amsl])
