@@ -7,6 +7,7 @@ A map's CRS is a projected CRS in metres named by its EPSG code (:attr:`covpath.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import lru_cache
 
 import numpy as np
@@ -52,22 +53,32 @@ def lonlat_bbox(bbox: list[float] | tuple[float, ...], epsg: int | None) -> list
     return [round(w, 7), round(s, 7), round(e, 7), round(n, 7)]
 
 
-def map_bbox(epsg: int | None, lonlat: tuple[float, float, float, float], field: str = "area_lonlat"
-             ) -> tuple[float, float, float, float]:
-    """The map-CRS box ``(xmin, ymin, xmax, ymax)`` enclosing a WGS 84 box ``(lon0, lat0, lon1, lat1)``
-    (its edges densified); :class:`~covpath.errors.InvalidInput` naming ``field`` when it cannot be."""
+def lonlat_box(value: str | Sequence[float], field: str) -> tuple[float, float, float, float]:
+    """A WGS 84 box ``(lon0, lat0, lon1, lat1)`` from four numbers or their text ``"lon0,lat0,lon1,lat1"``,
+    checked (west < east, south < north, in range); :class:`~covpath.errors.InvalidInput` naming ``field``
+    otherwise."""
     from covpath.errors import InvalidInput
 
-    if epsg is None:
-        raise InvalidInput("needs a city with a CRS (this one is a local grid); give map coordinates", field)
+    parts = value.split(",") if isinstance(value, str) else value
     try:
-        w, s, e, n = (float(v) for v in lonlat)
+        w, s, e, n = (float(v) for v in parts)
     except (TypeError, ValueError):
         raise InvalidInput("must be four numbers lon0,lat0,lon1,lat1", field) from None
     if not (-180 <= w < e <= 180 and -90 <= s < n <= 90):
         raise InvalidInput(f"needs -180 <= lon0 < lon1 <= 180 and -90 <= lat0 < lat1 <= 90, got "
                            f"{[w, s, e, n]}", field)
-    box = transformer(WGS84, int(epsg)).transform_bounds(w, s, e, n, densify_pts=21)
+    return w, s, e, n
+
+
+def map_bbox(epsg: int | None, lonlat: str | Sequence[float], field: str = "area_lonlat"
+             ) -> tuple[float, float, float, float]:
+    """The map-CRS box ``(xmin, ymin, xmax, ymax)`` enclosing a WGS 84 box (:func:`lonlat_box`; its edges
+    densified); :class:`~covpath.errors.InvalidInput` naming ``field`` when it cannot be."""
+    from covpath.errors import InvalidInput
+
+    if epsg is None:
+        raise InvalidInput("needs a city with a CRS (this one is a local grid); give map coordinates", field)
+    box = transformer(WGS84, int(epsg)).transform_bounds(*lonlat_box(lonlat, field), densify_pts=21)
     if not all(np.isfinite(box)):
         raise InvalidInput(f"has no position in EPSG:{epsg}", field)
     return tuple(float(v) for v in box)  # type: ignore[return-value]

@@ -6,6 +6,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, File, Form, Path, Response, UploadFile
 
+from covpath.crs import lonlat_box
 from covpath.errors import InvalidInput
 from services.api.deps import ServicesDep
 from services.api.schemas import PROBLEMS, CityRef
@@ -92,7 +93,7 @@ async def create_city(
         dsm_b, dtm_b = await _read(dsm), await _read(dtm)
         city = await svc.in_thread(load_geotiff_city, dsm_b, dtm=dtm_b, **common)
     elif osm is not None:
-        box = _bbox(bbox)
+        box = lonlat_box(bbox, "bbox") if bbox and bbox.strip() else None
         city = await svc.in_thread(load_osm_city, await _read(osm), bbox=box, crs_epsg=crs_epsg,
                                    dtm=await _read(dtm), **common)
     else:
@@ -106,18 +107,6 @@ async def create_city(
     cid = await svc.in_thread(svc.store.put_city, city)
     svc.city_metas.put(cid, city.meta)
     return city_document(cid, city.meta)
-
-
-def _bbox(text: str | None) -> tuple[float, float, float, float] | None:
-    if text is None or not text.strip():
-        return None
-    try:
-        v = tuple(float(t) for t in text.split(","))
-    except ValueError:
-        raise InvalidInput(f"{text[:50]!r} is not LON0,LAT0,LON1,LAT1", "bbox") from None
-    if len(v) != 4:
-        raise InvalidInput(f"{text[:50]!r} is not LON0,LAT0,LON1,LAT1", "bbox")
-    return v  # type: ignore[return-value]
 
 
 def _sites_format(filename: str | None) -> str | None:

@@ -42,7 +42,7 @@ from rasterio.enums import Resampling
 from rasterio.transform import Affine
 
 from covpath.city import Area, City
-from covpath.crs import WGS84, transformer, utm_epsg
+from covpath.crs import WGS84, lonlat_box, transformer, utm_epsg
 from covpath.errors import CovpathError, InputTooLarge, InvalidInput
 from covpath.loaders._common import SitesInput, _check_epsg, _local_file, _short
 from covpath.loaders.footprints import MAX_BUILDING_HEIGHT_M, buildings_city
@@ -113,7 +113,7 @@ def load_osm_city(
         The grid has more than ``max_pixels`` pixels.
     """
     field = "osm"
-    box = _check_bbox(bbox) if bbox is not None else None
+    box = lonlat_box(bbox, "bbox") if bbox is not None else None
     if isinstance(osm, bytes | bytearray | memoryview):
         buildings = _read_bytes(bytes(osm), box, field)
     else:
@@ -160,19 +160,6 @@ def load_osm_city(
         max_pixels=max_pixels, max_sites=max_sites, area=area, sites_options=sites_options,
         ground_source="osm" if terr is None else "osm+dtm", field=field, notes=tuple(notes),
     )
-
-
-def _check_bbox(bbox: Any) -> tuple[float, float, float, float]:
-    try:
-        b = tuple(float(v) for v in bbox)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInput("must be four numbers lon0,lat0,lon1,lat1", "bbox") from exc
-    if len(b) != 4 or not all(math.isfinite(v) for v in b):
-        raise InvalidInput("must be four finite numbers lon0,lat0,lon1,lat1", "bbox")
-    if not (-180 <= b[0] < b[2] <= 180 and -90 <= b[1] < b[3] <= 90):
-        raise InvalidInput(f"needs -180 <= lon0 < lon1 <= 180 and -90 <= lat0 < lat1 <= 90, got {list(b)}",
-                           "bbox")
-    return b  # type: ignore[return-value]
 
 
 def _read_bytes(data: bytes, box: tuple[float, float, float, float] | None, field: str
