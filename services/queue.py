@@ -50,6 +50,7 @@ PLAN_BATCH = "covpath.plan_batch"
 QUERY_POINT = "covpath.query_point"
 QUERY_PROFILE = "covpath.query_profile"
 RENDER_SLICE = "covpath.render_slice"
+RENDER_TILE = "covpath.render_tile"
 
 ROUTES: dict[str, dict[str, str]] = {
     BUILD_MAP: {"queue": QUEUE_BUILDS},

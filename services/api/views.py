@@ -13,6 +13,7 @@ from fastapi.responses import Response
 
 from covpath.crs import lonlat_bbox
 from covpath.formats import FORMATS
+from covpath.tiles import LAYERS, SINR_RANGE_DB, zoom_range
 from services.api.errors import problem_from_record
 from services.jobs import JobRecord
 
@@ -48,8 +49,18 @@ def map_document(cmap: Any) -> dict[str, Any]:
          "type": "application/json", "templated": True},
         {"rel": "slice", "href": f"{mid}/slice.png?band={{band}}&agl={{agl}}", "type": "image/png",
          "templated": True},
+        {"rel": "slice-geotiff", "href": f"{mid}/slice.tif?band={{band}}&agl={{agl}}", "type": "image/tiff",
+         "templated": True},
+        {"rel": "profile", "href": f"{mid}/profile?band={{band}}&from={{x0,y0}}&to={{x1,y1}}",
+         "type": "application/json", "templated": True},
+        {"rel": "tiles", "href": f"{mid}/tiles/{{layer}}/{{z}}/{{x}}/{{y}}.png?band={{band}}&agl={{agl}}",
+         "type": "image/png", "templated": True},
         {"rel": "paths", "href": "/v1/paths", "type": "application/geo+json"},
     ]
+    if g["crs_epsg"] is not None:
+        lo, hi = zoom_range(cmap)
+        info["tiles"] = {"scheme": "xyz", "crs": "EPSG:3857", "size": 256, "minzoom": lo, "maxzoom": hi,
+                         "layers": list(LAYERS), "sinr_range_db": list(SINR_RANGE_DB)}
     return info
 
 

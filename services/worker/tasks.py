@@ -484,6 +484,20 @@ def render_slice(self: Task, query_key: str, map_id: str, band: str, agl: float 
     return "ok"
 
 
+@_task(queue.RENDER_TILE, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
+def render_tile(self: Task, query_key: str, map_id: str, layer: str, z: int, x: int, y: int,
+                band: str | None, agl: float) -> str:
+    """A web map tile (PNG, Web Mercator) of a map's layer (:func:`covpath.tiles.render_tile`)."""
+    from covpath.tiles import render_tile as render
+
+    try:
+        cmap = R.hot.get(map_id, band)
+        _store_query(query_key, render(cmap, layer, int(z), int(x), int(y), band, float(agl)), "image/png")
+    except CovpathError as e:
+        _store_query(query_key, error=error_record(e))
+    return "ok"
+
+
 # -- process set-up and heartbeats ---------------------------------------------------------------------
 def _limit_threads() -> None:
     """Numba threads per process for tiles and plans (``COVPATH_WORKER_THREADS``, default 1): N workers

@@ -238,6 +238,16 @@ class CoverageMap:
         sinr, serv = self.columns(band, ri, ci)
         return float(sinr[0, k]), int(serv[0, k])
 
+    @functools.cached_property
+    def column_ground(self) -> np.ndarray:
+        """Ground (m) of every voxel column of the area, ``(rows, cols)`` of columns: the city's ground at
+        1 m, the columns' mean ground (:func:`covpath.volume.coarse_rasters`) at ``resolution_m`` > 1."""
+        a, r = self.area, self.res
+        if r == 1:
+            return self.city.ground[a.row0 : a.row1, a.col0 : a.col1]
+        ny, nx = -(-a.shape[0] // r), -(-a.shape[1] // r)
+        return coarse_rasters(self.city, r)[1][a.row0 // r : a.row0 // r + ny, a.col0 // r : a.col0 // r + nx]
+
     def horizontal_slice(self, band: str, agl: float | None = None, *, amsl: float | None = None,
                          array: str = "sinr") -> np.ndarray:
         """``array`` (``"sinr"``: dB, NaN inside surfaces; ``"serving"``: cell index, -1 inside) over the
@@ -247,17 +257,11 @@ class CoverageMap:
         if (agl is None) == (amsl is None):
             raise InvalidInput("give a height above ground or an altitude, not both", "agl")
         which = {"sinr": 0, "serving": 1}[array]
-        a, r = self.area, self.res
         _nz, ny, nx = self.group[f"{band}/{array}"].shape
         if amsl is not None:
             k = np.full((ny, nx), int(np.clip(np.rint(amsl - self.z0), 0, self.nz - 1)), np.int64)
         else:
-            if r == 1:
-                g = self.city.ground[a.row0 : a.row1, a.col0 : a.col1]
-            else:  # the columns' own (mean) ground
-                g = coarse_rasters(self.city, r)[1]
-                g = g[a.row0 // r : a.row0 // r + ny, a.col0 // r : a.col0 // r + nx]
-            k = np.clip(np.rint(g + agl - self.z0).astype(np.int64), 0, self.nz - 1)
+            k = np.clip(np.rint(self.column_ground + agl - self.z0).astype(np.int64), 0, self.nz - 1)
         if band in self._vol:
             return np.take_along_axis(self._vol[band][which], k[:, :, None], axis=2)[:, :, 0]
         arr = self.group[f"{band}/{array}"]

@@ -14,6 +14,7 @@ import numpy as np  # noqa: E402
 
 from covpath.city import City  # noqa: E402
 from covpath.metrics import OUTAGE_DB  # noqa: E402
+from covpath.tiles import SINR_RANGE_DB  # noqa: E402
 
 if TYPE_CHECKING:
     from covpath.coverage import CoverageMap
@@ -199,7 +200,8 @@ def outage_length_cdf_figure(runs: dict[str, dict[str, np.ndarray]], out: str | 
     return out
 
 
-SLICE_RANGE_DB = (-10.0, 30.0)
+SLICE_RANGE_DB = SINR_RANGE_DB
+"""Colour range (dB) of slice images: the web tiles' (:data:`covpath.tiles.SINR_RANGE_DB`)."""
 
 
 def slice_png(cmap: CoverageMap, band: str, agl: float) -> bytes:

@@ -7,7 +7,7 @@ import math
 from typing import Annotated, Any
 
 import pydantic
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Path, Query
 from fastapi.responses import JSONResponse, Response
 
 from covpath.antennas import AntennaModel
@@ -16,6 +16,7 @@ from covpath.city import area_from_bounds
 from covpath.crs import map_bbox
 from covpath.errors import InvalidInput, NotFound
 from covpath.request import Position
+from covpath.tiles import MAX_ZOOM, Layer, check_tile
 from covpath.volume import FarField, MapSpec, check_map_cost, snap_area
 from services import keys, queue
 from services.api.deps import Services, ServicesDep
@@ -223,3 +224,37 @@ async def slice_tif(
         _below_top(info, agl)
     return await _query(svc, keys.digest("slice.tif", map_id, band, agl, amsl), queue.RENDER_SLICE,
                         [map_id, band, agl, "tif", amsl])
+
+
+@router.get(
+    "/{map_id}/tiles/{layer}/{z}/{x}/{y}.png",
+    summary="Web map tiles (XYZ, Web Mercator, 256 px PNG) of a slice or of the city's relief",
+    description=(
+        "`sinr` (viridis over -10..30 dB), `outage` (red where SINR <= -6 dB) and `serving` (one colour "
+        "per cell) at `agl` m above ground, for `band`; `hillshade`: the relief of the city's DSM, a "
+        "basemap that needs no network. Transparent inside buildings and outside the map. A data tile "
+        "may read at most 64 chunks of the map: below the map's `tiles.minzoom` it is refused (zoom in)."
+    ),
+    response_class=Response,
+    responses={**PROBLEMS, 200: {"content": {"image/png": {}}, "description": "the tile"}},
+)
+async def tile(
+    map_id: MapId,
+    layer: Layer,
+    svc: ServicesDep,
+    z: Annotated[int, Path(ge=0, le=MAX_ZOOM)],
+    x: Annotated[int, Path(ge=0)],
+    y: Annotated[int, Path(ge=0)],
+    band: Annotated[str | None, Query(max_length=32, description="all layers but hillshade")] = None,
+    agl: AglQuery = 30.0,
+) -> Response:
+    check_tile(z, x, y)
+    if layer == "hillshade":
+        band, agl = None, 0.0
+        await svc.map_info(map_id)
+    else:
+        if band is None:
+            raise InvalidInput(f"the {layer!r} layer needs a band", "band")
+        _below_top(await _band_of(svc, map_id, band), agl)
+    return await _query(svc, keys.digest("tile", map_id, layer, band, agl, z, x, y), queue.RENDER_TILE,
+                        [map_id, layer, z, x, y, band, agl])
