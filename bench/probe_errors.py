@@ -133,6 +133,19 @@ def categories(info: dict[str, Any]) -> dict[str, list[tuple[str, str, dict[str,
                                               "sites": ("s.csv", b"id,x,y,height\na,1,2,20\n")}}),
             ("POST", "/v1/maps", {"json": {"area_lonlat": [200, 0, 201, 1]}}),
         ],
+        "queries (profile, slice, tiles)": [
+            *(("GET", f"/v1/maps/{mid}/tiles/{t}.png{q}", {}) for t, q in (
+                ("sinr/99/0/0", "?band=lte1800"), ("sinr/3/8/0", "?band=lte1800"),
+                ("sinr/3/0/-1", "?band=lte1800"),
+                ("sinr/3/0/0", ""), ("sinr/3/0/0", "?band=lte900"), ("terrain/3/0/0", ""),
+                ("sinr/a/0/0", "?band=lte1800"), ("sinr/3/0/0", "?band=lte1800&agl=nan"),
+                ("sinr/3/0/0", "?band=lte1800&agl=900"), ("hillshade/3/0/99999999999999999999", ""))),
+            *(("GET", f"/v1/maps/{mid}/profile?band=lte1800&{q}", {}) for q in (
+                "from=1,2", "from=1,2&to=a,b", f"from={s['x']},{s['y']}&to=1e9,1e9",
+                f"from={s['x']},{s['y']}&to=nan,1", "from=200,100&to=201,100&lonlat=true")),
+            ("GET", f"/v1/maps/{mid}/slice.tif?band=lte1800&agl=30&amsl=40", {}),
+            ("GET", f"/v1/maps/{mid}/slice.tif?band=lte1800&amsl=1e9", {}),
+        ],
         "auth": [
             ("GET", "/v1/cities", {"headers": {"X-API-Key": ""}}),
             ("GET", "/v1/cities", {"headers": {"X-API-Key": "wrong-key-but-long-enough"}}),

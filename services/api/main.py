@@ -63,6 +63,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description=DESCRIPTION,
         openapi_tags=TAGS,
         lifespan=lifespan,
+        docs_url=None,  # served by services.api.routes.ui from vendored assets, not from a CDN
+        redoc_url=None,
     )
     errors.install(app)
     v1 = [Depends(require_api_key)]

@@ -15,7 +15,8 @@ Layers (:data:`LAYERS`):
 - ``outage``: red where SINR <= -6 dB (:data:`covpath.metrics.OUTAGE_DB`), transparent elsewhere;
 - ``serving``: the serving cell, one colour per cell index (matplotlib ``tab20``, cycling);
 - ``hillshade``: the relief of the city's DSM, for a basemap that needs no network. With the slope
-  ``S`` and aspect ``A`` of the DSM (central differences at the tile's pixel spacing in ground metres),
+  ``S`` and aspect ``A`` of the DSM (central differences on its 1 m grid, or every ``n`` th pixel when a
+  tile pixel spans ``n`` m),
   the sun at azimuth 315 deg and altitude 45 deg (zenith ``Z``),
   ``shade = cos Z cos S + sin Z sin S cos(315 deg - A)`` (Burrough and McDonnell, *Principles of GIS*,
   1998), clipped to [0, 1], drawn as grey over a light ground tint.
@@ -211,20 +212,31 @@ def hillshade(dsm: np.ndarray, spacing_m: float) -> np.ndarray:
 
 
 def hillshade_tile(cmap: CoverageMap, z: int, x: int, y: int) -> bytes:
-    """PNG of the relief of the map's city (the ``hillshade`` layer), opaque over the city grid."""
+    """PNG of the relief of the map's city (the ``hillshade`` layer), opaque over the city grid.
+
+    The shade is computed on the DSM's own grid (every ``step`` th pixel, ``step`` = the tile's pixel
+    size in whole metres, at least 1) over the window the tile covers, then sampled nearest: zoomed in,
+    a 1 m pixel is one flat shade with sharp edges rather than a staircase of finite differences."""
     check_tile(z, x, y)
-    row, col, px, py = _grid_pixels(cmap, z, x, y, pad=1)
-    rows, cols = cmap.city.dsm.shape
+    row, col, px, py = _grid_pixels(cmap, z, x, y)
+    dsm = cmap.city.dsm
+    rows, cols = dsm.shape
     inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
-    if not inside[1:-1, 1:-1].any():
+    if not inside.any():
         return empty_tile()
-    dsm = cmap.city.dsm[np.clip(row, 0, rows - 1), np.clip(col, 0, cols - 1)].astype(np.float64)
-    spacing = float(np.hypot(px[1, 2] - px[1, 1], py[1, 2] - py[1, 1]))  # ground metres per tile pixel
-    shade = hillshade(dsm, max(spacing, 1e-3))[1:-1, 1:-1]
-    grey = np.rint(70 + 185 * shade).astype(np.uint8)
+    spacing = float(np.hypot(px[0, 1] - px[0, 0], py[0, 1] - py[0, 0]))  # ground metres per tile pixel
+    step = max(1, int(spacing))
+    r0, c0 = int(row[inside].min()) - step, int(col[inside].min()) - step
+    rs = np.arange(r0, int(row[inside].max()) + 2 * step, step)
+    cs = np.arange(c0, int(col[inside].max()) + 2 * step, step)
+    win = dsm[np.ix_(np.clip(rs, 0, rows - 1), np.clip(cs, 0, cols - 1))]
+    shade = hillshade(win, float(step))
+    si = np.clip((row - r0) // step, 0, len(rs) - 1)
+    sj = np.clip((col - c0) // step, 0, len(cs) - 1)
+    grey = np.rint(70 + 185 * shade[si, sj]).astype(np.uint8)
     out = np.zeros((SIZE, SIZE, 4), np.uint8)
     out[..., 0] = out[..., 1] = out[..., 2] = grey
-    out[..., 3] = np.where(inside[1:-1, 1:-1], 255, 0)
+    out[..., 3] = np.where(inside, 255, 0)
     return _png(out)
 
 

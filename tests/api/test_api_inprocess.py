@@ -222,3 +222,18 @@ def test_metrics_label_full_route_templates(client: TestClient) -> None:
     for route in ("/v1/cities", "/v1/cities/{city_id}", "/v1/maps/{map_id}/point"):
         assert f'route="{route}"' in text, route  # the list route is its own label, prefix included
     assert 'route="unmatched",status="404"' in text and 'route="/{city_id}"' not in text
+
+
+def test_docs_pages_load_only_vendored_assets(client: TestClient) -> None:
+    """Swagger UI and ReDoc work offline: every script, style and icon they name is served here."""
+    import re
+
+    for page, wanted in (("/docs", "swagger-ui-bundle.js"), ("/redoc", "redoc.standalone.js")):
+        r = client.get(page)
+        assert r.status_code == 200 and wanted in r.text
+        refs = re.findall(r'(?:src|href)="([^"]+)"', r.text) + re.findall(r"url: '([^']+)'", r.text)
+        assert refs and not [u for u in refs if "//" in u], refs  # nothing from another host
+        for u in refs:
+            got = client.get(u)
+            assert got.status_code == 200 and len(got.content) > 100, u
+    assert "fonts.googleapis" not in client.get("/redoc").text

@@ -1,7 +1,7 @@
 """The service end to end over HTTP: uvicorn, a real Redis server and a real Celery worker process.
 
 Build a small map, plan with every planner, repeat (cache hit, no worker round trip, no zarr), batch,
-formats, point query and slice PNG, job status and progress, dismissal.
+formats, point query, slice PNG and GeoTIFF, profile, web map tiles, job status and progress, dismissal.
 """
 
 from __future__ import annotations
@@ -211,6 +211,44 @@ def test_profile_at_full_resolution(client: httpx.Client, built: dict) -> None:
     assert r.status_code == 422 and r.json()["field"] == "from"
 
 
+def test_web_map_tiles(client: httpx.Client, built: dict, stack) -> None:
+    """Tiles over HTTP: the map document says where and from which zoom; a tile is a 256 px PNG, a repeat
+    comes from the query cache (no worker round trip), bad tiles are 422 naming the field."""
+    import math
+
+    from PIL import Image
+
+    mid, t = built["map_id"], built["tiles"]
+    assert t["crs"] == "EPSG:3857" and t["layers"] == ["sinr", "outage", "serving", "hillshade"]
+    w, s_, e, n = built["bounds"]["bbox_lonlat"]
+    z = t["minzoom"] + 1
+    lon, lat = (w + e) / 2, (s_ + n) / 2
+    x = int((lon + 180) / 360 * 2**z)
+    y = int((1 - math.asinh(math.tan(math.radians(lat))) / math.pi) / 2 * 2**z)
+    for layer, params in (("sinr", {"band": "mmw28", "agl": 30}), ("hillshade", {})):
+        r = client.get(f"/v1/maps/{mid}/tiles/{layer}/{z}/{x}/{y}.png", params=params)
+        assert r.status_code == 200 and r.headers["content-type"] == "image/png", r.text
+        img = np.asarray(Image.open(io.BytesIO(r.content)).convert("RGBA"))
+        assert img.shape == (256, 256, 4) and (img[..., 3] == 255).any(), layer
+    cached = keys.query(keys.digest("tile", mid, "sinr", "mmw28", 30.0, z, x, y))
+    assert redis_client(stack).exists(cached)  # in the query cache: a repeat is answered from it
+    first = client.get(f"/v1/maps/{mid}/tiles/sinr/{z}/{x}/{y}.png", params={"band": "mmw28", "agl": 30})
+    assert first.headers["cache-control"] == "max-age=86400"
+    for url, params, field in ((f"{z}/{2**z}/{y}", {"band": "mmw28"}, "x"),
+                               (f"{z}/{x}/{y}", {}, "band"),
+                               (f"{z}/{x}/{y}", {"band": "nope"}, "band"),
+                               (f"{t['minzoom'] - 3}/0/0", {"band": "mmw28"}, None),
+                               (f"{z}/{x}/{y}", {"band": "mmw28", "agl": 400}, "agl")):
+        r = client.get(f"/v1/maps/{mid}/tiles/sinr/{url}.png", params=params)
+        if field is None:  # below minzoom, over the map: refused; off the map: an empty tile
+            assert r.status_code in (200, 422), r.text
+            continue
+        assert r.status_code in (404, 422) and r.headers["content-type"] == "application/problem+json", r.text
+        assert r.json()["field"] == field, r.json()
+    r = client.get(f"/v1/maps/{mid}/tiles/terrain/{z}/{x}/{y}.png")
+    assert r.status_code == 422 and r.json()["field"] == "layer"
+
+
 def test_unfinished_job_results_then_dismiss(client: httpx.Client, built: dict, stack) -> None:
     body = {**MAP_REQUEST, "bands": ["nr3500", "mmw28", "lte1800"], "tile": 8}  # 625 tiles: takes a while
     r = client.post("/v1/maps", json=body)
@@ -248,4 +286,4 @@ def test_health_ready_metrics_docs(client: httpx.Client, stack) -> None:
     assert 'covpath_path_cache_total{result="hit"}' in m
     spec = bare.get("/openapi.json").json()
     assert "/v1/paths" in spec["paths"] and "APIKeyHeader" in json.dumps(spec["components"])
-    assert bare.get("/docs").status_code == 200
+    assert bare.get("/docs").status_code == 200 and "/static/vendor/swagger-ui/" in bare.get("/docs").text

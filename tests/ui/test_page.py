@@ -13,9 +13,12 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+import numpy as np
 import pytest
-from e2e_support import API_KEY, pair
+from e2e_support import API_KEY, SMALL, pair
 
+from covpath.crs import to_lonlat
+from covpath.demo import demo_city
 from services.procs import Stack
 
 PLANNERS = ["straight", "agl22", "caastar"]  # the page's default selection
@@ -36,17 +39,46 @@ def js(browser: Any, expr: str) -> Any:
     return browser.execute_script(f"return {expr};")
 
 
-def click_canvas(browser: Any, px: float, py: float) -> None:
-    """Click the map canvas at canvas pixel (px, py)."""
+def click_map(browser: Any, lon: float, lat: float) -> None:
+    """Click the Leaflet map where it draws (lon, lat)."""
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
 
-    cv = browser.find_element(By.ID, "map-canvas")
-    box = js(browser, "(() => { const c = document.getElementById('map-canvas'),"
-                      " b = c.getBoundingClientRect(); return [b.width, b.height, c.width, c.height]; })()")
-    ox = px * box[0] / box[2] - box[0] / 2
-    oy = py * box[1] / box[3] - box[1] / 2
-    ActionChains(browser).move_to_element_with_offset(cv, round(ox), round(oy)).click().perform()
+    el = browser.find_element(By.ID, "map")
+    px, py, w, h = js(browser, f"""(() => {{ const m = window.covpathLeaflet.map,
+        p = m.latLngToContainerPoint([{lat}, {lon}]), s = m.getSize(); return [p.x, p.y, s.x, s.y]; }})()""")
+    ox, oy = round(px - w / 2), round(py - h / 2)
+    ActionChains(browser).move_to_element_with_offset(el, ox, oy).click().perform()
+
+
+def lonlat(p: dict[str, float]) -> dict[str, float]:
+    lon, lat = to_lonlat(31370, p["x"], p["y"])
+    return {"lon": float(lon), "lat": float(lat)}
+
+
+def tile_pixel(browser: Any, layer: str, lon: float, lat: float) -> list[int] | None:
+    """RGBA of the loaded tile of ``layer`` ("base" or "data") drawn at (lon, lat), or None."""
+    return js(browser, f"""(() => {{
+        const lf = window.covpathLeaflet, p = lf.map.latLngToContainerPoint([{lat}, {lon}]);
+        const box = lf.map.getContainer().getBoundingClientRect(), cx = box.left + p.x, cy = box.top + p.y;
+        for (const t of Object.values(lf.{layer}._tiles)) {{  // the current zoom's loaded tiles
+          const img = t.el, r = img.getBoundingClientRect();
+          if (!t.current || !t.loaded || !img.naturalWidth) continue;
+          if (cx < r.left || cx >= r.right || cy < r.top || cy >= r.bottom) continue;
+          const c = document.createElement("canvas"); c.width = c.height = 1;
+          const g = c.getContext("2d");
+          const u = (cx - r.left) * img.naturalWidth / r.width;
+          const v = (cy - r.top) * img.naturalHeight / r.height;
+          g.drawImage(img, u, v, 1, 1, 0, 0, 1, 1);
+          return Array.from(g.getImageData(0, 0, 1, 1).data);
+        }}
+        return null; }})()""")
+
+
+def tiles_idle(browser: Any) -> bool:
+    return bool(js(browser, "window.covpathState.busy === 0 && window.covpathLeaflet.data"
+                            " && !window.covpathLeaflet.data.isLoading()"
+                            " && !window.covpathLeaflet.base.isLoading()"))
 
 
 def fmt(v: float | None, d: int) -> str:
@@ -85,28 +117,30 @@ def test_plan_by_clicking(page: Any, ui_client: httpx.Client, ui_map: dict[str, 
     page.find_element(By.ID, "save-key").click()
     mid = ui_map["map_id"]
     wait_for(lambda: js(page, f"window.covpathState.map && window.covpathState.map.map_id === '{mid}'"
-                              " && window.covpathState.image !== null && window.covpathState.busy === 0"),
-             60, "the map and its slice")
+                              " && window.covpathState.tilesLoaded > 0") and tiles_idle(page),
+             60, "the map and its tiles")
     assert not page.find_element(By.ID, "error").is_displayed()
-    rect = js(page, "window.covpathState.plotRect")
-    assert rect["detected"], rect
-    assert 300 < rect["w"] < 720 and 300 < rect["h"] < 620, rect
     assert js(page, "window.covpathState.sites.length") == 4
+    # an omni map: sites without sector spokes
+    spokes = "window.covpathLeaflet.sites.getLayers().filter(l => l instanceof L.Polyline).length"
+    assert js(page, spokes) == 0
+    assert js(page, "window.covpathLeaflet.sites.getLayers().length") == 4
 
-    # the slider changes the slice
+    # the slider changes the data layer
     page.execute_script("const s = document.getElementById('agl'); s.value = 40;"
                         " s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change'));")
-    wait_for(lambda: js(page, "window.covpathState.slice && window.covpathState.slice.agl === 40"
-                              " && window.covpathState.busy === 0"), 30, "the 40 m slice")
+    wait_for(lambda: js(page, "window.covpathState.layer && window.covpathState.layer.agl === 40")
+             and tiles_idle(page), 30, "the 40 m tiles")
+    assert "at 40 m AGL" in page.find_element(By.ID, "legend").text
 
-    start, goal = pair(ui_map, 0.15)
+    start, goal = (lonlat(p) for p in pair(ui_map, 0.15))
     for p in (start, goal):
-        px, py = js(page, f"toCanvas({p['x']}, {p['y']})")
-        click_canvas(page, px, py)
+        click_map(page, p["lon"], p["lat"])
     st = js(page, "[window.covpathState.start, window.covpathState.goal]")
-    for clicked, want in zip(st, (start, goal), strict=True):  # within ~2 px of the aimed point
-        assert abs(clicked["x"] - want["x"]) < 2.5 and abs(clicked["y"] - want["y"]) < 2.5, (clicked, want)
-    assert float(page.find_element(By.ID, "goal-x").get_attribute("value")) == st[1]["x"]
+    for clicked, want in zip(st, (start, goal), strict=True):  # within ~2 m of the aimed point
+        assert abs(clicked["lon"] - want["lon"]) < 3e-5, (clicked, want)
+        assert abs(clicked["lat"] - want["lat"]) < 2e-5, (clicked, want)
+    assert float(page.find_element(By.ID, "goal-lon").get_attribute("value")) == st[1]["lon"]
 
     from covpath.planners import PLANNERS as REGISTRY
 
@@ -122,14 +156,15 @@ def test_plan_by_clicking(page: Any, ui_client: httpx.Client, ui_map: dict[str, 
     state = js(page, "{paths: window.covpathState.paths.map(p => ({planner: p.planner, body: p.body})),"
                      " drawn: window.covpathState.drawn, profile: window.covpathState.profile}")
     assert [p["planner"] for p in state["paths"]] == TICKED
-    assert state["profile"]["surfaceSamples"] > 0
+    assert state["profile"]["samples"] > 100 and state["profile"]["band"] == "lte1800"
+    assert "Band lte1800" in page.find_element(By.ID, "metrics-caption").text
 
     rows = {r.get_attribute("data-planner"): r
             for r in page.find_elements(By.CSS_SELECTOR, "#metrics tbody tr")}
     assert sorted(rows) == sorted(TICKED)
     for p in state["paths"]:
         body = p["body"]
-        assert body["start"]["x"] == st[0]["x"] and body["goal"]["y"] == st[1]["y"]
+        assert body["start"]["lon"] == st[0]["lon"] and body["goal"]["lat"] == st[1]["lat"]
         r = ui_client.post("/v1/paths", json=body)
         assert r.status_code == 200, r.text
         feat = r.json()
@@ -140,20 +175,19 @@ def test_plan_by_clicking(page: Any, ui_client: httpx.Client, ui_map: dict[str, 
                  for td in rows[p["planner"]].find_elements(By.CSS_SELECTOR, "td[data-metric]")}
         outages = ", ".join(f"{v:.1f}" for v in m["outage_lengths_m"]) or "none"
         assert cells == {"mean_sinr_db": fmt(m["mean_sinr_db"], 2),
-                         "outage_probability": fmt(m["outage_probability"], 3),
+                         "outage_percent": fmt(100 * m["outage_probability"], 1),
                          "outage_lengths_m": outages, "length_m": fmt(m["length_m"], 1),
                          "handovers": str(m["handovers"])}, p["planner"]
 
-    # the paths are on the map canvas: the last planner's colour (caa3d, #1f77b4) at its path's middle node
-    mid_px = js(page, """(() => { const s = window.covpathState, p = s.paths[s.paths.length - 1];
-        const c = p.feature.geometry.coordinates[Math.floor(p.feature.geometry.coordinates.length / 2)];
-        const [x, y] = toCanvas(...lonlatToXY(c[0], c[1]));
-        const g = document.getElementById('map-canvas').getContext('2d');
-        const off = (s.paths.length - 1) / 2 * 3, out = [];
-        for (let dx = -3; dx <= 3; dx++) for (let dy = -3; dy <= 3; dy++)
-          out.push(Array.from(g.getImageData(Math.round(x + off + dx), Math.round(y + off + dy), 1, 1).data));
-        return out; })()""")
-    assert any(abs(q[0] - 31) < 8 and abs(q[1] - 119) < 8 and abs(q[2] - 180) < 8 for q in mid_px), mid_px
+    # the paths are on the map: the element drawn at the last planner's middle node (caa3d, drawn last
+    # and on top) is its polyline, in its colour
+    hit = js(page, """(() => { const s = window.covpathState, lf = window.covpathLeaflet;
+        const c = s.paths[s.paths.length - 1].feature.geometry.coordinates;
+        const q = c[Math.floor(c.length / 2)], p = lf.map.latLngToContainerPoint([q[1], q[0]]);
+        const box = lf.map.getContainer().getBoundingClientRect();
+        const el = document.elementFromPoint(box.left + p.x, box.top + p.y);
+        return el ? [el.tagName, el.getAttribute("stroke")] : null; })()""")
+    assert hit == ["path", "#1f77b4"], hit
 
     shot = os.environ.get("COVPATH_UI_SCREENSHOT")
     if shot:
@@ -169,13 +203,113 @@ def test_plan_by_clicking(page: Any, ui_client: httpx.Client, ui_map: dict[str, 
     assert plan == ui_client.post("/v1/paths?format=plan", json=body).json()
 
 
+def tallest_building(info: dict[str, Any]) -> tuple[dict[str, float], float, dict[str, float]]:
+    """The highest DSM pixel of the map's area (centre, lon/lat), its height, and the nearest street pixel
+    at least 3 m from any surface above the ground (from the same demo city, made here)."""
+    from scipy import ndimage
+
+    city = demo_city(SMALL["demo_size"], n_sites=SMALL["demo_sites"])
+    assert city.city_id == info["city_id"]
+    a = city.meta.area
+    dsm = city.dsm[a.row0 : a.row1, a.col0 : a.col1]
+    ground = city.ground[a.row0 : a.row1, a.col0 : a.col1]
+    r, c = np.unravel_index(np.argmax(dsm), dsm.shape)
+    open_air = ndimage.distance_transform_edt(dsm <= ground + 0.5) > 3
+    rr, cc = np.nonzero(open_air)
+    k = np.argmin((rr - r) ** 2 + (cc - c) ** 2)
+    def at(i: int, j: int) -> dict[str, float]:
+        x, y = city.grid_to_xy(j + a.col0, i + a.row0)
+        return {"x": float(x), "y": float(y), **lonlat({"x": float(x), "y": float(y)})}
+    return at(r, c), float(dsm[r, c]), at(rr[k], cc[k])
+
+
+def set_layer(page: Any, layer: str, agl: int) -> None:
+    page.execute_script(f"""const l = document.getElementById('layer-select'); l.value = '{layer}';
+        const s = document.getElementById('agl'); s.value = {agl};
+        s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change'));""")
+    wait_for(lambda: js(page, f"window.covpathState.layer && window.covpathState.layer.agl === {agl}"
+                              f" && window.covpathState.layer.layer === '{layer}'") and tiles_idle(page),
+             30, f"the {layer} tiles at {agl} m")
+
+
+def test_tiles_line_up_with_a_known_building(page: Any, ui_client: httpx.Client,
+                                             ui_map: dict[str, Any]) -> None:
+    """At 3 m above ground the SINR layer is clear inside the tallest building and, in the street beside
+    it, shows the colour of the SINR the point query gives there; the relief is drawn under both."""
+    tower, height, street = tallest_building(ui_map)
+    assert height > 20
+    set_layer(page, "sinr", 3)
+    page.execute_script(f"window.covpathLeaflet.map.setView([{tower['lat']}, {tower['lon']}], 20,"
+                        " {animate: false});")
+    wait_for(lambda: tiles_idle(page) and tile_pixel(page, "data", tower["lon"], tower["lat"]) is not None,
+             30, "the tiles at zoom 20")
+    assert tile_pixel(page, "data", tower["lon"], tower["lat"])[3] == 0
+    assert tile_pixel(page, "base", tower["lon"], tower["lat"])[3] == 255
+    got = tile_pixel(page, "data", street["lon"], street["lat"])
+    pt = ui_client.get(f"/v1/maps/{ui_map['map_id']}/point",
+                       params={"band": "lte1800", "x": street["x"], "y": street["y"], "agl": 3}).json()
+    want = js(page, f"sinrRgb({pt['sinr_db']})")
+    assert got[3] == 255, (got, pt)
+    assert max(abs(g - w) for g, w in zip(got[:3], want, strict=True)) <= 12, (got, want, pt)
+    set_layer(page, "outage", 3)
+    px = tile_pixel(page, "data", street["lon"], street["lat"])
+    assert (px[3] == 255) == (pt["sinr_db"] <= -6), (px, pt)
+
+
+def test_profile_shows_the_tallest_building_through_a_tower(page: Any, ui_map: dict[str, Any]) -> None:
+    """A straight path across the tallest building: the profile is the full-resolution section, so its
+    highest surface is the tower's roof, drawn dark up to that height and not above."""
+    tower, height, _ = tallest_building(ui_map)
+    ends = [lonlat({"x": tower["x"] + dx, "y": tower["y"] + 0.3}) for dx in (-60.0, 60.0)]
+    for which, p in zip(("start", "goal"), ends, strict=True):
+        page.execute_script(f"setPosition('{which}', {p['lat']}, {p['lon']});")
+    for b in page.find_elements("css selector", "input[name=planner]"):
+        if b.is_selected() != (b.get_attribute("value") == "straight"):
+            b.click()
+    page.find_element("id", "plan").click()
+    wait_for(lambda: js(page, "!window.covpathState.planning && window.covpathState.profile.drawn.straight"),
+             60, "the straight path's profile")
+    prof = js(page, "window.covpathState.profile")
+    assert abs(prof["surfaceMax"] - height) < 0.01, (prof["surfaceMax"], height)
+    assert abs(prof["surfaceMaxAt"] - 60.0) < 2.0, prof["surfaceMaxAt"]
+    f = prof["frame"]
+    x = f["left"] + prof["surfaceMaxAt"] / f["length"] * f["width"]
+    def colour(z: float) -> list[int]:
+        y = f["top"] + (f["zhi"] - z) / (f["zhi"] - f["zlo"]) * f["height"]
+        return js(page, f"Array.from(document.getElementById('profile-canvas').getContext('2d')"
+                        f".getImageData({round(x)}, {round(y)}, 1, 1).data)")
+    assert colour(height - 2.0)[:3] == [43, 43, 43]
+    assert colour(height + 3.0)[:3] != [43, 43, 43]
+
+
+def test_a_band_switch_clears_the_old_results(page: Any) -> None:
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    assert js(page, "window.covpathState.paths.length") > 0
+    Select(page.find_element(By.ID, "band-select")).select_by_value("mmw28")
+    wait_for(lambda: js(page, "window.covpathState.layer && window.covpathState.layer.band === 'mmw28'")
+             and tiles_idle(page), 30, "the mmw28 tiles")
+    assert js(page, "window.covpathState.paths.length") == 0
+    assert js(page, "window.covpathLeaflet.paths.getLayers().length") == 0
+    assert js(page, "Object.keys(window.covpathState.profile.drawn).length") == 0
+    assert page.find_elements(By.CSS_SELECTOR, "#metrics tbody tr") == []
+    assert page.find_element(By.ID, "metrics-caption").text == "No paths yet."
+    page.find_element(By.ID, "plan").click()
+    wait_for(lambda: js(page, "!window.covpathState.planning && window.covpathState.profile.drawn.straight"),
+             60, "the mmw28 path")
+    assert "Band mmw28" in page.find_element(By.ID, "metrics-caption").text
+    assert js(page, "window.covpathState.profile.band") == "mmw28"
+    assert js(page, "window.covpathState.paths[0].body.band") == "mmw28"
+
+
 def test_bad_request_is_a_readable_message(page: Any, ui_map: dict[str, Any]) -> None:
     from selenium.webdriver.common.by import By
 
-    x0 = ui_map["bounds"]["bbox"][0]
-    box = page.find_element(By.ID, "start-x")
+    w = ui_map["bounds"]["bbox_lonlat"][0]
+    box = page.find_element(By.ID, "start-lon")
     box.clear()
-    box.send_keys(str(x0 - 300))
+    box.send_keys(f"{w - 0.005:.6f}")
     page.find_element(By.ID, "plan").click()
     err = page.find_element(By.ID, "error")
     wait_for(lambda: err.is_displayed(), 60, "the error message")
@@ -236,3 +370,26 @@ def test_upload_a_city_and_watch_its_build(page: Any, ui_client: httpx.Client, t
     assert listed[new]["city_id"] == cid and listed[new]["bands"] == ["lte1800"]
     assert page.find_element(By.ID, "map-select").get_attribute("value") == new
     assert js(page, "window.covpathState.sites.map(s => s.id)") == ["A"]
+
+
+def test_the_page_works_390_px_wide(page: Any, ui_map: dict[str, Any]) -> None:
+    """On a phone-sized window nothing overflows sideways (the metrics table scrolls inside its box), the
+    map loads its tiles and the planning panel is whole on screen."""
+    from selenium.webdriver.common.by import By
+
+    size = page.get_window_size()
+    try:
+        page.set_window_size(390, 900)
+        page.refresh()
+        wait_for(lambda: js(page, "window.covpathState.ready && window.covpathState.tilesLoaded > 0")
+                 and tiles_idle(page), 60, "the page at 390 px")
+        assert js(page, "window.innerWidth") <= 390
+        assert js(page, "document.documentElement.scrollWidth <= window.innerWidth"), \
+            js(page, "[document.documentElement.scrollWidth, window.innerWidth]")
+        for el in ("map", "plan-panel", "plan", "start-lon", "goal-agl", "metrics-wrap", "profile-canvas"):
+            r = js(page, f"document.getElementById('{el}').getBoundingClientRect().toJSON()")
+            assert r["left"] >= 0 and r["right"] <= js(page, "window.innerWidth") + 0.5, (el, r)
+        assert js(page, "document.getElementById('map').getBoundingClientRect().width") > 300
+        page.find_element(By.ID, "plan").click()  # clickable: nothing covers it
+    finally:
+        page.set_window_size(size["width"], size["height"])

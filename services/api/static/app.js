@@ -1,5 +1,6 @@
-// covpath web page: the coverage map, path planning, downloads and map builds, over the public API.
-// Plain JavaScript, no build step. State the tests read is kept in window.covpathState.
+// covpath web page: the coverage map (Leaflet, tiles from the API), path planning, the full-resolution
+// profile, downloads and map builds, over the public API. Plain JavaScript, no build step; the libraries
+// are vendored under /static/vendor. State the tests read is kept in window.covpathState.
 "use strict";
 
 const PLANNER_COLOURS = {
@@ -8,28 +9,19 @@ const PLANNER_COLOURS = {
 };
 const SPARE_COLOURS = ["#e377c2", "#17becf", "#bcbd22", "#7f7f7f"]; // planners registered later
 const DEFAULT_TICKED = ["straight", "agl22", "caastar"]; // the planners ticked when the page opens
-const SLICE_DB = [-10, 30]; // the slice image's colour range (covpath.plots.SLICE_RANGE_DB)
 const OUTAGE_DB = -6;
-const PROFILE_SAMPLES = 48; // columns of the profile
-const PROFILE_LEVELS = 16; // altitude bands of its sky
-
-// Run fn over items, at most `limit` at a time (the browser's per-host connection limit)
-async function pool(items, fn, limit = 6) {
-  const out = new Array(items.length);
-  let next = 0;
-  await Promise.all([...Array(Math.min(limit, items.length)).keys()].map(async () => {
-    while (next < items.length) { const i = next++; out[i] = await fn(items[i], i); }
-  }));
-  return out;
-}
+const OUTAGE_RGB = [220, 20, 20]; // the outage layer's red (covpath.tiles)
+const SECTOR_SPOKE_M = 60; // length of a sector's direction mark on the map
 
 const state = {
-  maps: [], map: null, sites: [], image: null, plotRect: null,
+  maps: [], map: null, sites: [], tiles: null, band: null,
   start: null, goal: null, clickNext: "start",
-  paths: [], drawn: {}, profile: { drawn: {}, surfaceSamples: 0 },
-  lastRequest: null, lastError: null, job: null, busy: 0, formats: [],
+  paths: [], drawn: {}, profile: { drawn: {}, samples: 0 },
+  lastRequest: null, lastError: null, job: null, busy: 0, formats: [], tilesLoaded: 0,
 };
 window.covpathState = state;
+const leaf = { map: null, base: null, data: null, sites: null, paths: null, marks: null };
+window.covpathLeaflet = leaf;
 
 const $ = (id) => document.getElementById(id);
 
@@ -99,10 +91,150 @@ const VIRIDIS = [[68, 1, 84], [72, 40, 120], [62, 74, 137], [49, 104, 142], [38,
 function viridis(t) {
   t = Math.max(0, Math.min(1, t)) * (VIRIDIS.length - 1);
   const i = Math.min(Math.floor(t), VIRIDIS.length - 2), f = t - i;
-  const c = VIRIDIS[i].map((v, k) => Math.round(v + f * (VIRIDIS[i + 1][k] - v)));
-  return `rgb(${c[0]},${c[1]},${c[2]})`;
+  return VIRIDIS[i].map((v, k) => Math.round(v + f * (VIRIDIS[i + 1][k] - v)));
 }
-const sinrColour = (db) => viridis((db - SLICE_DB[0]) / (SLICE_DB[1] - SLICE_DB[0]));
+const sinrRange = () => (state.tiles ? state.tiles.sinr_range_db : [-10, 30]);
+const sinrRgb = (db) => viridis((db - sinrRange()[0]) / (sinrRange()[1] - sinrRange()[0]));
+const css = (rgb) => `rgb(${rgb[0]},${rgb[1]},${rgb[2]})`;
+
+// -- the Leaflet map ------------------------------------------------------------------------------------------
+function initMap() {
+  leaf.map = L.map("map", { zoomSnap: 1, maxZoom: 22 }); // whole zooms: unscaled tiles, no seams
+  leaf.map.attributionControl.setPrefix("Leaflet");
+  leaf.sites = L.layerGroup().addTo(leaf.map);
+  leaf.paths = L.layerGroup().addTo(leaf.map);
+  leaf.marks = L.layerGroup().addTo(leaf.map);
+  leaf.map.setView([0, 0], 2);
+  leaf.map.on("click", onMapClick);
+  leaf.map.on("mousemove", (e) => {
+    $("cursor").textContent = `lon ${e.latlng.lng.toFixed(6)}, lat ${e.latlng.lat.toFixed(6)}`;
+  });
+}
+
+function tileUrl(layer) {
+  const q = layer === "hillshade" ? "" : `?band=${encodeURIComponent(state.band)}&agl=${$("agl").value}`;
+  return `/v1/maps/${state.map.map_id}/tiles/${layer}/{z}/{x}/{y}.png${q}`;
+}
+
+// Leaflet loads tiles with <img>, which cannot send the X-API-Key header: fetch them instead.
+// (A tile's object URL is released when Leaflet unloads the tile, not on load: Chrome may decode it again.)
+const KeyedTiles = L.TileLayer.extend({
+  initialize(url, options) {
+    L.TileLayer.prototype.initialize.call(this, url, options);
+    this.on("tileunload", (e) => { if (e.tile.src.startsWith("blob:")) URL.revokeObjectURL(e.tile.src); });
+  },
+  createTile(coords, done) {
+    const img = document.createElement("img");
+    img.alt = "";
+    api(this.getTileUrl(coords)).then((r) => r.blob()).then((b) => {
+      img.onload = () => { state.tilesLoaded++; done(null, img); };
+      img.src = URL.createObjectURL(b);
+    }).catch((e) => done(e, img));
+    return img;
+  },
+});
+
+function bboxLatLng() {
+  const [w, s, e, n] = state.map.bounds.bbox_lonlat;
+  return L.latLngBounds([s, w], [n, e]);
+}
+
+// The relief basemap (per map) and the data layer (per map, band, layer and height) as tile layers.
+function setBaseLayer() {
+  if (leaf.base) { leaf.map.removeLayer(leaf.base); leaf.base = null; }
+  if (!state.map || !state.tiles) return;
+  leaf.base = new KeyedTiles(tileUrl("hillshade"), { maxZoom: 22, maxNativeZoom: state.tiles.maxzoom,
+    bounds: bboxLatLng().pad(0.5), attribution: "relief: the city's DSM" }).addTo(leaf.map);
+  leaf.base.setZIndex(1);
+}
+
+function setDataLayer() {
+  if (leaf.data) { leaf.map.removeLayer(leaf.data); leaf.data = null; }
+  state.layer = null;
+  if (!state.map || !state.tiles) return;
+  const t = state.tiles, layer = $("layer-select").value;
+  leaf.data = new KeyedTiles(tileUrl(layer), { maxZoom: 22, maxNativeZoom: t.maxzoom, minNativeZoom: t.minzoom,
+    minZoom: Math.max(0, t.minzoom - 2), bounds: bboxLatLng(), opacity: Number($("opacity").value) / 100,
+    attribution: `covpath ${state.band}` }).addTo(leaf.map);
+  leaf.data.setZIndex(2);
+  state.layer = { layer, band: state.band, agl: Number($("agl").value) };
+  drawLegend();
+}
+
+function drawLegend() {
+  const box = $("legend"), layer = $("layer-select").value;
+  box.innerHTML = "";
+  const label = (text) => { const s = document.createElement("span"); s.textContent = text; box.appendChild(s); };
+  if (layer === "sinr") {
+    const [lo, hi] = sinrRange();
+    const stops = [...Array(11).keys()].map((k) => css(viridis(k / 10))).join(",");
+    label(`SINR ${lo} dB`);
+    const bar = document.createElement("span");
+    bar.className = "bar"; bar.style.background = `linear-gradient(to right, ${stops})`;
+    box.appendChild(bar);
+    label(`${hi} dB, at ${$("agl").value} m AGL; clear: inside buildings`);
+  } else if (layer === "outage") {
+    const sw = document.createElement("span");
+    sw.className = "swatch"; sw.style.background = css(OUTAGE_RGB);
+    box.appendChild(sw);
+    label(`outage (SINR <= ${OUTAGE_DB} dB) at ${$("agl").value} m AGL`);
+  } else {
+    label(`one colour per serving cell, at ${$("agl").value} m AGL`);
+  }
+}
+
+// metres east/north -> degrees around a latitude (for short marks only)
+function offsetLatLng(lat, lon, east, north) {
+  const m = 111320;
+  return [lat + north / m, lon + east / (m * Math.cos(lat * Math.PI / 180))];
+}
+
+function drawSites() {
+  leaf.sites.clearLayers();
+  const sectored = state.map && state.map.antenna.kind === "sector3";
+  for (const s of state.sites) {
+    if (s.lat === null) continue;
+    if (sectored) {
+      for (const az of s.azimuths_deg) {
+        const a = az * Math.PI / 180;
+        const end = offsetLatLng(s.lat, s.lon, SECTOR_SPOKE_M * Math.sin(a), SECTOR_SPOKE_M * Math.cos(a));
+        L.polyline([[s.lat, s.lon], end], { color: "#19d3f3", weight: 2, interactive: false }).addTo(leaf.sites);
+      }
+    }
+    L.circleMarker([s.lat, s.lon], { radius: 5, color: "#000", weight: 1, fillColor: "#19d3f3", fillOpacity: 1 })
+      .bindTooltip(`${s.id}: ${s.height_agl} m above ground`).addTo(leaf.sites);
+  }
+}
+
+function drawMarks() {
+  leaf.marks.clearLayers();
+  const mark = (pos, label, colour) => {
+    if (!pos) return;
+    L.circleMarker([pos.lat, pos.lon], { radius: 8, color: "#fff", weight: 2, fillColor: colour, fillOpacity: 1 })
+      .bindTooltip(label, { permanent: true, direction: "right", offset: [8, 0] }).addTo(leaf.marks);
+  };
+  mark(state.start, "start", "#1f3fbf");
+  mark(state.goal, "goal", "#c0148c");
+}
+
+// Paths in planner colours, the first drawn widest so that overlapping ones stay visible; legs whose both
+// nodes are in outage drawn over them in red.
+function drawPaths() {
+  leaf.paths.clearLayers();
+  state.drawn = {};
+  const n = state.paths.length;
+  state.paths.forEach((p, k) => {
+    const c = p.feature.geometry.coordinates, sinr = p.feature.properties.sinr_db;
+    const ll = c.map(([lon, lat]) => [lat, lon]);
+    L.polyline(ll, { color: "#fff", weight: 3 + 2 * (n - k) + 2, opacity: 0.7, interactive: false }).addTo(leaf.paths);
+    L.polyline(ll, { color: PLANNER_COLOURS[p.planner] || "#000", weight: 3 + 2 * (n - k) })
+      .bindTooltip(p.planner).addTo(leaf.paths);
+    const legs = [];
+    for (let i = 1; i < ll.length; i++) if (sinr[i - 1] <= OUTAGE_DB && sinr[i] <= OUTAGE_DB) legs.push([ll[i - 1], ll[i]]);
+    if (legs.length) L.polyline(legs, { color: css(OUTAGE_RGB), weight: 3, dashArray: "4 4", interactive: false }).addTo(leaf.paths);
+    state.drawn[p.planner] = ll.length;
+  });
+}
 
 // -- maps -----------------------------------------------------------------------------------------------
 async function loadMaps(select) {
@@ -128,8 +260,9 @@ async function selectMap(mapId) {
   await guarded("Loading the map", async () => {
     const info = await apiJson(`/v1/maps/${mapId}`);
     state.map = info;
-    state.paths = []; state.drawn = {}; state.profile = { drawn: {}, surfaceSamples: 0 };
-    renderTable();
+    state.tiles = info.tiles || null;
+    state.start = state.goal = null;
+    state.clickNext = "start";
     const bandSel = $("band-select");
     bandSel.innerHTML = "";
     for (const b of info.bands) {
@@ -137,6 +270,8 @@ async function selectMap(mapId) {
       o.value = o.textContent = b.id;
       bandSel.appendChild(o);
     }
+    state.band = bandSel.value;
+    clearResults();
     const slider = $("agl");
     slider.max = String(Math.floor(info.vertical.top_agl));
     if (Number(slider.value) > info.vertical.top_agl) slider.value = slider.max;
@@ -146,150 +281,56 @@ async function selectMap(mapId) {
     } catch (e) { state.sites = []; }
     const [x0, y0, x1, y1] = info.bounds.bbox;
     $("map-status").textContent = `${info.city}: x ${x0}..${x1}, y ${y0}..${y1} (EPSG:${info.bounds.crs_epsg}), ` +
-      `${state.sites.length} sites, top ${info.vertical.top_agl} m AGL`;
-    await loadSlice();
-  });
-}
-
-async function loadSlice() {
-  if (!state.map) return;
-  const band = $("band-select").value, agl = $("agl").value;
-  await guarded("Loading the slice", async () => {
-    const r = await api(`/v1/maps/${state.map.map_id}/slice.png?band=${encodeURIComponent(band)}&agl=${agl}`);
-    const url = URL.createObjectURL(await r.blob());
-    const img = new Image();
-    await new Promise((ok, fail) => { img.onload = ok; img.onerror = fail; img.src = url; });
-    state.image = img;
-    state.plotRect = findPlotRect(img);
-    state.slice = { band, agl: Number(agl) };
-    drawMap();
-  });
-}
-
-// The slice PNG is a matplotlib figure (title, axes, colour bar): find the image's axes box, the
-// rectangle framed by the black spines, so that map coordinates land on the right pixels.
-function findPlotRect(img) {
-  const c = document.createElement("canvas");
-  c.width = img.width; c.height = img.height;
-  const g = c.getContext("2d");
-  g.drawImage(img, 0, 0);
-  const d = g.getImageData(0, 0, c.width, c.height).data;
-  const W = c.width, H = c.height;
-  const dark = (x, y) => { const i = 4 * (y * W + x); return d[i] < 60 && d[i + 1] < 60 && d[i + 2] < 60; };
-  const groups = (counts, limit) => {
-    const out = [];
-    counts.forEach((n, i) => {
-      if (n < limit) return;
-      const last = out[out.length - 1];
-      if (last && i - last[1] <= 2) last[1] = i; else out.push([i, i]);
-    });
-    return out;
-  };
-  const cols = new Array(W).fill(0);
-  for (let x = 0; x < W; x++) for (let y = 0; y < H; y++) if (dark(x, y)) cols[x]++;
-  const cg = groups(cols, 0.4 * H);
-  const fallback = { x: 0, y: 0, w: W, h: H, detected: false };
-  if (cg.length < 2) return fallback;
-  const left = cg[0][1] + 1, right = cg[1][0] - 1;
-  const rows = new Array(H).fill(0);
-  for (let y = 0; y < H; y++) for (let x = left; x <= right; x++) if (dark(x, y)) rows[y]++;
-  const rg = groups(rows, 0.8 * (right - left + 1));
-  if (rg.length < 2 || right - left < 20) return fallback;
-  const top = rg[0][1] + 1, bottom = rg[rg.length - 1][0] - 1;
-  return { x: left, y: top, w: right - left + 1, h: bottom - top + 1, detected: true };
-}
-
-function toCanvas(x, y) {
-  const [x0, y0, x1, y1] = state.map.bounds.bbox, r = state.plotRect;
-  return [r.x + (x - x0) / (x1 - x0) * r.w, r.y + (y1 - y) / (y1 - y0) * r.h];
-}
-
-function fromCanvas(px, py) {
-  const [x0, y0, x1, y1] = state.map.bounds.bbox, r = state.plotRect;
-  return [x0 + (px - r.x) / r.w * (x1 - x0), y1 - (py - r.y) / r.h * (y1 - y0)];
-}
-
-// GeoJSON lon/lat -> map x/y: linear in the map's lon/lat box (small areas: well under a pixel of error)
-function lonlatToXY(lon, lat) {
-  const b = state.map.bounds;
-  if (!b.bbox_lonlat) return [lon, lat];
-  const [x0, y0, x1, y1] = b.bbox, [w, s, e, n] = b.bbox_lonlat;
-  return [x0 + (lon - w) / (e - w) * (x1 - x0), y0 + (lat - s) / (n - s) * (y1 - y0)];
-}
-
-function drawMap() {
-  const cv = $("map-canvas"), g = cv.getContext("2d");
-  if (!state.image) return;
-  cv.width = state.image.width; cv.height = state.image.height;
-  g.drawImage(state.image, 0, 0);
-  g.save();
-  const r = state.plotRect;
-  g.beginPath(); g.rect(r.x, r.y, r.w, r.h); g.clip();
-  // sites and their sector directions (clockwise from grid north)
-  const [x0, , x1] = state.map.bounds.bbox;
-  const len = Math.max(12, 0.08 * r.w);
-  for (const s of state.sites) {
-    const [px, py] = toCanvas(s.x, s.y);
-    g.strokeStyle = "#19d3f3"; g.lineWidth = 2;
-    for (const az of s.azimuths_deg) {
-      const a = az * Math.PI / 180;
-      g.beginPath(); g.moveTo(px, py); g.lineTo(px + len * Math.sin(a), py - len * Math.cos(a)); g.stroke();
+      `${state.sites.length} sites (${info.antenna.kind}), top ${info.vertical.top_agl} m AGL`;
+    if (!info.bounds.bbox_lonlat) {
+      $("map-status").textContent += ". This map has a local grid without CRS: it cannot be shown on the map.";
+      setBaseLayer(); setDataLayer(); leaf.sites.clearLayers(); drawMarks();
+      return;
     }
-    g.fillStyle = "#19d3f3"; g.strokeStyle = "#000"; g.lineWidth = 1;
-    g.beginPath(); g.arc(px, py, 5, 0, 2 * Math.PI); g.fill(); g.stroke();
-    g.fillStyle = "#fff"; g.font = "11px sans-serif"; g.fillText(s.id, px + 7, py - 6);
-  }
-  void x0; void x1;
-  // paths (all follow the start -> goal line in plan view; drawn with a small offset to tell them apart)
-  state.drawn = {};
-  state.paths.forEach((p, k) => {
-    const pts = p.feature.geometry.coordinates.map(([lon, lat]) => toCanvas(...lonlatToXY(lon, lat)));
-    const off = (k - (state.paths.length - 1) / 2) * 3;
-    g.strokeStyle = PLANNER_COLOURS[p.planner] || "#000"; g.lineWidth = 2.5;
-    g.beginPath();
-    pts.forEach(([px, py], i) => (i ? g.lineTo(px + off, py + off) : g.moveTo(px + off, py + off)));
-    g.stroke();
-    state.drawn[p.planner] = pts.length;
+    leaf.map.fitBounds(bboxLatLng(), { animate: false });
+    setBaseLayer();
+    setDataLayer();
+    drawSites();
+    drawMarks();
   });
-  // start and goal markers
-  const mark = (pos, label, colour) => {
-    if (!pos) return;
-    const [px, py] = toCanvas(pos.x, pos.y);
-    g.fillStyle = colour; g.strokeStyle = "#fff"; g.lineWidth = 2;
-    g.beginPath(); g.arc(px, py, 7, 0, 2 * Math.PI); g.fill(); g.stroke();
-    g.fillStyle = "#fff"; g.font = "bold 10px sans-serif"; g.fillText(label, px - 3, py + 4);
-  };
-  mark(state.start, "S", "#1f3fbf");
-  mark(state.goal, "G", "#c0148c");
-  g.restore();
+}
+
+function setPosition(which, lat, lon) {
+  const r6 = (v) => Math.round(v * 1e6) / 1e6;
+  $(`${which}-lon`).value = r6(lon); $(`${which}-lat`).value = r6(lat);
+  state[which] = { lon: r6(lon), lat: r6(lat) };
 }
 
 function onMapClick(ev) {
-  if (!state.map || !state.plotRect) return;
-  const cv = $("map-canvas"), box = cv.getBoundingClientRect();
-  const px = (ev.clientX - box.left) * cv.width / box.width, py = (ev.clientY - box.top) * cv.height / box.height;
-  const r = state.plotRect;
-  if (px < r.x || px > r.x + r.w || py < r.y || py > r.y + r.h) return;
-  const [x, y] = fromCanvas(px, py).map((v) => Math.round(v * 10) / 10);
+  if (!state.map || !state.map.bounds.bbox_lonlat) return;
   const which = state.clickNext;
-  $(`${which}-x`).value = x; $(`${which}-y`).value = y;
-  state[which] = { x, y };
+  setPosition(which, ev.latlng.lat, ev.latlng.lng);
   state.clickNext = which === "start" ? "goal" : "start";
   $("click-hint").textContent = which === "start" ? "Now click the goal." : "Click Plan (or click again for a new start).";
-  drawMap();
+  drawMarks();
+}
+
+// Paths, table and profile belong to one band: cleared when the band (or the map) changes.
+function clearResults() {
+  state.paths = [];
+  state.results = null;
+  drawPaths();
+  renderTable();
+  drawProfile(null);
+  $("plan-status").textContent = "";
 }
 
 // -- planning ---------------------------------------------------------------------------------------------
 function position(which) {
   const num = (id) => { const v = $(id).value.trim(); return v === "" ? null : Number(v); };
-  const p = { x: num(`${which}-x`), y: num(`${which}-y`) };
+  const p = { lon: num(`${which}-lon`), lat: num(`${which}-lat`) };
   const agl = num(`${which}-agl`);
   if (agl !== null) p.agl = agl;
   return p;
 }
 
 function pathRequest(planner) {
-  return { map: state.map.map_id, band: $("band-select").value, planner, start: position("start"), goal: position("goal") };
+  return { map: state.map.map_id, band: state.band, planner, start: position("start"), goal: position("goal") };
 }
 
 async function planOne(body, format) {
@@ -318,22 +359,28 @@ async function plan() {
   $("plan-status").textContent = "planning...";
   state.planning = true;
   const s = position("start"), g = position("goal");
-  state.start = s.x !== null && s.y !== null ? s : null;
-  state.goal = g.x !== null && g.y !== null ? g : null;
+  state.start = s.lon !== null && s.lat !== null ? s : null;
+  state.goal = g.lon !== null && g.lat !== null ? g : null;
+  drawMarks();
   state.lastRequest = pathRequest(planners[0]);
+  const band = state.band;
   try {
     const results = await Promise.allSettled(planners.map(async (planner) => {
       const body = pathRequest(planner);
       const feature = await (await planOne(body)).json();
       return { planner, body, feature, metrics: feature.properties.metrics };
     }));
+    if (band !== state.band) return; // the band changed while planning: these results are stale
     state.paths = results.filter((x) => x.status === "fulfilled").map((x) => x.value);
+    state.results = { band, agl: position("start").agl };
     const failed = results.filter((x) => x.status === "rejected");
     if (failed.length) showError(failed[0].reason, "Planning");
     renderTable();
-    drawMap();
-    await drawProfile();
-    $("plan-status").textContent = `${state.paths.length} of ${planners.length} planned`;
+    drawPaths();
+    if (state.paths.length) {
+      await guarded("The profile", async () => drawProfile(await loadSection(state.paths[0].body)));
+    } else drawProfile(null);
+    $("plan-status").textContent = `${state.paths.length} of ${planners.length} planned (${band})`;
   } finally {
     $("plan").disabled = false;
     state.planning = false;
@@ -345,11 +392,15 @@ const fmt = (v, d) => (v === null || v === undefined || Number.isNaN(v) ? "-" : 
 function renderTable() {
   const tb = document.querySelector("#metrics tbody");
   tb.innerHTML = "";
+  $("metrics-caption").textContent = state.paths.length
+    ? `Band ${state.results.band}: outage (%) is the share of the path nodes (about one per metre) with SINR <= ${OUTAGE_DB} dB`
+    : "No paths yet.";
   for (const p of state.paths) {
     const m = p.metrics, tr = document.createElement("tr");
     tr.dataset.planner = p.planner;
     const outages = m.outage_lengths_m.length ? m.outage_lengths_m.map((v) => fmt(v, 1)).join(", ") : "none";
-    const cells = [fmt(m.mean_sinr_db, 2), fmt(m.outage_probability, 3), outages, fmt(m.length_m, 1), String(m.handovers)];
+    const cells = [fmt(m.mean_sinr_db, 2), fmt(100 * m.outage_probability, 1), outages, fmt(m.length_m, 1),
+      String(m.handovers)];
     const name = document.createElement("td");
     name.innerHTML = `<span class="swatch" style="background:${PLANNER_COLOURS[p.planner] || "#000"}"></span>`;
     name.appendChild(document.createTextNode(p.planner));
@@ -357,7 +408,7 @@ function renderTable() {
     cells.forEach((c, i) => {
       const td = document.createElement("td");
       td.textContent = c;
-      td.dataset.metric = ["mean_sinr_db", "outage_probability", "outage_lengths_m", "length_m", "handovers"][i];
+      td.dataset.metric = ["mean_sinr_db", "outage_percent", "outage_lengths_m", "length_m", "handovers"][i];
       tr.appendChild(td);
     });
     const dl = document.createElement("td");
@@ -393,111 +444,101 @@ async function download(p, format) {
   });
 }
 
-// -- the profile: distance along start -> goal against altitude; surfaces dark, the air by SINR ----------
-async function drawProfile() {
+// -- the profile: the full-resolution vertical section along start -> goal (GET /v1/maps/{id}/profile) ----
+async function loadSection(body) {
+  const ll = (p) => `${p.lon},${p.lat}`;
+  return apiJson(`/v1/maps/${body.map}/profile?band=${encodeURIComponent(body.band)}` +
+    `&from=${ll(body.start)}&to=${ll(body.goal)}&lonlat=true`);
+}
+
+// Distance (m) along the section of lon/lat points: projected onto its line in local east/north degrees
+// scaled by the section's own length, so no projection library is needed.
+function alongSection(sec) {
+  const n = sec.samples, c = Math.cos(sec.lat[0] * Math.PI / 180);
+  const ax = sec.lon[0] * c, ay = sec.lat[0], bx = sec.lon[n - 1] * c, by = sec.lat[n - 1];
+  const len = (n - 1) * sec.step_m, d2 = (bx - ax) ** 2 + (by - ay) ** 2 || 1;
+  return (lon, lat) => ((lon * c - ax) * (bx - ax) + (lat - ay) * (by - ay)) / d2 * len;
+}
+
+function drawProfile(sec) {
   const cv = $("profile-canvas"), g = cv.getContext("2d");
-  const W = cv.width, H = cv.height, L = 60, R = 20, T = 16, B = 40;
+  const W = cv.width, H = cv.height, L0 = 60, R = 20, T = 34, B = 40;
   g.clearRect(0, 0, W, H);
-  state.profile = { drawn: {}, surfaceSamples: 0 };
-  if (!state.paths.length) return;
+  state.profile = { drawn: {}, samples: 0 };
+  $("profile-caption").textContent = "";
+  if (!sec || !state.paths.length) return;
+  const n = sec.samples, len = (n - 1) * sec.step_m, at = alongSection(sec);
   const lines = state.paths.map((p) => {
-    const xy = p.feature.geometry.coordinates.map(([lon, lat]) => lonlatToXY(lon, lat));
     const pr = p.feature.properties;
-    let d = 0;
-    const dist = xy.map((q, i) => (i ? (d += Math.hypot(q[0] - xy[i - 1][0], q[1] - xy[i - 1][1])) : 0));
-    return { planner: p.planner, dist, amsl: pr.amsl, agl: pr.agl, sinr: pr.sinr_db, xy };
+    return { planner: p.planner, dist: p.feature.geometry.coordinates.map(([lon, lat]) => at(lon, lat)),
+      amsl: pr.amsl, sinr: pr.sinr_db };
   });
-  const first = lines[0], a = first.xy[0], b = first.xy[first.xy.length - 1];
-  const span = Math.max(1, Math.hypot(b[0] - a[0], b[1] - a[1]));
-  // the surface (buildings) along the line, then the SINR of the air above it, from point queries
-  const band = state.paths[0].body.band, mid = state.map.map_id;
-  const vtop = state.map.vertical.z_max_amsl;
-  const at = (t) => [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
-  const point = (x, y, agl) =>
-    apiJson(`/v1/maps/${mid}/point?band=${encodeURIComponent(band)}&x=${x.toFixed(2)}&y=${y.toFixed(2)}&agl=${agl}`);
-  const samples = await pool([...Array(PROFILE_SAMPLES).keys()], async (i) => {
-    const t = (i + 0.5) / PROFILE_SAMPLES, [x, y] = at(t);
-    try { const r = await point(x, y, 0); return { t, ground: r.ground, surface: r.surface }; } catch (e) { return null; }
-  });
-  const ok = samples.filter(Boolean);
-  state.profile.surfaceSamples = ok.length;
-  let zlo = Infinity, zhi = -Infinity;
-  for (const l of lines) for (let i = 0; i < l.amsl.length; i++) {
-    zlo = Math.min(zlo, l.amsl[i] - l.agl[i]); zhi = Math.max(zhi, l.amsl[i]);
+  let zlo = Math.min(...sec.ground), zhi = Math.max(...sec.surface);
+  for (const l of lines) for (const z of l.amsl) zhi = Math.max(zhi, z);
+  zlo = Math.floor(zlo - 2);
+  zhi = Math.min(sec.z0 + sec.levels - 1, Math.ceil(zhi + 10));
+  const pw = W - L0 - R, ph = H - T - B;
+  const X = (d) => L0 + d / Math.max(len, 1) * pw, Y = (z) => T + (zhi - z) / (zhi - zlo) * ph;
+  // every canvas pixel of the plot: the sample under it, then ground (brown), surface (dark) or SINR
+  const img = g.createImageData(pw, ph);
+  for (let i = 0; i < pw; i++) {
+    const k = Math.min(n - 1, Math.max(0, Math.round((i + 0.5) / pw * (n - 1))));
+    const col = sec.sinr_db[k], ground = sec.ground[k], surface = sec.surface[k];
+    for (let j = 0; j < ph; j++) {
+      const z = zhi - (j + 0.5) / ph * (zhi - zlo), o = 4 * (j * pw + i);
+      let rgb;
+      if (z < ground) rgb = [107, 90, 69];
+      else if (z < surface) rgb = [43, 43, 43];
+      else {
+        const v = col[Math.round(z - sec.z0)];
+        rgb = v === null || v === undefined ? [223, 231, 241] : sinrRgb(v);
+      }
+      img.data[o] = rgb[0]; img.data[o + 1] = rgb[1]; img.data[o + 2] = rgb[2]; img.data[o + 3] = 255;
+    }
   }
-  for (const s of ok) { zlo = Math.min(zlo, s.ground); zhi = Math.max(zhi, s.surface); }
-  zlo = Math.floor(zlo - 2); zhi = Math.min(vtop, Math.ceil(zhi + 10));
-  const dz = (zhi - zlo) / PROFILE_LEVELS;
-  const cells = [];
-  for (const s of ok) for (let k = 0; k < PROFILE_LEVELS; k++) {
-    const z = zlo + (k + 0.5) * dz;
-    const zq = Math.max(z, s.surface + 0.5); // a band cut by a roof: the air just above it
-    if (z + dz / 2 > s.surface && zq - s.ground <= state.map.vertical.top_agl) cells.push({ s, k, z, zq });
-  }
-  const sky = await pool(cells, async (c) => {
-    const [x, y] = at(c.s.t);
-    try { return { ...c, sinr: (await point(x, y, Math.round((c.zq - c.s.ground) * 10) / 10)).sinr_db }; } catch (e) { return null; }
-  });
-  state.profile.skyCells = sky.filter(Boolean).length;
-  const dmax = Math.max(...lines.map((l) => l.dist[l.dist.length - 1]), span);
-  const X = (dd) => L + dd / dmax * (W - L - R), Y = (z) => T + (zhi - z) / (zhi - zlo) * (H - T - B);
-  // the sky coloured by SINR, buildings dark, the ground brown
-  g.fillStyle = "#dfe7f1"; g.fillRect(L, T, W - L - R, H - T - B);
-  const step = span / PROFILE_SAMPLES;
-  for (const c of sky) {
-    if (!c || c.sinr === null || c.sinr === undefined) continue;
-    const d0 = c.s.t * span - step / 2;
-    g.fillStyle = sinrColour(c.sinr);
-    g.fillRect(X(d0), Y(c.z + dz / 2), X(d0 + step) - X(d0) + 1, Y(c.z - dz / 2) - Y(c.z + dz / 2) + 1);
-  }
-  g.fillStyle = "#2b2b2b";
-  for (const s of ok) {
-    const d0 = s.t * span - step / 2;
-    g.fillRect(X(d0), Y(s.surface), X(d0 + step) - X(d0) + 1, Y(zlo) - Y(s.surface));
-  }
-  g.fillStyle = "#6b5a45"; // the ground under the nodes
-  g.beginPath(); g.moveTo(X(0), Y(zlo));
-  first.dist.forEach((dd, i) => g.lineTo(X(dd), Y(first.amsl[i] - first.agl[i])));
-  g.lineTo(X(first.dist[first.dist.length - 1]), Y(zlo)); g.closePath(); g.fill();
+  g.putImageData(img, L0, T);
+  // the guard floor and the ceiling, dashed
+  const trace = (d, z) => { g.beginPath(); d.forEach((dd, i) => (i ? g.lineTo(X(dd), Y(z[i])) : g.moveTo(X(dd), Y(z[i])))); g.stroke(); };
+  const sd = sec.ground.map((_, k) => k * sec.step_m);
+  g.setLineDash([5, 4]); g.strokeStyle = "rgba(255,255,255,0.8)"; g.lineWidth = 1;
+  trace(sd, sec.floor); trace(sd, sec.ceiling.map((z) => Math.min(z, zhi)));
+  g.setLineDash([]);
   // paths: planner colour on a white halo, nodes in outage ringed red
   for (const l of lines) {
-    const trace = () => {
-      g.beginPath();
-      l.dist.forEach((dd, i) => (i ? g.lineTo(X(dd), Y(l.amsl[i])) : g.moveTo(X(dd), Y(l.amsl[i]))));
-      g.stroke();
-    };
-    g.strokeStyle = "rgba(255,255,255,0.9)"; g.lineWidth = 5; trace();
-    g.strokeStyle = PLANNER_COLOURS[l.planner] || "#000"; g.lineWidth = 2.5; trace();
-    g.strokeStyle = "#e00"; g.lineWidth = 1;
+    g.strokeStyle = "rgba(255,255,255,0.9)"; g.lineWidth = 5; trace(l.dist, l.amsl);
+    g.strokeStyle = PLANNER_COLOURS[l.planner] || "#000"; g.lineWidth = 2.5; trace(l.dist, l.amsl);
+    g.strokeStyle = css(OUTAGE_RGB); g.lineWidth = 1;
     l.dist.forEach((dd, i) => {
       if (l.sinr[i] <= OUTAGE_DB) { g.beginPath(); g.arc(X(dd), Y(l.amsl[i]), 3, 0, 2 * Math.PI); g.stroke(); }
     });
     state.profile.drawn[l.planner] = l.dist.length;
   }
   // axes and legend
-  g.strokeStyle = "#333"; g.lineWidth = 1; g.strokeRect(L, T, W - L - R, H - T - B);
+  g.strokeStyle = "#333"; g.lineWidth = 1; g.strokeRect(L0, T, pw, ph);
   g.fillStyle = "#333"; g.font = "11px sans-serif";
   for (let k = 0; k <= 5; k++) {
-    const z = zlo + k * (zhi - zlo) / 5, dd = k * dmax / 5;
-    g.fillText(z.toFixed(0), L - 26, Y(z) + 4);
+    const z = zlo + k * (zhi - zlo) / 5, dd = k * len / 5;
+    g.fillText(z.toFixed(0), L0 - 30, Y(z) + 4);
     g.fillText(dd.toFixed(0), X(dd) - 8, H - B + 14);
   }
-  g.save(); g.translate(14, T + (H - T - B) / 2 + 50); g.rotate(-Math.PI / 2);
+  g.save(); g.translate(14, T + ph / 2 + 50); g.rotate(-Math.PI / 2);
   g.fillText("altitude AMSL (m)", 0, 0); g.restore();
   g.fillText("distance along start -> goal (m)", W / 2 - 80, H - 8);
-  g.fillStyle = "rgba(255,255,255,0.85)";
-  g.fillRect(L + 4, T + 4, 90 * lines.length + 4, 14);
-  g.fillRect(W - R - 300, T + 4, 296, 26);
-  let lx = L + 10;
+  let lx = L0;
   for (const l of lines) {
-    g.fillStyle = PLANNER_COLOURS[l.planner] || "#000"; g.fillRect(lx, T + 8, 14, 4);
-    g.fillStyle = "#111"; g.fillText(l.planner, lx + 18, T + 14); lx += 90;
+    g.fillStyle = PLANNER_COLOURS[l.planner] || "#000"; g.fillRect(lx, 10, 14, 4);
+    g.fillStyle = "#111"; g.fillText(l.planner, lx + 18, 16); lx += 90;
   }
-  for (let k = 0; k <= 40; k++) { g.fillStyle = viridis(k / 40); g.fillRect(W - R - 210 + 5 * k, T + 7, 5, 8); }
+  const [lo, hi] = sinrRange();
+  for (let k = 0; k <= 40; k++) { g.fillStyle = css(viridis(k / 40)); g.fillRect(W - R - 210 + 5 * k, 6, 5, 8); }
   g.fillStyle = "#111";
-  g.fillText(`SINR ${SLICE_DB[0]} dB`, W - R - 292, T + 15);
-  g.fillText(`${SLICE_DB[1]} dB`, W - R - 34, T + 27);
-  g.fillText("dark: buildings, brown: ground", W - R - 210, T + 27);
+  g.fillText(`SINR ${lo} dB`, W - R - 280, 14);
+  g.fillText(`${hi} dB`, W - R - 4 - 30, 26);
+  g.fillText("dark: buildings, brown: ground, dashed: limits", W - R - 300, 26);
+  const top = sec.surface.reduce((b, v, k) => (v > sec.surface[b] ? k : b), 0);
+  state.profile = Object.assign(state.profile, { samples: n, band: sec.band, surfaceMax: sec.surface[top],
+    surfaceMaxAt: top * sec.step_m, frame: { left: L0, top: T, width: pw, height: ph, length: len, zlo, zhi } });
+  $("profile-caption").textContent = `(band ${sec.band}, ${n} samples, ${sec.step_m.toFixed(2)} m apart)`;
 }
 
 // -- cities and builds --------------------------------------------------------------------------------------
@@ -576,6 +617,7 @@ async function loadCatalog() {
 
 // -- wiring ---------------------------------------------------------------------------------------------
 function init() {
+  initMap();
   $("api-key").value = apiKey();
   $("save-key").addEventListener("click", async () => {
     localStorage.setItem("covpath.apiKey", $("api-key").value.trim());
@@ -585,10 +627,20 @@ function init() {
   $("error-close").addEventListener("click", clearError);
   $("refresh-maps").addEventListener("click", () => loadMaps());
   $("map-select").addEventListener("change", (e) => selectMap(e.target.value));
-  $("band-select").addEventListener("change", loadSlice);
+  $("band-select").addEventListener("change", (e) => { state.band = e.target.value; clearResults(); setDataLayer(); });
+  $("layer-select").addEventListener("change", setDataLayer);
   $("agl").addEventListener("input", () => { $("agl-value").textContent = $("agl").value; });
-  $("agl").addEventListener("change", loadSlice);
-  $("map-canvas").addEventListener("click", onMapClick);
+  $("agl").addEventListener("change", setDataLayer);
+  $("opacity").addEventListener("input", () => { if (leaf.data) leaf.data.setOpacity(Number($("opacity").value) / 100); });
+  for (const which of ["start", "goal"]) {
+    for (const k of ["lon", "lat"]) {
+      $(`${which}-${k}`).addEventListener("change", () => {
+        const p = position(which);
+        state[which] = p.lon !== null && p.lat !== null ? { lon: p.lon, lat: p.lat } : null;
+        drawMarks();
+      });
+    }
+  }
   $("plan").addEventListener("click", plan);
   $("city-form").addEventListener("submit", uploadCity);
   $("build").addEventListener("click", buildMap);
