@@ -15,7 +15,7 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
-from e2e_support import API_KEY, SMALL, pair
+from e2e_support import API_KEY, MAP_REQUEST, SMALL, build, pair
 
 from covpath.crs import to_lonlat
 from covpath.demo import demo_city
@@ -372,18 +372,34 @@ def test_upload_a_city_and_watch_its_build(page: Any, ui_client: httpx.Client, t
     assert js(page, "window.covpathState.sites.map(s => s.id)") == ["A"]
 
 
-def test_the_page_works_390_px_wide(page: Any, ui_map: dict[str, Any]) -> None:
+def test_sector_marks_only_on_sector3_maps(page: Any, ui_client: httpx.Client) -> None:
+    from selenium.webdriver.support.ui import Select
+
+    info = build(ui_client, {**MAP_REQUEST, "bands": ["lte1800"], "antenna": "sector3"})
+    page.execute_script("loadMaps();")
+    listed = "window.covpathState.maps.map(m => m.map_id)"
+    wait_for(lambda: js(page, "window.covpathState.busy === 0") and info["map_id"] in js(page, listed),
+             30, "the map list")
+    Select(page.find_element("id", "map-select")).select_by_value(info["map_id"])
+    wait_for(lambda: js(page, f"window.covpathState.map.map_id === '{info['map_id']}'") and tiles_idle(page),
+             30, "the sector3 map")
+    spokes = "window.covpathLeaflet.sites.getLayers().filter(l => l instanceof L.Polyline).length"
+    assert js(page, spokes) == 3 * 4
+
+
+@pytest.mark.parametrize("width", [390, 360])
+def test_the_page_works_on_a_phone(page: Any, ui_map: dict[str, Any], width: int) -> None:
     """On a phone-sized window nothing overflows sideways (the metrics table scrolls inside its box), the
     map loads its tiles and the planning panel is whole on screen."""
     from selenium.webdriver.common.by import By
 
     size = page.get_window_size()
     try:
-        page.set_window_size(390, 900)
+        page.set_window_size(width, 900)
         page.refresh()
         wait_for(lambda: js(page, "window.covpathState.ready && window.covpathState.tilesLoaded > 0")
-                 and tiles_idle(page), 60, "the page at 390 px")
-        assert js(page, "window.innerWidth") <= 390
+                 and tiles_idle(page), 60, f"the page at {width} px")
+        assert js(page, "window.innerWidth") <= width
         assert js(page, "document.documentElement.scrollWidth <= window.innerWidth"), \
             js(page, "[document.documentElement.scrollWidth, window.innerWidth]")
         for el in ("map", "plan-panel", "plan", "start-lon", "goal-agl", "metrics-wrap", "profile-canvas"):
