@@ -22,6 +22,7 @@ from covpath.metrics import path_metrics
 from covpath.planners import ProfilePath, VolumePath
 from covpath.profile import Profile
 from covpath.request import PlanRequest
+from covpath.simplify import Simplified
 
 __all__ = ["PlannedPath", "build_path"]
 
@@ -57,7 +58,11 @@ class PlannedPath:
     expanded: int = 0
     grid: np.ndarray | None = None
     timings: dict[str, float] = field(default_factory=dict)
-    """``profile_ms``, ``planner_ms``, ``total_ms`` of :func:`plan`."""
+    """``profile_ms``, ``planner_ms``, ``mission_ms``, ``total_ms`` of :func:`plan`."""
+    vertical_crs: str | None = None
+    """The city's vertical CRS when its data named one (e.g. ``EPSG:5717``), else ``None``."""
+    mission: Simplified | None = None
+    """The mission's waypoints (:func:`covpath.simplify.simplify`), set by :func:`covpath.planning.plan`."""
 
     @property
     def band(self) -> str:
@@ -96,6 +101,18 @@ class PlannedPath:
             d = np.stack([np.diff(self.sample), np.diff(self.level)], axis=1)
         turn = np.flatnonzero(np.any(d[1:] != d[:-1], axis=1)) + 1
         return np.concatenate([[0], turn, [m - 1]])
+
+    @property
+    def vertical_datum(self) -> str:
+        """What altitudes AMSL are measured from, in words (every output format names it)."""
+        if self.vertical_crs:
+            return f"metres above mean sea level in {self.vertical_crs}"
+        return "metres in the map's vertical datum (AMSL as the city's data give it)"
+
+    def mission_nodes(self) -> np.ndarray:
+        """Indices of the nodes a mission flies through: the simplified waypoints when the path has them
+        (:attr:`mission`), else :meth:`waypoints`."""
+        return self.mission.nodes if self.mission is not None else self.waypoints()
 
     def lonlat_or_xy(self) -> tuple[np.ndarray, np.ndarray]:
         """The nodes' lon/lat, or map x/y for a map without CRS."""
@@ -141,6 +158,7 @@ def build_path(
         cells=cmap.cells,
         metrics=metrics,
         crs_epsg=epsg,
+        vertical_crs=cmap.city.meta.vertical_crs,
         home_ground_amsl=float(profile.ground[0]),
         expanded=path.expanded,
         grid=np.stack([cols, rows, lv.astype(np.float64)], axis=1) if isinstance(path, VolumePath) else None,

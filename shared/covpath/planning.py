@@ -15,7 +15,9 @@ round-trip) and a :class:`~covpath.coverage.CoverageMap`, and returns a :class:`
    (:func:`plan_space`) for a planner that ``needs_space``;
 4. :func:`~covpath.path.build_path` gives the nodes map coordinates, lon/lat, altitudes AMSL and AGL,
    SINR and serving cell, and the metrics of :mod:`covpath.metrics` (the length normalised by the
-   ``straight`` path's).
+   ``straight`` path's);
+5. :func:`~covpath.simplify.simplify` picks the mission's waypoints (``req.mission``), which keep the
+   flight constraints and the coverage the planner bought.
 
 The evaluation (:mod:`covpath.evaluation`) reads its profiles from whole decoded volumes and calls the
 same :func:`run_planner`, so the API and the paper's tables cannot drift apart. Altitudes are metres in
@@ -39,6 +41,7 @@ from covpath.planners import PLANNERS, ProfilePath, VolumePath, check_passable, 
 from covpath.planners._search import Space, area_levels, corridor
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile
 from covpath.request import PlanRequest, Position
+from covpath.simplify import simplify
 
 __all__ = [
     "endpoint_level",
@@ -214,6 +217,8 @@ def plan(cmap: CoverageMap, req: PlanRequest, max_search_nodes: int | None = Non
             ref = None
     out = build_path(cmap, req, prof, path, ref)
     t3 = time.perf_counter()
+    out = replace(out, mission=simplify(cmap, out, prof, req.mission.tolerance_m, req.mission.max_items))
+    t4 = time.perf_counter()
     out.timings.update({"profile_ms": 1e3 * (t1 - t0), "planner_ms": 1e3 * (t2 - t1),
-                        "total_ms": 1e3 * (t3 - t0)})
+                        "mission_ms": 1e3 * (t4 - t3), "total_ms": 1e3 * (t4 - t0)})
     return out

@@ -29,7 +29,7 @@ PlannerName = Literal[tuple(PLANNERS)]  # type: ignore[valid-type]
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 
-__all__ = ["PLAN_VERSION", "PlanRequest", "PlannerName", "Position"]
+__all__ = ["PLAN_VERSION", "MissionOptions", "PlanRequest", "PlannerName", "Position"]
 
 
 def _error(field_name: str, message: str) -> PydanticCustomError:
@@ -65,8 +65,22 @@ class Position(Frozen):
         return self
 
 
+class MissionOptions(Frozen):
+    """How a path becomes a mission (QGroundControl, ArduPilot, DJI WPML, GPX ...; :mod:`covpath.simplify`).
+
+    ``tolerance_m``: the waypoint simplification's 3D tolerance (0 keeps every direction change);
+    ``max_items``: at most this many waypoints (PX4 keeps 500 mission items by default), the tolerance
+    widened to fit; ``speed_mps``: the cruise speed the mission sets; ``end``: what the vehicle does at the
+    goal (``land``, ``rtl``: return to launch, ``hover``: nothing)."""
+
+    tolerance_m: Annotated[float, Field(ge=0.0, le=100.0, allow_inf_nan=False)] = 2.0
+    max_items: Annotated[int, Field(ge=2, le=100_000)] = 500
+    speed_mps: Annotated[float, Field(gt=0.0, le=50.0, allow_inf_nan=False)] = 10.0
+    end: Literal["land", "rtl", "hover"] = "land"
+
+
 class PlanRequest(Frozen):
-    """One path request: band, planner and its parameters, start, goal, flight constraints.
+    """One path request: band, planner and its parameters, start, goal, flight constraints, mission options.
 
     ``params`` is validated against the planner's parameter model (``PLANNERS[planner].params``, e.g.
     ``caastar``: ``sinr_threshold_db=-3``, ``c_norm=1.5``, ``allow_backward=False``) and stored with every
@@ -79,6 +93,7 @@ class PlanRequest(Frozen):
     goal: Position
     params: dict[str, Any] = Field(default_factory=dict)
     constraints: FlightConstraints = DEFAULT_CONSTRAINTS
+    mission: MissionOptions = MissionOptions()
 
     @model_validator(mode="before")
     @classmethod
@@ -105,7 +120,8 @@ class PlanRequest(Frozen):
         return PLANNERS[self.planner].params.model_validate(self.params)
 
     def cache_key(self, map_id: str) -> str:
-        """SHA-256 (hex) of the map id, band, planner, params, start, goal, constraints and versions."""
+        """SHA-256 (hex) of the map id, band, planner, params, start, goal, constraints, mission options and
+        versions."""
         blob = json.dumps(
             {
                 "plan_version": PLAN_VERSION,

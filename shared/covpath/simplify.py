@@ -1,0 +1,209 @@
+"""Mission waypoints: a planned path simplified for a flight controller, keeping what the planner bought.
+
+A planned path has about one node per metre (a 1.4 km ``och`` path: over 500 nodes, more than PX4
+keeps). :func:`simplify` picks the nodes a mission flies through (straight legs between them) by
+Ramer-Douglas-Peucker in 3D metres (map x, y and altitude) with tolerance ``tolerance_m``, where a leg
+``i -> j`` replaces the nodes between only if
+
+1. every node between lies within ``tolerance_m`` of it (the RDP test);
+2. it respects the flight constraints (docs/design.md 2.7) at every 1 m sample: ``floor <= z <=
+   ceiling`` with the guard zone around obstacles, the same limits the planner obeyed
+   (:meth:`covpath.coverage.CoverageMap.column_limits`);
+3. it buys no new outage: its outage metres (1 m samples with SINR <= -6 dB, read from the volume at the
+   voxel under each sample) are at most those of the nodes it replaces, and its mean SINR is within
+   ``MAX_SINR_DROP_DB`` (0.2 dB) of theirs.
+
+Otherwise the leg is split at its farthest node, so the result always passes all three. Over the whole
+mission, outage metres never grow, and the mean SINR (1 m samples of the legs) stays within 0.2 dB of
+the planned path's (measured the same way); if the length-weighted mean drifts further, the tolerance is
+halved and the path simplified again. ``max_items`` bounds the waypoints (PX4 keeps 500 mission items
+by default): with more, the tolerance is doubled until they fit, and :attr:`Simplified.notes` says so;
+when the constraints alone need more waypoints, :class:`~covpath.errors.InvalidInput` (field
+``mission.max_items``) says how many.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from covpath.coverage import CoverageMap
+from covpath.errors import InvalidInput
+from covpath.metrics import OUTAGE_DB
+from covpath.profile import FlightConstraints, Profile
+
+if TYPE_CHECKING:
+    from covpath.path import PlannedPath
+
+MAX_SINR_DROP_DB = 0.2
+"""Largest change of mean SINR (dB) a simplified leg, or the whole mission, may have."""
+_EPS_M = 1e-6
+
+
+@dataclass(frozen=True)
+class Simplified:
+    """The mission's nodes (indices into the planned path, first and last included) and what they keep.
+
+    ``outage_m`` and ``mean_sinr_db`` are measured on 1 m samples of the legs, ``before`` on the
+    planned path's own legs (node to node) and ``after`` on the mission's."""
+
+    nodes: np.ndarray
+    tolerance_m: float
+    outage_m_before: float
+    outage_m_after: float
+    mean_sinr_db_before: float
+    mean_sinr_db_after: float
+    length_m: float
+    notes: tuple[str, ...] = ()
+
+    def describe(self) -> dict[str, object]:
+        """JSON-ready summary (the GeoJSON ``mission`` property)."""
+        km = max(self.length_m / 1000.0, 1e-9)
+        return {"waypoints": [int(i) for i in self.nodes], "items": int(len(self.nodes)),
+                "tolerance_m": self.tolerance_m, "items_per_km": round(len(self.nodes) / km, 2),
+                "outage_m": {"planned": round(self.outage_m_before, 2),
+                             "mission": round(self.outage_m_after, 2)},
+                "mean_sinr_db": {"planned": round(self.mean_sinr_db_before, 3),
+                                 "mission": round(self.mean_sinr_db_after, 3)},
+                "notes": list(self.notes)}
+
+
+class _Legs:
+    """Samples straight legs between points of a leg space at most 1 m apart and measures them.
+
+    The space is a planner's profile (``(sample, z)``: the path stays in the vertical plane of start ->
+    goal, whose flight limits and SINR the profile holds) or the map's grid (``(col, row, z)``, for 3D
+    paths: limits from :meth:`~covpath.coverage.CoverageMap.column_limits`, SINR from the volume)."""
+
+    def __init__(self, cmap: CoverageMap, band: str, constraints: FlightConstraints,
+                 profile: Profile | None = None) -> None:
+        self.cmap, self.band, self.constraints, self.profile = cmap, band, constraints, profile
+
+    def _horizontal(self, d: np.ndarray) -> np.ndarray:
+        if self.profile is not None:
+            return np.abs(d[:, 0]) * self.profile.step
+        return np.hypot(d[:, 0], d[:, 1])
+
+    def _lookup(self, pts: np.ndarray, mid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Floor and ceiling at ``pts``, SINR (dB) at ``mid``."""
+        cm, pr = self.cmap, self.profile
+        if pr is not None:
+            n = len(pr.cols)
+            k = np.clip(np.rint(pts[:, 0]).astype(np.int64), 0, n - 1)
+            km = np.clip(np.rint(mid[:, 0]).astype(np.int64), 0, n - 1)
+            lv = np.clip(np.rint(mid[:, -1] - pr.z[0]).astype(np.int64), 0, len(pr.z) - 1)
+            return pr.floor[k], pr.ceiling[k], pr.sinr[km, lv].astype(np.float64)
+        _g, _s, floor, ceiling = cm.column_limits(pts[:, 0], pts[:, 1], self.constraints)
+        a = cm.area
+        ny, nx = a.shape
+        ri = np.clip(np.rint(mid[:, 1]).astype(np.int64) - a.row0, 0, ny - 1)
+        ci = np.clip(np.rint(mid[:, 0]).astype(np.int64) - a.col0, 0, nx - 1)
+        sinr, _serv = cm.columns(self.band, ri, ci)
+        lv = np.clip(np.rint(mid[:, -1] - cm.z0).astype(np.int64), 0, cm.nz - 1)
+        return floor, ceiling, sinr[np.arange(len(lv)), lv].astype(np.float64)
+
+    def per_leg(self, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per straight leg ``p[k] -> q[k]``: feasible at every sample, length (m), SINR-dB x metres and
+        outage metres (SINR at the samples' midpoints)."""
+        d = q - p
+        h = self._horizontal(d)
+        n = np.maximum(1, np.ceil(np.maximum(h, np.abs(d[:, -1])))).astype(np.int64)
+        leg = np.repeat(np.arange(len(p)), n + 1)
+        t = (np.arange(len(leg)) - np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)) / np.repeat(n, n + 1)
+        pts = p[leg] + t[:, None] * d[leg]
+        same = leg[1:] == leg[:-1]
+        mid = ((pts[1:] + pts[:-1]) / 2.0)[same]
+        mleg = leg[1:][same]
+        floor, ceiling, s = self._lookup(pts, mid)
+        z = pts[:, -1]
+        bad = (z < floor - _EPS_M) | (z > ceiling + _EPS_M)
+        ok = np.bincount(leg, weights=bad, minlength=len(p)) == 0
+        length = np.hypot(h, d[:, -1])
+        wm = (length / n)[mleg]  # metres per sample
+        s = np.where(np.isfinite(s), s, -50.0)  # a sample inside a surface is infeasible anyway
+        ss = np.bincount(mleg, weights=s * wm, minlength=len(p))
+        out = np.bincount(mleg, weights=wm * (s <= OUTAGE_DB), minlength=len(p))
+        return ok, length, ss, out
+
+    def measure(self, p: np.ndarray, q: np.ndarray) -> tuple[bool, float, float, float]:
+        """:meth:`per_leg` summed over the legs (feasible: all are)."""
+        ok, length, ss, out = self.per_leg(p, q)
+        return bool(ok.all()), float(length.sum()), float(ss.sum()), float(out.sum())
+
+
+def _rdp(xyz: np.ndarray, tol: float, leg_ok) -> np.ndarray:  # noqa: ANN001 - callable(i, j) -> bool
+    keep = np.zeros(len(xyz), bool)
+    keep[[0, -1]] = True
+    stack = [(0, len(xyz) - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j - i < 2:
+            continue
+        a, b = xyz[i], xyz[j]
+        ab = b - a
+        L2 = float(ab @ ab)
+        pts = xyz[i + 1 : j] - a
+        if L2 > 0:
+            t = np.clip(pts @ ab / L2, 0.0, 1.0)
+            dist = np.linalg.norm(pts - t[:, None] * ab, axis=1)
+        else:
+            dist = np.linalg.norm(pts, axis=1)
+        k = int(np.argmax(dist))
+        if dist[k] <= tol and leg_ok(i, j):
+            continue
+        m = i + 1 + k
+        keep[m] = True
+        stack += [(i, m), (m, j)]
+    return np.flatnonzero(keep)
+
+
+def simplify(cmap: CoverageMap, path: PlannedPath, profile: Profile | None = None, tolerance_m: float = 2.0,
+             max_items: int = 500) -> Simplified:
+    """The mission nodes of ``path`` on ``cmap`` (see the module docstring). ``profile``: the profile the
+    path was planned on (its limits and SINR; faster), for a path that stays on it (not ``caa3d``)."""
+    xyz = np.stack([path.x, path.y, path.amsl], axis=1).astype(np.float64)  # RDP in metres
+    if profile is not None and path.grid is None:
+        g = np.stack([path.sample.astype(np.float64), path.amsl], axis=1)
+    else:
+        profile = None
+        col, row = (np.asarray(v, np.float64) for v in cmap.city.xy_to_grid(path.x, path.y))
+        g = np.stack([col, row, path.amsl], axis=1)
+    legs = _Legs(cmap, path.band, path.request.constraints, profile)
+    m = len(g)
+    if m <= 2:
+        ok, L, ss, out = legs.measure(g[:-1], g[1:]) if m == 2 else (True, 0.0, 0.0, 0.0)
+        mean = ss / L if L > 0 else 0.0
+        return Simplified(np.arange(m), float(tolerance_m), out, out, mean, mean, L)
+    # the planned path measured on its own legs: prefix sums per node
+    _ok, Lk, Sk, Ok = legs.per_leg(g[:-1], g[1:])
+    cum = np.zeros((m, 3))
+    cum[1:] = np.cumsum(np.stack([Lk, Sk, Ok], axis=1), axis=0)
+    L0, S0, O0 = cum[-1]
+    notes: list[str] = []
+
+    def leg_ok(i: int, j: int) -> bool:
+        ok, L, ss, out = legs.measure(g[i : i + 1], g[j : j + 1])
+        Lo, So, Oo = cum[j] - cum[i]
+        return ok and out <= Oo + 1e-6 and abs(ss / max(L, 1e-9) - So / max(Lo, 1e-9)) <= MAX_SINR_DROP_DB
+
+    tol = float(tolerance_m)
+    for _ in range(6):  # halve the tolerance while the whole mission's mean drifts (rare)
+        nodes = _rdp(xyz, tol, leg_ok)
+        _ok, L1, S1, O1 = legs.measure(g[nodes[:-1]], g[nodes[1:]])
+        if abs(S1 / L1 - S0 / L0) <= MAX_SINR_DROP_DB or tol < 0.05:
+            break
+        notes.append(f"tolerance {tol:g} m moved the mean SINR by {S1 / L1 - S0 / L0:+.2f} dB: halved")
+        tol /= 2
+    if len(nodes) > max_items:
+        first = tol
+        while len(nodes) > max_items and tol < 1000.0:
+            tol *= 2
+            nodes = _rdp(xyz, tol, leg_ok)
+        if len(nodes) > max_items:
+            raise InvalidInput(f"the flight constraints and the coverage need {len(nodes)} waypoints; "
+                               f"max_items is {max_items}", "mission.max_items")
+        _ok, L1, S1, O1 = legs.measure(g[nodes[:-1]], g[nodes[1:]])
+        notes.append(f"tolerance widened from {first:g} m to {tol:g} m to fit max_items = {max_items}")
+    return Simplified(nodes, tol, O0, O1, S0 / L0, S1 / L1, L0, tuple(notes))

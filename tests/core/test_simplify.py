@@ -1,0 +1,82 @@
+"""Tests of covpath.simplify: mission waypoints that keep the flight constraints and the coverage."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from covpath.coverage import CoverageMap
+from covpath.errors import InvalidInput
+from covpath.path import PlannedPath
+from covpath.planning import plan
+from covpath.request import PlanRequest
+from covpath.simplify import MAX_SINR_DROP_DB, simplify
+
+
+def ends(cmap: CoverageMap) -> tuple[dict[str, float], dict[str, float]]:
+    a = cmap.area
+    x0, y0 = cmap.city.grid_to_xy(a.col0 + 3, a.row1 - 4)
+    x1, y1 = cmap.city.grid_to_xy(a.col1 - 4, a.row0 + 3)
+    return {"x": float(x0), "y": float(y0), "agl": 25}, {"x": float(x1), "y": float(y1)}
+
+
+def planned(cmap: CoverageMap, planner: str, band: str = "nr3500", **mission) -> PlannedPath:  # noqa: ANN003
+    s, g = ends(cmap)
+    return plan(cmap, PlanRequest(band=band, planner=planner, start=s, goal=g, mission=mission))
+
+
+def leg_samples(cmap: CoverageMap, p: PlannedPath, i: int, j: int) -> tuple[np.ndarray, ...]:
+    """Grid col, row and altitude of 1 m samples of the straight leg node i -> node j (both included)."""
+    col, row = (np.asarray(v) for v in cmap.city.xy_to_grid(p.x[[i, j]], p.y[[i, j]]))
+    z = p.amsl[[i, j]]
+    n = int(np.ceil(max(np.hypot(col[1] - col[0], row[1] - row[0]), abs(z[1] - z[0])))) + 1
+    t = np.linspace(0.0, 1.0, max(n, 2))
+    return col[0] + t * (col[1] - col[0]), row[0] + t * (row[1] - row[0]), z[0] + t * (z[1] - z[0])
+
+
+@pytest.mark.parametrize("planner", ["och", "caastar", "agl22", "caa3d"])
+def test_missions_keep_the_limits_and_the_coverage(small_map: CoverageMap, planner: str) -> None:
+    p = planned(small_map, planner)
+    m = p.mission
+    nodes = m.nodes
+    assert nodes[0] == 0 and nodes[-1] == p.n_nodes - 1 and np.all(np.diff(nodes) > 0)
+    assert len(nodes) <= len(p.waypoints())
+    for i, j in zip(nodes[:-1], nodes[1:], strict=True):  # every leg within the flight limits, checked here
+        c, r, z = leg_samples(small_map, p, int(i), int(j))
+        _g, _s, floor, ceiling = small_map.column_limits(c, r, p.request.constraints)
+        assert np.all(z >= floor - 1e-6) and np.all(z <= ceiling + 1e-6), (planner, i, j)
+    assert m.outage_m_after <= m.outage_m_before + 1e-6
+    assert abs(m.mean_sinr_db_after - m.mean_sinr_db_before) <= MAX_SINR_DROP_DB
+    # the planned path's own measure is its metrics' (nodes about 1 m apart)
+    assert m.mean_sinr_db_before == pytest.approx(p.metrics["mean_sinr_db"], abs=0.5)
+    assert m.length_m == pytest.approx(p.metrics["length_m"], rel=0.02)
+
+
+def test_och_is_simplified_and_tolerance_zero_keeps_every_turn(small_map: CoverageMap) -> None:
+    p = planned(small_map, "och")
+    assert len(p.mission.nodes) < 0.7 * len(p.waypoints())  # measured: 50-60 % fewer on the demo
+    exact = planned(small_map, "och", tolerance_m=0.0)
+    assert set(p.waypoints().tolist()) <= set(exact.mission.nodes.tolist())
+    assert exact.mission.outage_m_after <= exact.mission.outage_m_before + 1e-6
+
+
+def test_max_items_widens_the_tolerance_or_says_why_not(small_map: CoverageMap) -> None:
+    n = len(planned(small_map, "och", tolerance_m=1.0).mission.nodes)
+    k = len(planned(small_map, "och", tolerance_m=4.0).mission.nodes)
+    assert k < n
+    tight = planned(small_map, "och", tolerance_m=1.0, max_items=k)  # fits at 4 m, not at 1 m
+    assert len(tight.mission.nodes) <= k
+    assert tight.mission.tolerance_m > 1.0 and "widened" in tight.mission.notes[-1]
+    with pytest.raises(InvalidInput) as e:
+        planned(small_map, "och", max_items=2)
+    assert e.value.field == "mission.max_items" and "waypoints" in str(e.value)
+
+
+def test_the_volume_path_of_a_profile_path_agrees(small_map: CoverageMap) -> None:
+    """Measured through the map's columns (as for 3D paths) or through the profile, the same legs agree."""
+    p = planned(small_map, "caastar")
+    a = p.mission
+    b = simplify(small_map, p, None, p.request.mission.tolerance_m, p.request.mission.max_items)
+    assert a.outage_m_before == pytest.approx(b.outage_m_before, abs=1.0)
+    assert a.mean_sinr_db_before == pytest.approx(b.mean_sinr_db_before, abs=0.2)
+    assert abs(len(a.nodes) - len(b.nodes)) <= 2
