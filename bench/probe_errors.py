@@ -83,7 +83,7 @@ def categories(info: dict[str, Any]) -> dict[str, list[tuple[str, str, dict[str,
         ],
         "unknown names": [
             ("POST", "/v1/paths", {"json": {**path, "planner": "dijkstra"}}),
-            ("POST", "/v1/paths?format=gpx", {"json": path}),
+            ("POST", "/v1/paths?format=dxf", {"json": path}),
             ("POST", "/v1/paths", {"json": {**path, "band": "lte900"}}),
             ("POST", "/v1/maps", {"json": {"bands": ["lte900"]}}),
             ("POST", "/v1/maps", {"json": {"antenna": "yagi"}}),

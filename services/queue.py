@@ -51,6 +51,7 @@ QUERY_POINT = "covpath.query_point"
 QUERY_PROFILE = "covpath.query_profile"
 RENDER_SLICE = "covpath.render_slice"
 RENDER_TILE = "covpath.render_tile"
+RENDER_PATH = "covpath.render_path"
 
 ROUTES: dict[str, dict[str, str]] = {
     BUILD_MAP: {"queue": QUEUE_BUILDS},

@@ -334,28 +334,35 @@ def _build_seconds(job_id: str) -> float:
 
 
 # -- paths ---------------------------------------------------------------------------------------------
-def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str) -> tuple[bytes | None, dict | None]:
-    """Plan one path and cache its formats (or its error) under ``cache_key``.
+def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str,
+                   formats: list[str] | tuple[str, ...] = ()) -> tuple[bytes | None, dict | None]:
+    """Plan one path and cache it (or its error) under ``cache_key``: its GeoJSON, the other ``formats``
+    asked for, and the request itself (fields ``request``, ``map``), so that a later request for another
+    format renders it here again (:func:`render_path`) without the API having to know the request.
 
     Returns ``(geojson bytes, None)`` or ``(None, problem)``. Only :class:`CovpathError` is cached (it
     is a property of the request), except :class:`InputTooLarge`, which depends on this server's limits
     (``COVPATH_MAX_SEARCH_NODES``) and is only returned; other exceptions propagate. A format the map
-    cannot give (a .plan or KML needs a CRS) is cached as ``<format>_error``.
+    cannot give (a .plan or KML needs a CRS) is cached as ``<format>_error``. Formats are rendered on
+    demand, not all at once: a long ``och`` path's KML alone takes ~90 ms and 160 KB.
     """
     from covpath.formats import FORMATS
     from covpath.planning import plan
     from covpath.request import PlanRequest
 
     s = get_settings()
-    fields: dict[str, bytes] = {}
+    fields: dict[str, bytes] = {"request": json.dumps(request).encode(), "map": map_id.encode()}
     try:
         req = PlanRequest.model_validate(request)
         cmap = R.hot.get(map_id, req.band)
         path = plan(cmap, req, max_search_nodes=s.max_search_nodes)
         gj = FORMATS["geojson"].render(path)
-        for name, fmt in FORMATS.items():
+        fields["geojson"] = gj
+        for name in formats:
+            if name == "geojson" or name not in FORMATS:
+                continue
             try:
-                fields[name] = gj if name == "geojson" else fmt.render(path)
+                fields[name] = FORMATS[name].render(path)
             except CovpathError as e:
                 fields[f"{name}_error"] = json.dumps(error_record(e)).encode()
         err = None
@@ -370,13 +377,15 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str) -> tupl
 
 
 @_task(queue.PLAN_PATH, soft_time_limit=get_settings().plan_time_limit_s)
-def plan_path(self: Task, job_id: str, map_id: str, request: dict[str, Any], cache_key: str) -> str:
-    """Plan one path (``request``: a :class:`covpath.request.PlanRequest` as JSON) on ``map_id``."""
+def plan_path(self: Task, job_id: str, map_id: str, request: dict[str, Any], cache_key: str,
+              formats: list[str] | None = None) -> str:
+    """Plan one path (``request``: a :class:`covpath.request.PlanRequest` as JSON) on ``map_id``, with
+    its GeoJSON and the ``formats`` asked for."""
     jobs = R.jobs
     if not jobs.is_live(job_id):
         return "skipped"
     jobs.start(job_id)
-    _gj, err = plan_and_cache(map_id, request, cache_key)
+    _gj, err = plan_and_cache(map_id, request, cache_key, formats or ())
     if err is None:
         jobs.succeed(job_id, result_key=cache_key)
         return "ok"
@@ -420,6 +429,17 @@ def plan_batch(self: Task, job_id: str, items: list[dict[str, Any]]) -> str:
         n_ok, len(items) - n_ok) + b",".join(features) + b"]}")
     R.redis.set(keys.result(job_id), body, ex=s.job_ttl_s)
     jobs.succeed(job_id, result_key=job_id, message=f"{n_ok} of {len(items)} paths planned")
+    return "ok"
+
+
+@_task(queue.RENDER_PATH, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
+def render_path(self: Task, done_key: str, cache_key: str, fmt: str) -> str:
+    """Add format ``fmt`` to the cached path ``cache_key``: plan its stored request again (paths are pure
+    functions of map and request) and render it; publishes ``done_key`` when the field is written."""
+    h = R.redis.hmget(keys.path(cache_key), ["request", "map", fmt, f"{fmt}_error"])
+    if h[0] is not None and h[2] is None and h[3] is None:
+        plan_and_cache(h[1].decode(), json.loads(h[0]), cache_key, (fmt,))
+    R.redis.publish(keys.DONE_CHANNEL, done_key)
     return "ok"
 
 

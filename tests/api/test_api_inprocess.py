@@ -143,7 +143,7 @@ def test_planners_and_formats_come_from_the_core_registries(client: TestClient) 
     assert schema["enum"] == list(PLANNERS)  # what POST /v1/paths accepts is the registry
     fmt = next(p for p in spec["paths"]["/v1/paths"]["post"]["parameters"] if p["name"] == "format")
     assert fmt["schema"]["enum"] == list(FORMATS)
-    r = client.post("/v1/paths?format=gpx", json=path_body())
+    r = client.post("/v1/paths?format=dxf", json=path_body())
     assert r.status_code == 422 and r.json()["field"] == "format"
 
 

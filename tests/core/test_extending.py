@@ -60,7 +60,7 @@ def test_the_planner_example(lowest) -> None:  # noqa: ANN001
 
 
 def test_the_format_example(small_map: CoverageMap) -> None:
-    mod = example("shared/covpath/formats/csv.py")
+    mod = example("shared/covpath/formats/tsv.py")
     formats.register(mod.FORMAT)
     try:
         a = small_map.area
@@ -69,10 +69,10 @@ def test_the_format_example(small_map: CoverageMap) -> None:
         ends = {"start": {"x": float(x0), "y": float(y0)}, "goal": {"x": float(x1), "y": float(y1)}}
         req = PlanRequest.parse({"band": "nr3500", "planner": "agl22", **ends})
         path = plan(small_map, req)
-        rows = list(csv.DictReader(io.StringIO(formats.render(path, "csv").decode())))
+        rows = list(csv.DictReader(io.StringIO(formats.render(path, "tsv").decode()), delimiter="\t"))
         assert len(rows) == path.n_nodes
         assert float(rows[-1]["sinr_db"]) == pytest.approx(float(path.sinr_db[-1]), abs=0.01)
-        assert formats.by_extension("out.csv") is mod.FORMAT
+        assert formats.by_extension("out.tsv") is mod.FORMAT
     finally:
-        del formats.FORMATS["csv"]
-        sys.modules.pop("covpath.formats.csv", None)
+        del formats.FORMATS["tsv"]
+        sys.modules.pop("covpath.formats.tsv", None)

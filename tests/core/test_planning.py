@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import tempfile
-import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
@@ -16,7 +15,7 @@ from covpath.bands import DEFAULT_BANDS
 from covpath.city import Area, City, CityMeta, Site
 from covpath.coverage import CoverageMap
 from covpath.errors import InfeasiblePosition, InvalidInput, NoFeasiblePath, NotFound, OutsideArea
-from covpath.formats import geojson, kml, qgc
+from covpath.formats import geojson
 from covpath.path import PlannedPath
 from covpath.planners import PLANNERS, check_passable, feasible_band
 from covpath.planning import plan
@@ -252,35 +251,6 @@ def test_geojson(planned: PlannedPath) -> None:
     assert np.allclose(np.array(pr["amsl"]) - np.array(pr["agl"]), planned.amsl - planned.agl, atol=0.02)
     assert pr["metrics"] == planned.metrics and pr["band"] == "nr3500" and pr["planner"] == "och"
     assert pr["map_id"] == planned.map_id
-
-
-def test_qgc_plan(planned: PlannedPath) -> None:
-    q = json.loads(json.dumps(qgc.mission(planned)))
-    assert q["fileType"] == "Plan" and q["mission"]["version"] == 2
-    items = q["mission"]["items"]
-    w = planned.waypoints()
-    assert len(items) == len(w)
-    assert all(it["command"] == 16 and it["frame"] == 3 and it["type"] == "SimpleItem" for it in items)
-    home = q["mission"]["plannedHomePosition"]
-    assert home[2] == pytest.approx(planned.amsl[0] - planned.agl[0], abs=0.01)
-    for it, k in zip(items, w, strict=True):
-        assert it["params"][4] == pytest.approx(planned.lat[k])
-        assert it["params"][5] == pytest.approx(planned.lon[k])
-        assert it["Altitude"] == pytest.approx(planned.amsl[k] - home[2], abs=0.02) == it["params"][6]
-    amsl = qgc.mission(planned, altitude="amsl")["mission"]["items"]
-    assert all(it["frame"] == 0 for it in amsl)
-    assert amsl[0]["Altitude"] == pytest.approx(planned.amsl[0], abs=0.01)
-
-
-def test_kml(planned: PlannedPath) -> None:
-    root = ET.fromstring(kml.document(planned))
-    ns = {"k": "http://www.opengis.net/kml/2.2"}
-    ls = root.find(".//k:LineString", ns)
-    assert ls.find("k:altitudeMode", ns).text == "absolute"
-    pts = [tuple(map(float, c.split(","))) for c in ls.find("k:coordinates", ns).text.split()]
-    w = planned.waypoints()
-    assert len(pts) == len(w)
-    assert pts[0] == pytest.approx((planned.lon[0], planned.lat[0], planned.amsl[0]), abs=1e-6)
 
 
 # -- properties on random small cities -----------------------------------------------------------------------

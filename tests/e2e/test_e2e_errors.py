@@ -93,7 +93,7 @@ def test_malformed_json(client: httpx.Client) -> None:
 
 
 def test_bad_format(client: httpx.Client, built: dict) -> None:
-    assert_problem(client.post("/v1/paths?format=gpx", json=path_body(built)), 422, "format")
+    assert_problem(client.post("/v1/paths?format=dxf", json=path_body(built)), 422, "format")
 
 
 MAP_CASES = [

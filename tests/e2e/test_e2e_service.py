@@ -96,23 +96,34 @@ def test_path_matches_the_core(client: httpx.Client, built: dict, store_of) -> N
     assert f["geometry"]["coordinates"] == geojson.feature(path)["geometry"]["coordinates"]
 
 
-def test_formats_plan_and_kml(client: httpx.Client, built: dict) -> None:
-    start, goal = pair(built, 0.1)
+def test_every_format_on_demand(client: httpx.Client, built: dict, stack) -> None:
+    """A path is cached with its GeoJSON; another format is rendered when first asked for (a worker
+    plans the cached request again) and then answered from the cache."""
+    from covpath.formats import FORMATS
+
+    start, goal = pair(built, 0.12)
     body = {"map": built["map_id"], "band": "lte1800", "planner": "caastar", "start": start, "goal": goal}
-    r = client.post("/v1/paths?format=plan", json=body)
-    assert r.status_code == 200 and r.headers["content-type"].startswith("application/json")
-    assert "attachment" in r.headers["content-disposition"]
-    qgc = r.json()
+    r = client.post("/v1/paths", json=body)
+    assert r.status_code == 200
+    ck = r.headers["x-covpath-path"]
+    cached = sorted(k.decode() for k in redis_client(stack).hkeys(keys.path(ck)))
+    assert cached == ["geojson", "map", "request"]
+    for name, f in FORMATS.items():
+        r = client.post(f"/v1/paths?format={name}", json=body)
+        assert r.status_code == 200 and r.headers["content-type"].startswith(f.media_type.split(";")[0]), name
+        assert r.headers["x-covpath-cache"] == "hit" and len(r.content) > 100, name
+        assert (name == "geojson") != ("attachment" in r.headers.get("content-disposition", "")), name
+        again = client.post(f"/v1/paths?format={name}", json=body)
+        if name not in ("wpml",):  # the KMZ stamps its creation time
+            assert again.content == r.content, name
+    qgc = client.post("/v1/paths?format=plan", json=body).json()
     assert qgc["fileType"] == "Plan" and qgc["groundStation"] == "QGroundControl"
-    items = qgc["mission"]["items"]
-    assert len(items) >= 2 and all(i["command"] == 16 and i["type"] == "SimpleItem" for i in items)
-    r = client.post("/v1/paths?format=kml", json=body)
-    assert r.status_code == 200 and "kml" in r.headers["content-type"]
-    root = ET.fromstring(r.content)
+    cmds = [i["command"] for i in qgc["mission"]["items"]]
+    assert cmds[:2] == [22, 178] and cmds[-1] == 21 and set(cmds[2:-1]) == {16}
+    root = ET.fromstring(client.post("/v1/paths?format=kml", json=body).content)
     ns = {"k": "http://www.opengis.net/kml/2.2"}
-    coords = root.find(".//k:LineString/k:coordinates", ns).text.split()
-    assert len(coords) == len(items)
     assert root.find(".//k:altitudeMode", ns).text == "absolute"
+    assert len(root.findall(".//k:Folder", ns)) == 2
 
 
 def test_async_path_job(client: httpx.Client, built: dict) -> None:

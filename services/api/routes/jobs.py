@@ -11,6 +11,7 @@ from covpath.errors import NotFound
 from services import keys
 from services.api.deps import ServicesDep
 from services.api.errors import NoSuchJob, ResultNotReady, problem_from_record
+from services.api.routes.paths import cached_path
 from services.api.schemas import PROBLEMS, FormatQuery, JobId
 from services.api.views import path_response, status_info
 from services.jobs import JobRecord
@@ -57,10 +58,10 @@ async def get_results(job_id: JobIdPath, svc: ServicesDep, format: FormatQuery =
         return JSONResponse(await svc.map_info(job.map_id or ""))
     if job.process == "plan-path":
         ck = job.result_key or ""
-        h = await svc.redis.hmget(keys.path(ck), [format, f"{format}_error", "error"])
-        if all(v is None for v in h):
+        h = await cached_path(svc, ck, format)
+        if h is None:
             raise NotFound("the result has expired from the cache; request the path again", "jobId")
-        return path_response(h, format, ck, "hit")
+        return h if isinstance(h, Response) else path_response(h, format, ck, "hit")
     body = await svc.redis.get(keys.result(job_id))
     if body is None:
         raise NotFound("the result has expired; submit the batch again", "jobId")

@@ -7,6 +7,7 @@ cannot change either.
 
 from __future__ import annotations
 
+import json
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Header
@@ -58,6 +59,36 @@ async def _check_map(svc: Services, map_id: str, band: str, where: str = "") -> 
         raise NotFound(f"map {map_id} has no band {band!r}; it has {bands}", f"{where}band")
 
 
+async def cached_path(svc: Services, ck: str, format: str) -> list[bytes | None] | Response | None:
+    """The cached ``[format, format_error, error]`` of path ``ck``; a cached path that lacks ``format``
+    gets it rendered by a worker (:data:`services.queue.RENDER_PATH`, within ``query_wait_s``). ``None``:
+    the path is not in the cache; a :class:`Response`: the problem of a render that failed."""
+    pkey = keys.path(ck)
+    fields = [format, f"{format}_error", "error"]
+    h = await svc.redis.hmget(pkey, [*fields, "request"])
+    if any(v is not None for v in h[:3]):
+        return h[:3]
+    if h[3] is None:
+        return None
+    done = keys.digest("render", ck, format)
+
+    async def ready() -> bool:
+        got = await svc.redis.hmget(pkey, fields[:2])
+        return any(v is not None for v in got) or bool(await svc.redis.exists(keys.query(done)))
+
+    if not await ready():
+        await svc.send(queue.RENDER_PATH, [done, ck, format])
+        if not await svc.waiter.wait(done, svc.settings.query_wait_s, ready):
+            raise ServiceUnavailable(f"no worker rendered the path within {svc.settings.query_wait_s:g} s")
+    h = await svc.redis.hmget(pkey, fields)
+    if all(v is None for v in h):
+        err = await svc.redis.hget(keys.query(done), "error")
+        if err is not None:
+            return problem_from_record(json.loads(err), instance="/v1/paths")
+        return None  # expired meanwhile
+    return h
+
+
 @router.post(
     "",
     summary="Plan a path (200 when ready within the wait, else 201 + job)",
@@ -81,16 +112,14 @@ async def plan_path(
                                          "'wait=N' (seconds, at most the server's path wait)")] = None,
 ) -> Response:
     ck = body.key()
-    pkey = keys.path(ck)
-    fields = [format, f"{format}_error", "error"]
-    h = await svc.redis.hmget(pkey, fields)
-    if h[0] is not None or h[1] is not None or h[2] is not None:
+    h = await cached_path(svc, ck, format)
+    if h is not None:
         PATH_CACHE.labels("hit").inc()
-        return path_response(h, format, ck, "hit")
+        return h if isinstance(h, Response) else path_response(h, format, ck, "hit")
     PATH_CACHE.labels("miss").inc()
     await _check_map(svc, body.map, body.band)
     req = body.plan_request()
-    job_id, _ = await svc.submit("plan-path", queue.PLAN_PATH, lambda jid: [jid, body.map, req, ck],
+    job_id, _ = await svc.submit("plan-path", queue.PLAN_PATH, lambda jid: [jid, body.map, req, ck, [format]],
                                  claim=keys.path_job(ck), dedupe_ttl_s=600, map_id=body.map)
     jkey = keys.job(job_id)
 
@@ -98,10 +127,10 @@ async def plan_path(
         st = await svc.redis.hget(jkey, "status")
         return st is not None and st.decode() in FINAL
 
-    await svc.waiter.wait(job_id, wait_seconds(prefer, svc.settings.path_wait_s), finished)
-    h = await svc.redis.hmget(pkey, fields)
-    if h[0] is not None or h[1] is not None or h[2] is not None:
-        return path_response(h, format, ck, "miss")
+    if await svc.waiter.wait(job_id, wait_seconds(prefer, svc.settings.path_wait_s), finished):
+        h = await cached_path(svc, ck, format)  # a concurrent request's job may have rendered another format
+        if h is not None:
+            return h if isinstance(h, Response) else path_response(h, format, ck, "miss")
     job = await svc.jobs.get(job_id)
     if job is None:
         raise ServiceUnavailable("the job record vanished (Redis restarted?); retry")

@@ -3,7 +3,8 @@
 Coordinates are ``[lon, lat, altitude]`` (7 decimals; map x/y with 2 decimals for a map without CRS,
 ``properties.crs`` says which); the altitude is metres in the map's vertical datum (AMSL), as
 ``properties.vertical_reference`` states. Per-node ``agl``, ``amsl``, ``sinr_db`` and ``serving_cell``
-lists follow the coordinates; ``metrics`` are :func:`covpath.metrics.path_metrics`.
+lists follow the coordinates; ``metrics`` are :func:`covpath.metrics.path_metrics`; ``mission`` holds
+the simplified waypoints the mission formats fly through (:meth:`covpath.simplify.Simplified.describe`).
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ def feature(path: PlannedPath) -> dict[str, Any]:
             "start": path.request.start.model_dump(exclude_none=True),
             "goal": path.request.goal.model_dump(exclude_none=True),
             "constraints": path.request.constraints.model_dump(),
+            "mission": path.mission.describe() if path.mission is not None else None,
         },
     }
 

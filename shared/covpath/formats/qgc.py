@@ -1,55 +1,47 @@
-"""QGroundControl ``.plan`` (JSON): one ``MAV_CMD_NAV_WAYPOINT`` (16) per waypoint of the path.
+"""QGroundControl ``.plan`` (JSON, plan file format version 1, mission version 2).
 
-Waypoints are :meth:`~covpath.path.PlannedPath.waypoints` (the nodes where the direction changes, with
-the first and the last). ``altitude="relative"`` (default): frame 3 (``MAV_FRAME_GLOBAL_RELATIVE_ALT``),
-altitudes in metres above the *home* position, which is the ground at the start
-(``plannedHomePosition``): the vehicle takes off from the start and needs no agreement between its AMSL
-datum and the map's. ``altitude="amsl"``: frame 0 (``MAV_FRAME_GLOBAL``), altitudes in the map's datum.
-A map without CRS has no lon/lat and gives :class:`~covpath.errors.InvalidInput` (field ``format``).
+Home (``plannedHomePosition``) is the ground at the start; the items are those of
+:mod:`covpath.formats._mission` (take-off, cruise speed, the simplified waypoints, land or return to
+launch), as ``SimpleItem`` entries; ``cruiseSpeed`` is the mission's speed. ``altitude="relative"``
+(default): frame 3, altitudes above home; ``"amsl"``: frame 0, the map's vertical datum. A map without CRS
+has no lon/lat and gives :class:`~covpath.errors.InvalidInput` (field ``format``).
 """
 
 from __future__ import annotations
 
 import json
-from typing import Any, Literal
+import math
+from typing import Any
 
 from covpath.formats._base import Format
+from covpath.formats._mission import FRAME_MISSION, Altitude, home, items
 from covpath.path import PlannedPath
 
 
-def mission(path: PlannedPath, altitude: Literal["relative", "amsl"] = "relative") -> dict[str, Any]:
+def mission(path: PlannedPath, altitude: Altitude = "relative") -> dict[str, Any]:
     """The ``.plan`` document (a dict)."""
-    lon, lat = path.require_lonlat("a QGroundControl plan")
-    rel = altitude == "relative"
-    frame, mode = (3, 1) if rel else (0, 2)
-    items = []
-    for n, w in enumerate(path.waypoints(), start=1):
-        alt = float(path.amsl[w]) - (path.home_ground_amsl if rel else 0.0)
-        items.append(
-            {
-                "AMSLAltAboveTerrain": None,
-                "Altitude": round(alt, 2),
-                "AltitudeMode": mode,
-                "autoContinue": True,
-                "command": 16,
-                "doJumpId": n,
-                "frame": frame,
-                "params": [0, 0, 0, None, round(float(lat[w]), 8), round(float(lon[w]), 8), round(alt, 2)],
-                "type": "SimpleItem",
-            }
-        )
+    lat0, lon0, h0 = home(path)
+    mode = 1 if altitude == "relative" else 2
+    out = []
+    for n, it in enumerate(items(path, altitude), start=1):
+        params = [None if math.isnan(p) else p for p in it.params]
+        item: dict[str, Any] = {"autoContinue": True, "command": it.command, "doJumpId": n,
+                                "frame": it.frame, "params": params, "type": "SimpleItem"}
+        if it.frame != FRAME_MISSION:
+            item.update({"AMSLAltAboveTerrain": None, "Altitude": it.params[6], "AltitudeMode": mode})
+        out.append(item)
+    speed = float(path.request.mission.speed_mps)
     return {
         "fileType": "Plan",
         "geoFence": {"circles": [], "polygons": [], "version": 2},
         "groundStation": "QGroundControl",
         "mission": {
-            "cruiseSpeed": 15,
+            "cruiseSpeed": speed,
             "firmwareType": 12,
             "globalPlanAltitudeMode": mode,
             "hoverSpeed": 5,
-            "items": items,
-            "plannedHomePosition": [round(float(lat[0]), 8), round(float(lon[0]), 8),
-                                    round(path.home_ground_amsl, 2)],
+            "items": out,
+            "plannedHomePosition": [round(lat0, 8), round(lon0, 8), round(h0, 2)],
             "vehicleType": 2,
             "version": 2,
         },
