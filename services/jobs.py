@@ -198,9 +198,14 @@ class AsyncJobs:
             p.publish(keys.DONE_CHANNEL, job_id)
             await p.execute()
 
-    async def list(self, limit: int = 100) -> list[JobRecord]:
-        """The most recent jobs, newest first (expired records are dropped from the index)."""
-        ids = await self.r.zrevrange(keys.JOBS_INDEX, 0, limit - 1)
+    async def count(self) -> int:
+        """Jobs in the index (expired ones included until a listing drops them)."""
+        return int(await self.r.zcard(keys.JOBS_INDEX))
+
+    async def list(self, limit: int = 100, offset: int = 0) -> list[JobRecord]:
+        """The most recent jobs, newest first, from the ``offset`` th (expired records are dropped from the
+        index)."""
+        ids = await self.r.zrevrange(keys.JOBS_INDEX, offset, offset + limit - 1)
         if not ids:
             return []
         async with self.r.pipeline(transaction=False) as p:

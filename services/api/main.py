@@ -16,7 +16,7 @@ from services.api import errors
 from services.api.deps import Services, require_api_key
 from services.api.limits import BodySizeLimit
 from services.api.metrics import MetricsMiddleware
-from services.api.routes import catalog, cities, health, jobs, maps, paths, ui
+from services.api.routes import catalog, cities, health, jobs, maps, paths, processes, ui
 from services.settings import Settings, get_settings
 
 DESCRIPTION = """
@@ -37,6 +37,7 @@ TAGS = [
     {"name": "maps", "description": "3D SINR coverage volumes"},
     {"name": "paths", "description": "Coverage-aware UAV paths"},
     {"name": "jobs", "description": "Asynchronous jobs (OGC API - Processes)"},
+    {"name": "processes", "description": "OGC API - Processes discovery and execution over the jobs"},
     {"name": "operations", "description": "Health, readiness and metrics"},
 ]
 
@@ -73,6 +74,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(paths.router, prefix="/v1/paths", tags=["paths"], dependencies=v1)
     app.include_router(jobs.router, prefix="/v1/jobs", tags=["jobs"], dependencies=v1)
     app.include_router(catalog.router, prefix="/v1", tags=["paths"], dependencies=v1)
+    app.include_router(processes.router, prefix="/v1/processes", tags=["processes"], dependencies=v1)
+    app.include_router(processes.landing, dependencies=v1)
     app.include_router(health.router, tags=["operations"])
     ui.install(app, v1)  # the web page at / (services/api/static)
     app.add_middleware(BodySizeLimit, max_body=settings.max_body_bytes, max_upload=settings.max_upload_bytes,

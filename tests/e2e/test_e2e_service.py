@@ -260,6 +260,44 @@ def test_web_map_tiles(client: httpx.Client, built: dict, stack) -> None:
     assert r.status_code == 422 and r.json()["field"] == "layer"
 
 
+def test_ogc_processes_discovery_and_execution(client: httpx.Client, built: dict) -> None:
+    land = client.get("/v1").json()
+    rels = {lk["rel"].rsplit("/", 1)[-1]: lk["href"] for lk in land["links"]}
+    assert rels["conformance"] == "/v1/conformance" and rels["processes"] == "/v1/processes"
+    assert rels["service-desc"] == "/openapi.json" and rels["job-list"] == "/v1/jobs"
+    conf = client.get("/v1/conformance").json()["conformsTo"]
+    assert "http://www.opengis.net/spec/ogcapi-processes-1/1.0/conf/core" in conf
+    procs = {p["id"]: p for p in client.get("/v1/processes").json()["processes"]}
+    assert sorted(procs) == ["build-map", "plan-batch", "plan-path"]
+    assert procs["plan-path"]["jobControlOptions"] == ["sync-execute", "async-execute"]
+    desc = client.get("/v1/processes/plan-path").json()
+    assert desc["inputs"]["band"]["minOccurs"] == 1 and "path" in desc["outputs"]
+    assert desc["inputs"]["planner"]["schema"]["enum"][0] == "straight"
+    start, goal = pair(built, 0.2)
+    inputs = {"map": built["map_id"], "band": "lte1800", "planner": "agl22", "start": start, "goal": goal}
+    r = client.post("/v1/processes/plan-path/execution", json={"inputs": inputs})
+    assert r.status_code == 200 and r.json()["type"] == "Feature"
+    assert r.json() == client.post("/v1/paths", json=inputs).json()  # the same as the route
+    r = client.post("/v1/processes/plan-path/execution", json={"inputs": {**inputs, "planner": "och"}},
+                    headers={"Prefer": "respond-async"})
+    assert r.status_code == 201 and r.headers["location"].startswith("/v1/jobs/")
+    assert wait_job(client, r.headers["location"])["status"] == "successful"
+    r = client.post("/v1/processes/build-map/execution", json={"inputs": MAP_REQUEST})
+    assert r.status_code == 200 and r.json()["map_id"] == built["map_id"]
+    bad = client.post("/v1/processes/plan-path/execution", json={"inputs": {**inputs, "band": 5}})
+    assert bad.status_code == 422 and bad.json()["field"].startswith("inputs.band"), bad.json()
+    assert client.post("/v1/processes/plan-path/execution", json={"x": 1}).json()["field"] == "inputs"
+    nope = client.get("/v1/processes/teleport")
+    assert nope.status_code == 404 and nope.json()["field"] == "processID"
+    # the job list, a page at a time
+    first = client.get("/v1/jobs", params={"limit": 1}).json()
+    assert first["numberReturned"] == 1 and first["numberMatched"] >= 2
+    nxt = next(lk["href"] for lk in first["links"] if lk["rel"] == "next")
+    second = client.get(nxt).json()
+    assert second["jobs"][0]["jobID"] != first["jobs"][0]["jobID"]
+    assert any(lk["rel"] == "prev" for lk in second["links"])
+
+
 def test_unfinished_job_results_then_dismiss(client: httpx.Client, built: dict, stack) -> None:
     body = {**MAP_REQUEST, "bands": ["nr3500", "mmw28", "lte1800"], "tile": 8}  # 625 tiles: takes a while
     r = client.post("/v1/maps", json=body)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path
+from fastapi import APIRouter, Path, Query
 from fastapi.responses import JSONResponse, Response
 
 from covpath.errors import NotFound
@@ -27,11 +27,22 @@ async def _job(svc: ServicesDep, job_id: str) -> JobRecord:
     return job
 
 
-@router.get("", summary="The most recent jobs, newest first")
-async def list_jobs(svc: ServicesDep, limit: int = 100) -> dict[str, Any]:
-    jobs = await svc.jobs.list(max(1, min(limit, 1000)))
-    return {"jobs": [status_info(j) for j in jobs],
-            "links": [{"rel": "self", "href": "/v1/jobs", "type": "application/json"}]}
+@router.get("", summary="The most recent jobs, newest first, a page at a time (OGC job list)")
+async def list_jobs(
+    svc: ServicesDep,
+    limit: Annotated[int, Query(ge=1, le=1000, description="jobs per page")] = 100,
+    offset: Annotated[int, Query(ge=0, le=10**9, description="jobs to skip (newest first)")] = 0,
+) -> dict[str, Any]:
+    total = await svc.jobs.count()
+    jobs = await svc.jobs.list(limit, offset)
+    page = f"/v1/jobs?limit={limit}&offset={{}}"
+    links = [{"rel": "self", "href": page.format(offset), "type": "application/json"}]
+    if offset + len(jobs) < total:
+        links.append({"rel": "next", "href": page.format(offset + limit), "type": "application/json"})
+    if offset > 0:
+        links.append({"rel": "prev", "href": page.format(max(0, offset - limit)), "type": "application/json"})
+    return {"jobs": [status_info(j) for j in jobs], "numberMatched": total, "numberReturned": len(jobs),
+            "links": links}
 
 
 @router.get("/{job_id}", summary="A job's status (OGC statusInfo)", responses=PROBLEMS)

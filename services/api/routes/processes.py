@@ -1,0 +1,135 @@
+"""OGC API - Processes (Part 1: Core) discovery over the existing jobs: the landing page, conformance,
+the process list and descriptions, and ``POST /v1/processes/{id}/execution``.
+
+The three processes are the API's own job kinds: ``build-map`` (``POST /v1/maps``), ``plan-path``
+(``POST /v1/paths``) and ``plan-batch`` (``POST /v1/paths/batch``). An execute request's ``inputs`` are
+exactly the body of that route and the answer is that route's: a job (201 + ``Location:
+/v1/jobs/{id}``), or, for a path ready within the wait or a map already built, the result (200).
+``Prefer: respond-async`` asks for the job at once.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+import pydantic
+from fastapi import APIRouter, Body, Header, Path
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import Response
+
+from covpath.errors import NotFound
+from services.api.deps import ServicesDep
+from services.api.routes import maps, paths
+from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, MapRequest, PathRequest
+from services.api.views import PROCESS_TITLES
+
+router = APIRouter()
+landing = APIRouter()
+
+OGC = "http://www.opengis.net/spec/ogcapi-processes-1/1.0/conf"
+CONFORMANCE = [f"{OGC}/{c}" for c in ("core", "ogc-process-description", "json", "oas30", "job-list",
+                                      "dismiss")]
+"""The conformance classes of OGC API - Processes - Part 1 that this API implements."""
+
+PROCESSES: dict[str, tuple[type[pydantic.BaseModel], list[str], str]] = {
+    "build-map": (MapRequest, ["async-execute"], "POST /v1/maps"),
+    "plan-path": (PathRequest, ["sync-execute", "async-execute"], "POST /v1/paths"),
+    "plan-batch": (BatchRequest, ["async-execute"], "POST /v1/paths/batch"),
+}
+OUTPUTS = {
+    "build-map": {"map": {"title": "the map's metadata", "schema": {"type": "object"}}},
+    "plan-path": {"path": {"title": "the path: a GeoJSON Feature (or ?format=)",
+                           "schema": {"type": "object", "contentMediaType": "application/geo+json"}}},
+    "plan-batch": {"paths": {"title": "a GeoJSON FeatureCollection, one Feature per request, in order",
+                             "schema": {"type": "object", "contentMediaType": "application/geo+json"}}},
+}
+
+
+def _summary(pid: str) -> dict[str, Any]:
+    _model, control, route = PROCESSES[pid]
+    return {"id": pid, "title": PROCESS_TITLES[pid], "description": f"The same as {route}.",
+            "version": "1.0.0", "jobControlOptions": control, "outputTransmission": ["value"],
+            "links": [{"href": f"/v1/processes/{pid}", "rel": "self", "type": "application/json"},
+                      {"href": f"/v1/processes/{pid}/execution",
+                       "rel": "http://www.opengis.net/def/rel/ogc/1.0/execute", "type": "application/json"}]}
+
+
+@landing.get("/v1", summary="Landing page (OGC API): links to the API's description, conformance, "
+                            "processes and jobs", tags=["processes"])
+async def landing_page() -> dict[str, Any]:
+    return {"title": "covpath", "description": "Cellular coverage volumes and coverage-aware UAV paths",
+            "links": [
+                {"href": "/v1", "rel": "self", "type": "application/json"},
+                {"href": "/openapi.json", "rel": "service-desc",
+                 "type": "application/vnd.oai.openapi+json;version=3.1"},
+                {"href": "/docs", "rel": "service-doc", "type": "text/html"},
+                {"href": "/v1/conformance", "rel": "http://www.opengis.net/def/rel/ogc/1.0/conformance",
+                 "type": "application/json"},
+                {"href": "/v1/processes", "rel": "http://www.opengis.net/def/rel/ogc/1.0/processes",
+                 "type": "application/json"},
+                {"href": "/v1/jobs", "rel": "http://www.opengis.net/def/rel/ogc/1.0/job-list",
+                 "type": "application/json"},
+            ]}
+
+
+@landing.get("/v1/conformance", summary="The OGC API - Processes conformance classes", tags=["processes"])
+async def conformance() -> dict[str, Any]:
+    return {"conformsTo": CONFORMANCE}
+
+
+@router.get("", summary="The processes: build-map, plan-path, plan-batch")
+async def list_processes() -> dict[str, Any]:
+    return {"processes": [_summary(p) for p in PROCESSES],
+            "links": [{"href": "/v1/processes", "rel": "self", "type": "application/json"}]}
+
+
+def _process(pid: str) -> str:
+    if pid not in PROCESSES:
+        raise NotFound(f"no process {pid!r}; the processes are {list(PROCESSES)}", "processID")
+    return pid
+
+
+@router.get("/{process_id}", summary="A process description: its inputs (JSON Schema) and outputs",
+            responses=PROBLEMS)
+async def describe_process(process_id: Annotated[str, Path(max_length=32)]) -> dict[str, Any]:
+    pid = _process(process_id)
+    model = PROCESSES[pid][0]
+    schema = model.model_json_schema(ref_template="#/$defs/{model}")
+    defs = schema.get("$defs", {})
+    inputs = {name: {"title": name, "schema": {**prop, **({"$defs": defs} if defs else {})},
+                     "minOccurs": 1 if name in schema.get("required", []) else 0, "maxOccurs": 1}
+              for name, prop in schema["properties"].items()}
+    return {**_summary(pid), "inputs": inputs, "outputs": OUTPUTS[pid]}
+
+
+@router.post(
+    "/{process_id}/execution",
+    summary="Execute a process: the same as its route, with that route's body as `inputs`",
+    status_code=201,
+    response_class=Response,
+    responses={**PROBLEMS, 200: {"description": "the result (a path ready within the wait, a built map)"},
+               201: {"description": "a job (OGC statusInfo), at Location"}},
+)
+async def execute(
+    process_id: Annotated[str, Path(max_length=32)],
+    svc: ServicesDep,
+    body: Annotated[dict[str, Any], Body(description='{"inputs": {...}}: the body of the process\'s route')],
+    format: FormatQuery = "geojson",
+    prefer: Annotated[str | None, Header()] = None,
+) -> Response:
+    pid = _process(process_id)
+    model = PROCESSES[pid][0]
+    inputs = body.get("inputs") if isinstance(body, dict) else None
+    if not isinstance(inputs, dict):
+        raise RequestValidationError([{"type": "missing", "loc": ("body", "inputs"), "msg": "an object of "
+                                       "the process's inputs is required", "input": None}])
+    try:
+        req = model.model_validate(inputs)
+    except pydantic.ValidationError as e:
+        raise RequestValidationError([{**err, "loc": ("body", "inputs", *err["loc"])}
+                                      for err in e.errors()]) from None
+    if pid == "build-map":
+        return await maps.build_map(req, svc)
+    if pid == "plan-path":
+        return await paths.plan_path(req, svc, format, prefer)
+    return await paths.plan_batch(req, svc)
