@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import time
 import uuid
+from collections.abc import Callable
 from datetime import UTC, datetime
 from enum import StrEnum
 from typing import Any
@@ -227,11 +228,18 @@ class AsyncJobs:
 class SyncJobs:
     """The worker's side: state transitions and progress (``redis`` client, synchronous)."""
 
-    def __init__(self, redis: Any, job_ttl_s: int) -> None:
+    def __init__(self, redis: Any, job_ttl_s: int,
+                 on_change: Callable[[str, str], None] | None = None) -> None:
         self.r = redis
         self.job_ttl_s = job_ttl_s
+        self.on_change = on_change
+        """Called with ``(job_id, status)`` after a job starts running, succeeds or fails (callbacks)."""
         self._update = redis.register_script(_UPDATE)
         self._tile_done = redis.register_script(_TILE_DONE)
+
+    def _changed(self, job_id: str, status: str) -> None:
+        if self.on_change is not None:
+            self.on_change(job_id, status)
 
     def status(self, job_id: str) -> str | None:
         st = self.r.hget(keys.job(job_id), "status")
@@ -250,6 +258,7 @@ class SyncJobs:
     def start(self, job_id: str, **fields: Any) -> bool:
         """accepted -> running (keeps the first start time when a task is redelivered)."""
         if self._set(job_id, False, "accepted", status="running", started=now_iso(), **fields):
+            self._changed(job_id, "running")
             return True
         return self._set(job_id, False, "running", **fields)
 
@@ -257,12 +266,23 @@ class SyncJobs:
         return self._set(job_id, False, "", progress=int(progress), message=message or None)
 
     def succeed(self, job_id: str, result_key: str | None = None, message: str = "") -> bool:
-        return self._set(job_id, True, "", status="successful", progress=100, finished=now_iso(),
+        done = self._set(job_id, True, "", status="successful", progress=100, finished=now_iso(),
                          result_key=result_key, message=message or "done")
+        if done:
+            self._changed(job_id, "successful")
+        return done
 
     def fail(self, job_id: str, error: dict[str, Any]) -> bool:
-        return self._set(job_id, True, "", status="failed", finished=now_iso(), error=error,
+        done = self._set(job_id, True, "", status="failed", finished=now_iso(), error=error,
                          message=error.get("detail", "failed"))
+        if done:
+            self._changed(job_id, "failed")
+        return done
+
+    def record(self, job_id: str) -> JobRecord | None:
+        """The job's record (``None`` when it has expired)."""
+        h = self.r.hgetall(keys.job(job_id))
+        return JobRecord.from_hash(h) if h else None
 
     def tile_done(self, job_id: str, map_id: str, tile: tuple[int, int], total: int) -> int:
         """Record a written tile; returns how many tiles of the map are written. The set of written tiles
@@ -271,3 +291,42 @@ class SyncJobs:
         return int(self._tile_done(keys=[keys.tiles_done(map_id), keys.job(job_id)],
                                    args=[f"{tile[0]},{tile[1]}", total, now_iso(), f"{ts:.3f}",
                                          self.job_ttl_s]))
+
+
+PROCESS_TITLES = {
+    "build-map": "Build a 3D SINR coverage map",
+    "plan-path": "Plan one coverage-aware UAV path",
+    "plan-batch": "Plan a batch of paths",
+}
+
+
+def status_info(job: JobRecord) -> dict[str, Any]:
+    """OGC API - Processes ``statusInfo`` of a job (plus ``mapID``, ``error`` and tile counts)."""
+    href = f"/v1/jobs/{job.id}"
+    links = [{"href": href, "rel": "self", "type": "application/json", "title": "this job"}]
+    if job.status == "successful":
+        links.append({"href": f"{href}/results", "rel": "http://www.opengis.net/def/rel/ogc/1.0/results",
+                      "type": "application/json", "title": "results"})
+    if job.map_id:
+        links.append({"href": f"/v1/maps/{job.map_id}", "rel": "related", "type": "application/json",
+                      "title": "the map"})
+    doc: dict[str, Any] = {
+        "jobID": job.id,
+        "processID": job.process,
+        "type": "process",
+        "status": job.status.value,
+        "message": job.message or PROCESS_TITLES.get(job.process, ""),
+        "progress": job.progress,
+        "created": job.created,
+        "started": job.started,
+        "finished": job.finished,
+        "updated": job.updated,
+        "links": links,
+    }
+    if job.map_id:
+        doc["mapID"] = job.map_id
+    if job.tiles_total is not None:
+        doc["tiles"] = {"total": job.tiles_total, "done": job.tiles_done or 0}
+    if job.error:
+        doc["error"] = job.error
+    return doc

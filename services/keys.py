@@ -43,6 +43,11 @@ def job(job_id: str) -> str:
     return f"{JOB_PREFIX}{job_id}"
 
 
+def subscribers(job_id: str) -> str:
+    """List of a job's callback subscribers (JSON, :class:`services.callbacks.Subscriber`)."""
+    return f"{PREFIX}:subscribers:{job_id}"
+
+
 def build(map_id: str) -> str:
     """The id of the build job of ``map_id`` (one build per map at a time)."""
     return f"{PREFIX}:build:{map_id}"

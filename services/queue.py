@@ -52,6 +52,7 @@ QUERY_PROFILE = "covpath.query_profile"
 RENDER_SLICE = "covpath.render_slice"
 RENDER_TILE = "covpath.render_tile"
 RENDER_PATH = "covpath.render_path"
+DELIVER_CALLBACK = "covpath.deliver_callback"
 
 ROUTES: dict[str, dict[str, str]] = {
     BUILD_MAP: {"queue": QUEUE_BUILDS},

@@ -70,6 +70,16 @@ class Settings(BaseSettings):
                                             "out (a slice PNG is ~100 KB)")] = 2_000
     job_ttl_s: Annotated[int, Field(ge=1)] = 7 * 24 * 3600
 
+    # -- job callbacks (services/callbacks.py) --------------------------------------------------------
+    callback_secret: str = Field(default="", description="HMAC-SHA256 key of the X-Covpath-Signature "
+                                 "header of job callbacks; empty: callbacks are not signed")
+    callback_timeout_s: Annotated[float, Field(gt=0.0, le=60.0, description="timeout of one callback "
+                                               "call")] = 5.0
+    callback_retries: Annotated[int, Field(ge=0, le=20, description="retries of a failed callback "
+                                           "(backoff 1, 2, 4, ... s, at most 300 s)")] = 8
+    callback_allow_private: bool = Field(default=False, description="allow callbacks to loopback and "
+                                         "private addresses (tests; receivers inside the deployment)")
+
     # -- worker --------------------------------------------------------------------------------------
     worker_concurrency: Annotated[int, Field(ge=1, le=64, description="processes per worker")] = 1
     worker_threads: Annotated[int, Field(ge=1, le=256, description="numba threads per process")] = 1

@@ -22,11 +22,12 @@ from kombu.exceptions import OperationalError as KombuOperationalError
 from starlette.concurrency import run_in_threadpool
 
 from covpath.errors import MapNotReady, NotFound
-from services import keys
+from services import keys, queue
 from services.api.errors import InvalidApiKey, MissingApiKey, ServiceUnavailable
 from services.api.metrics import JOBS_CREATED
 from services.api.waiter import DoneWaiter
-from services.jobs import AsyncJobs
+from services.callbacks import Subscriber, check_subscriber, deliveries
+from services.jobs import AsyncJobs, status_info
 from services.queue import make_app
 from services.settings import Settings
 
@@ -172,6 +173,7 @@ class Services:
     async def submit(
         self, process: str, task: str, args: Callable[[str], list[Any]], *, claim: str | None = None,
         dedupe_ttl_s: int = 0, map_id: str | None = None, message: str = "",
+        subscriber: Subscriber | None = None,
     ) -> tuple[str, bool]:
         """Create the job of ``process`` and queue ``task`` with ``args(job_id)``: ``(job_id, created)``.
 
@@ -179,13 +181,18 @@ class Services:
         (``created`` False, nothing queued). The job is put on the heartbeat's watch list
         (:data:`services.keys.WATCH`), so a worker that dies running it does not leave it hanging. When the
         task cannot be queued, the new job is failed, the claim released and :class:`ServiceUnavailable`
-        raised, so a retry starts afresh.
+        raised, so a retry starts afresh. A ``subscriber``'s URIs are checked first (422 naming the field) and
+        it is attached to the job, new or joined (:mod:`services.callbacks`).
         """
+        if subscriber is not None:
+            await self.in_thread(check_subscriber, subscriber, self.settings.callback_allow_private)
         if claim is None:
             job_id, created = await self.jobs.add(process, map_id=map_id, message=message), True
         else:
             job_id, created = await self.jobs.claim(claim, process, map_id=map_id, dedupe_ttl_s=dedupe_ttl_s,
                                                     message=message)
+        if subscriber is not None:
+            await self._subscribe(job_id, subscriber)
         if not created:
             return job_id, False
         JOBS_CREATED.labels(process).inc()
@@ -201,6 +208,16 @@ class Services:
                 await self.redis.delete(claim)
             raise
         return job_id, True
+
+
+    async def _subscribe(self, job_id: str, subscriber: Subscriber) -> None:
+        key = keys.subscribers(job_id)
+        await self.redis.rpush(key, subscriber.model_dump_json(exclude_none=True))
+        await self.redis.expire(key, self.settings.job_ttl_s)
+        job = await self.jobs.get(job_id)  # a joined job may have ended meanwhile: call it now
+        if job is not None and job.status in ("successful", "failed"):
+            for args in deliveries([subscriber.model_dump(exclude_none=True)], job.status, status_info(job)):
+                await self.send(queue.DELIVER_CALLBACK, list(args))
 
 
 def get_services(request: Request) -> Services:

@@ -16,6 +16,11 @@ from covpath.city import CONTENT_ID
 from covpath.formats import FORMATS
 from covpath.request import PlanRequest
 from services.api.errors import PROBLEM_JSON
+from services.callbacks import Subscriber
+
+SUBSCRIBER_DOC = ("callbacks when the job runs, succeeds or fails (OGC API - Processes; signed POSTs of the "
+                  "job's statusInfo, docs/integration.md); not called when the answer needs no job")
+
 
 MapId = Annotated[str, Field(pattern=f"^{CONTENT_ID}$", description="a map's content-addressed id")]
 CityRef = Annotated[str, Field(pattern=f"^(demo|{CONTENT_ID})$", max_length=16,
@@ -85,16 +90,18 @@ class MapRequest(BaseModel):
                         "aggregation beyond 500 m): the reference mode, for small cities")
     resolution_m: Literal[1, 2, 5] = Field(1, description="horizontal voxel size, m; a voxel column keeps "
                                            "the highest surface it covers (obstacles stay conservative)")
+    subscriber: Subscriber | None = Field(None, description=SUBSCRIBER_DOC)
 
 
 class PathRequest(PlanRequest):
     """One path: a :class:`~covpath.request.PlanRequest` and the map to plan it on."""
 
     map: MapId
+    subscriber: Subscriber | None = Field(None, description=SUBSCRIBER_DOC)
 
     def plan_request(self) -> dict[str, Any]:
-        """The request as the worker plans it (JSON, without ``map``)."""
-        return self.model_dump(mode="json", exclude={"map"})
+        """The request as the worker plans it (JSON, without ``map`` and ``subscriber``)."""
+        return self.model_dump(mode="json", exclude={"map", "subscriber"})
 
     def key(self) -> str:
         """The path cache key: :meth:`PlanRequest.cache_key` on the map (a hash of every field)."""
@@ -107,3 +114,4 @@ class BatchRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     requests: list[PathRequest] = Field(min_length=1)
+    subscriber: Subscriber | None = Field(None, description=SUBSCRIBER_DOC)

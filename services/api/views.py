@@ -15,13 +15,6 @@ from covpath.crs import lonlat_bbox
 from covpath.formats import FORMATS
 from covpath.tiles import LAYERS, SINR_RANGE_DB, zoom_range
 from services.api.errors import problem_from_record
-from services.jobs import JobRecord
-
-PROCESS_TITLES = {
-    "build-map": "Build a 3D SINR coverage map",
-    "plan-path": "Plan one coverage-aware UAV path",
-    "plan-batch": "Plan a batch of paths",
-}
 
 
 def area_bbox(transform: list[float] | tuple, row0: int, row1: int, col0: int, col1: int) -> list[float]:
@@ -86,38 +79,6 @@ def city_document(city_id: str, meta: Any, builtin: bool = False) -> dict[str, A
         "links": [{"rel": "self", "href": f"/v1/cities/{city_id}", "type": "application/json"},
                   {"rel": "maps", "href": "/v1/maps", "type": "application/json"}],
     }
-
-
-def status_info(job: JobRecord) -> dict[str, Any]:
-    """OGC API - Processes ``statusInfo`` of a job (plus ``mapID``, ``error`` and tile counts)."""
-    href = f"/v1/jobs/{job.id}"
-    links = [{"href": href, "rel": "self", "type": "application/json", "title": "this job"}]
-    if job.status == "successful":
-        links.append({"href": f"{href}/results", "rel": "http://www.opengis.net/def/rel/ogc/1.0/results",
-                      "type": "application/json", "title": "results"})
-    if job.map_id:
-        links.append({"href": f"/v1/maps/{job.map_id}", "rel": "related", "type": "application/json",
-                      "title": "the map"})
-    doc: dict[str, Any] = {
-        "jobID": job.id,
-        "processID": job.process,
-        "type": "process",
-        "status": job.status.value,
-        "message": job.message or PROCESS_TITLES.get(job.process, ""),
-        "progress": job.progress,
-        "created": job.created,
-        "started": job.started,
-        "finished": job.finished,
-        "updated": job.updated,
-        "links": links,
-    }
-    if job.map_id:
-        doc["mapID"] = job.map_id
-    if job.tiles_total is not None:
-        doc["tiles"] = {"total": job.tiles_total, "done": job.tiles_done or 0}
-    if job.error:
-        doc["error"] = job.error
-    return doc
 
 
 def path_response(h: list[bytes | None], fmt: str, cache_key: str, cache: str) -> Response:

@@ -32,7 +32,7 @@ from celery.signals import worker_process_init, worker_ready, worker_shutdown
 
 from covpath.errors import CovpathError, InputTooLarge, MapNotReady
 from services import cache, keys, queue
-from services.jobs import SyncJobs
+from services.jobs import SyncJobs, status_info
 from services.settings import get_settings
 from services.worker.app import app
 
@@ -67,7 +67,7 @@ class _Resources:
     @property
     def jobs(self) -> SyncJobs:
         if self._jobs is None:
-            self._jobs = SyncJobs(self.redis, get_settings().job_ttl_s)
+            self._jobs = SyncJobs(self.redis, get_settings().job_ttl_s, on_change=notify_subscribers)
         return self._jobs
 
     @property
@@ -441,6 +441,40 @@ def render_path(self: Task, done_key: str, cache_key: str, fmt: str) -> str:
         plan_and_cache(h[1].decode(), json.loads(h[0]), cache_key, (fmt,))
     R.redis.publish(keys.DONE_CHANNEL, done_key)
     return "ok"
+
+
+# -- job callbacks (services/callbacks.py) ----------------------------------------------------------------
+def notify_subscribers(job_id: str, status: str) -> None:
+    """Queue one callback delivery per subscriber of ``job_id`` that wants ``status``."""
+    from services.callbacks import deliveries
+
+    subs = R.redis.lrange(keys.subscribers(job_id), 0, -1)
+    job = R.jobs.record(job_id) if subs else None
+    if job is None:
+        return
+    for args in deliveries([json.loads(v) for v in subs], status, status_info(job)):
+        deliver_callback.apply_async(list(args), queue=queue.QUEUE_PLANS)
+
+
+@app.task(name=queue.DELIVER_CALLBACK, bind=True, acks_late=True, ignore_result=True)
+def deliver_callback(self: Task, uri: str, body: str, headers: dict[str, str]) -> str:
+    """POST one callback (:func:`services.callbacks.deliver`), retried with backoff until delivered."""
+    from services.callbacks import deliver
+
+    s = get_settings()
+    outcome, why = deliver(uri, body.encode(), headers, s.callback_secret, s.callback_timeout_s,
+                           s.callback_allow_private)
+    if outcome == "retry":
+        n = self.request.retries
+        if n >= s.callback_retries:
+            log.warning("callback %s to %s given up after %d tries: %s", headers.get("X-Covpath-Event"), uri,
+                        n + 1, why)
+            return "given up"
+        raise self.retry(countdown=min(300, 2**n), max_retries=s.callback_retries)
+    if outcome == "refused":
+        log.warning("callback to %s refused: %s", uri, why)
+    R.redis.hincrby(keys.STATS, f"callbacks_{outcome}", 1)
+    return outcome
 
 
 # -- point and slice queries ---------------------------------------------------------------------------

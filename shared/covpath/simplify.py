@@ -10,10 +10,12 @@ Ramer-Douglas-Peucker in 3D metres (map x, y and altitude) with tolerance ``tole
    ceiling`` with the guard zone around obstacles, the same limits the planner obeyed
    (:meth:`covpath.coverage.CoverageMap.column_limits`);
 3. it buys no new outage: its outage metres (1 m samples with SINR <= -6 dB, read from the volume at the
-   voxel under each sample) are at most those of the nodes it replaces, and its mean SINR is within
-   ``MAX_SINR_DROP_DB`` (0.2 dB) of theirs.
+   voxel under each sample) are at most those of the nodes it replaces, and its mean SINR is at most
+   ``MAX_SINR_DROP_DB`` (0.2 dB) below theirs.
 
-Otherwise the leg is split at its farthest node, so the result always passes all three. Over the whole
+Otherwise the leg is split at its farthest node, so the result always passes all three. Condition 2
+is what bounds the simplification of paths that ride the guard floor (``caastar``, ``och``): a straight
+leg across the 1 m steps of the floor would dip below it, so those steps stay. Over the whole
 mission, outage metres never grow, and the mean SINR (1 m samples of the legs) stays within 0.2 dB of
 the planned path's (measured the same way); if the length-weighted mean drifts further, the tolerance is
 halved and the path simplified again. ``max_items`` bounds the waypoints (PX4 keeps 500 mission items
@@ -38,7 +40,7 @@ if TYPE_CHECKING:
     from covpath.path import PlannedPath
 
 MAX_SINR_DROP_DB = 0.2
-"""Largest change of mean SINR (dB) a simplified leg, or the whole mission, may have."""
+"""Largest drop of mean SINR (dB) a simplified leg may have, and largest change of the whole mission's."""
 _EPS_M = 1e-6
 
 
@@ -186,7 +188,7 @@ def simplify(cmap: CoverageMap, path: PlannedPath, profile: Profile | None = Non
     def leg_ok(i: int, j: int) -> bool:
         ok, L, ss, out = legs.measure(g[i : i + 1], g[j : j + 1])
         Lo, So, Oo = cum[j] - cum[i]
-        return ok and out <= Oo + 1e-6 and abs(ss / max(L, 1e-9) - So / max(Lo, 1e-9)) <= MAX_SINR_DROP_DB
+        return ok and out <= Oo + 1e-6 and ss / max(L, 1e-9) >= So / max(Lo, 1e-9) - MAX_SINR_DROP_DB
 
     tol = float(tolerance_m)
     for _ in range(6):  # halve the tolerance while the whole mission's mean drifts (rare)

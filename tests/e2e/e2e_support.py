@@ -21,6 +21,8 @@ SESSION_SETTINGS: dict[str, Any] = {
     "max_upload_bytes": 2 * 1024 * 1024,
     "max_body_bytes": 256 * 1024,
     "max_batch": 50,
+    "callback_secret": "e2e-callback-secret",
+    "callback_allow_private": 1,  # the test's receiver listens on 127.0.0.1
 }
 MAP_REQUEST = {"city": "demo", "bands": ["lte1800", "mmw28"], "tile": 32}
 

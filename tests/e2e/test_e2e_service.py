@@ -278,7 +278,8 @@ def test_ogc_processes_discovery_and_execution(client: httpx.Client, built: dict
     r = client.post("/v1/processes/plan-path/execution", json={"inputs": inputs})
     assert r.status_code == 200 and r.json()["type"] == "Feature"
     assert r.json() == client.post("/v1/paths", json=inputs).json()  # the same as the route
-    r = client.post("/v1/processes/plan-path/execution", json={"inputs": {**inputs, "planner": "och"}},
+    fresh = {**inputs, "planner": "caastar", "params": {"c_norm": 1.77}}  # planned by no other test
+    r = client.post("/v1/processes/plan-path/execution", json={"inputs": fresh},
                     headers={"Prefer": "respond-async"})
     assert r.status_code == 201 and r.headers["location"].startswith("/v1/jobs/")
     assert wait_job(client, r.headers["location"])["status"] == "successful"

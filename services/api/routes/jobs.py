@@ -13,8 +13,8 @@ from services.api.deps import ServicesDep
 from services.api.errors import NoSuchJob, ResultNotReady, problem_from_record
 from services.api.routes.paths import cached_path
 from services.api.schemas import PROBLEMS, FormatQuery, JobId
-from services.api.views import path_response, status_info
-from services.jobs import JobRecord
+from services.api.views import path_response
+from services.jobs import JobRecord, status_info
 
 router = APIRouter()
 JobIdPath = Annotated[JobId, Path()]

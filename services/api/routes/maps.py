@@ -22,7 +22,7 @@ from services import keys, queue
 from services.api.deps import Services, ServicesDep
 from services.api.errors import ServiceUnavailable, problem_from_record
 from services.api.schemas import PROBLEMS, MapId, MapRequest
-from services.api.views import status_info
+from services.jobs import status_info
 
 router = APIRouter()
 AglQuery = Annotated[float, Query(ge=0.0, le=500.0, allow_inf_nan=False, description="m above ground")]
@@ -60,7 +60,8 @@ async def build_map(body: MapRequest, svc: ServicesDep) -> JSONResponse:
         return JSONResponse(info, status_code=200, headers={"Content-Location": f"/v1/maps/{map_id}"})
     spec_json = spec.model_dump(mode="json")
     job_id, _ = await svc.submit("build-map", queue.BUILD_MAP, lambda jid: [jid, spec_json],
-                                 claim=keys.build(map_id), dedupe_ttl_s=svc.settings.job_ttl_s, map_id=map_id)
+                                 claim=keys.build(map_id), dedupe_ttl_s=svc.settings.job_ttl_s, map_id=map_id,
+                                 subscriber=body.subscriber)
     job = await svc.jobs.get(job_id)
     if job is None:  # expired between the claim and now: practically never
         raise ServiceUnavailable("the job record vanished; retry")

@@ -21,8 +21,8 @@ from services.api.deps import Services, ServicesDep
 from services.api.errors import ServiceUnavailable, problem_from_record
 from services.api.metrics import PATH_CACHE
 from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, PathRequest
-from services.api.views import path_response, status_info
-from services.jobs import FINAL
+from services.api.views import path_response
+from services.jobs import FINAL, status_info
 
 router = APIRouter()
 
@@ -120,7 +120,8 @@ async def plan_path(
     await _check_map(svc, body.map, body.band)
     req = body.plan_request()
     job_id, _ = await svc.submit("plan-path", queue.PLAN_PATH, lambda jid: [jid, body.map, req, ck, [format]],
-                                 claim=keys.path_job(ck), dedupe_ttl_s=600, map_id=body.map)
+                                 claim=keys.path_job(ck), dedupe_ttl_s=600, map_id=body.map,
+                                 subscriber=body.subscriber)
     jkey = keys.job(job_id)
 
     async def finished() -> bool:
@@ -179,6 +180,6 @@ async def plan_batch(body: BatchRequest, svc: ServicesDep) -> JSONResponse:
             item["error"] = problems[(r.map, r.band)]
         items.append(item)
     job_id, _ = await svc.submit("plan-batch", queue.PLAN_BATCH, lambda jid: [jid, items],
-                                 message=f"{n} paths")
+                                 message=f"{n} paths", subscriber=body.subscriber)
     job = await svc.jobs.get(job_id)
     return JSONResponse(status_info(job), status_code=201, headers={"Location": f"/v1/jobs/{job_id}"})

@@ -5,7 +5,8 @@ The three processes are the API's own job kinds: ``build-map`` (``POST /v1/maps`
 (``POST /v1/paths``) and ``plan-batch`` (``POST /v1/paths/batch``). An execute request's ``inputs`` are
 exactly the body of that route and the answer is that route's: a job (201 + ``Location:
 /v1/jobs/{id}``), or, for a path ready within the wait or a map already built, the result (200).
-``Prefer: respond-async`` asks for the job at once.
+``Prefer: respond-async`` asks for the job at once. A ``subscriber`` beside ``inputs`` gets the job's
+callbacks (:mod:`services.callbacks`).
 """
 
 from __future__ import annotations
@@ -21,14 +22,14 @@ from covpath.errors import NotFound
 from services.api.deps import ServicesDep
 from services.api.routes import maps, paths
 from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, MapRequest, PathRequest
-from services.api.views import PROCESS_TITLES
+from services.jobs import PROCESS_TITLES
 
 router = APIRouter()
 landing = APIRouter()
 
 OGC = "http://www.opengis.net/spec/ogcapi-processes-1/1.0/conf"
 CONFORMANCE = [f"{OGC}/{c}" for c in ("core", "ogc-process-description", "json", "oas30", "job-list",
-                                      "dismiss")]
+                                      "dismiss", "callback")]
 """The conformance classes of OGC API - Processes - Part 1 that this API implements."""
 
 PROCESSES: dict[str, tuple[type[pydantic.BaseModel], list[str], str]] = {
@@ -98,7 +99,7 @@ async def describe_process(process_id: Annotated[str, Path(max_length=32)]) -> d
     defs = schema.get("$defs", {})
     inputs = {name: {"title": name, "schema": {**prop, **({"$defs": defs} if defs else {})},
                      "minOccurs": 1 if name in schema.get("required", []) else 0, "maxOccurs": 1}
-              for name, prop in schema["properties"].items()}
+              for name, prop in schema["properties"].items() if name != "subscriber"}
     return {**_summary(pid), "inputs": inputs, "outputs": OUTPUTS[pid]}
 
 
@@ -123,10 +124,12 @@ async def execute(
     if not isinstance(inputs, dict):
         raise RequestValidationError([{"type": "missing", "loc": ("body", "inputs"), "msg": "an object of "
                                        "the process's inputs is required", "input": None}])
+    sub = body.get("subscriber")
     try:
-        req = model.model_validate(inputs)
+        req = model.model_validate({**inputs, **({"subscriber": sub} if sub is not None else {})})
     except pydantic.ValidationError as e:
-        raise RequestValidationError([{**err, "loc": ("body", "inputs", *err["loc"])}
+        raise RequestValidationError([{**err, "loc": ("body", *(() if err["loc"][:1] == ("subscriber",)
+                                                                else ("inputs",)), *err["loc"])}
                                       for err in e.errors()]) from None
     if pid == "build-map":
         return await maps.build_map(req, svc)
