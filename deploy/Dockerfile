@@ -7,6 +7,9 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     NUMBA_CACHE_DIR=/tmp/numba-cache \
     MPLCONFIGDIR=/tmp/matplotlib
 
+# proj-data: the EGM96 geoid grid (heights above the WGS 84 ellipsoid in GeoJSON and ASTM F3548 intents)
+RUN apt-get update && apt-get install -y --no-install-recommends proj-data && rm -rf /var/lib/apt/lists/*
+
 WORKDIR /app
 COPY pyproject.toml ./
 COPY shared ./shared

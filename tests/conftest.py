@@ -33,3 +33,44 @@ def small_map(small_store: Store, small_city: City) -> CoverageMap:
     """The complete map of ``small_city`` (volumes load on first use and stay in memory)."""
     spec = MapSpec(city_id=small_city.city_id, bands=tuple(DEFAULT_BANDS.values()), area=small_city.meta.area)
     return small_store.open_map(spec.map_id)
+
+
+@pytest.fixture(scope="session")
+def egm96_dir(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """A folder holding PROJ's EGM96 grid (``egm96_15.gtx``): the installed one, or Debian's ``proj-data``
+    package unpacked here (``apt-get download``; CI has apt). Skips, saying why, where neither works."""
+    import shutil
+    import subprocess
+
+    from covpath import geoid
+
+    found = geoid.available()
+    if found is not None:
+        return str(found.parent)
+    tmp = tmp_path_factory.mktemp("proj-data")
+    if shutil.which("apt-get") and shutil.which("dpkg"):
+        r = subprocess.run(["apt-get", "download", "proj-data"], cwd=tmp, capture_output=True, text=True,
+                           timeout=300)
+        debs = list(tmp.glob("proj-data_*.deb"))
+        if r.returncode == 0 and debs:
+            subprocess.run(["dpkg", "-x", str(debs[0]), str(tmp / "x")], check=True, timeout=120)
+            grid = tmp / "x" / "usr" / "share" / "proj" / geoid.GRID_NAME
+            if grid.is_file():
+                return str(grid.parent)
+    pytest.skip("no EGM96 grid: Debian's proj-data is not installed and cannot be downloaded here")
+
+
+@pytest.fixture
+def with_geoid(egm96_dir: str, monkeypatch: pytest.MonkeyPatch) -> str:
+    """The EGM96 grid found through ``COVPATH_GEOID_DIR`` for the duration of a test."""
+    monkeypatch.setenv("COVPATH_GEOID_DIR", egm96_dir)
+    return egm96_dir
+
+
+@pytest.fixture
+def without_geoid(monkeypatch: pytest.MonkeyPatch) -> None:
+    """No EGM96 grid anywhere for the duration of a test."""
+    from covpath import geoid
+
+    monkeypatch.delenv("COVPATH_GEOID_DIR", raising=False)
+    monkeypatch.setattr(geoid, "_candidates", lambda: [])

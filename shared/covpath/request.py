@@ -13,7 +13,7 @@ import hashlib
 import json
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, ValidationError, model_validator
+from pydantic import AwareDatetime, Field, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
 from covpath.city import Frozen
@@ -71,12 +71,20 @@ class MissionOptions(Frozen):
     ``tolerance_m``: the waypoint simplification's 3D tolerance (0 keeps every direction change);
     ``max_items``: at most this many waypoints (PX4 keeps 500 mission items by default), the tolerance
     widened to fit; ``speed_mps``: the cruise speed the mission sets; ``end``: what the vehicle does at the
-    goal (``land``, ``rtl``: return to launch, ``hover``: nothing)."""
+    goal (``land``, ``rtl``: return to launch, ``hover``: nothing). For the ASTM F3548 operational intent
+    (:mod:`covpath.formats.intent`): ``departure`` (take-off time, with a time zone), the buffers around
+    the flight (``lateral_buffer_m``, ``vertical_buffer_m``, ``time_buffer_s``) and the flight time
+    ``volume_s`` one 4D volume covers."""
 
     tolerance_m: Annotated[float, Field(ge=0.0, le=100.0, allow_inf_nan=False)] = 2.0
     max_items: Annotated[int, Field(ge=2, le=100_000)] = 500
     speed_mps: Annotated[float, Field(gt=0.0, le=50.0, allow_inf_nan=False)] = 10.0
     end: Literal["land", "rtl", "hover"] = "land"
+    departure: AwareDatetime | None = None
+    lateral_buffer_m: Annotated[float, Field(ge=0.0, le=1000.0, allow_inf_nan=False)] = 20.0
+    vertical_buffer_m: Annotated[float, Field(ge=0.0, le=500.0, allow_inf_nan=False)] = 10.0
+    time_buffer_s: Annotated[float, Field(ge=0.0, le=3600.0, allow_inf_nan=False)] = 30.0
+    volume_s: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 60.0
 
 
 class PlanRequest(Frozen):

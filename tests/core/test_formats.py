@@ -37,7 +37,7 @@ def replan(p: PlannedPath, cmap: CoverageMap, **mission) -> PlannedPath:  # noqa
 
 
 def test_registry_offers_every_format() -> None:
-    assert list(formats.FORMATS) == ["geojson", "plan", "waypoints", "wpml", "kml", "gpx", "csv"]
+    assert list(formats.FORMATS) == ["geojson", "plan", "waypoints", "wpml", "kml", "gpx", "csv", "intent"]
     assert formats.by_extension("m.kmz").name == "wpml"
 
 
@@ -191,3 +191,66 @@ def test_csv_of_every_node(planned: PlannedPath) -> None:
     assert d == sorted(d) and d[-1] == pytest.approx(planned.metrics["length_m"], rel=0.05)
     assert all(int(r["outage"]) == (float(r["sinr_db"]) <= -6) for r in rows)
     assert not math.isnan(float(rows[0]["lon"]))
+
+
+def test_operational_intent_contains_the_flight(planned: PlannedPath, small_map: CoverageMap,
+                                                with_geoid: str) -> None:
+    """The intent parses as InterUSS's ASTM F3548-21 OperationalIntentDetails, and every planned node at its
+    time (and the take-off and landing) lies inside some volume, horizontally, vertically and in time."""
+    from datetime import UTC, datetime, timedelta
+
+    from implicitdict import ImplicitDict
+    from shapely.geometry import Point, Polygon
+    from uas_standards.astm.f3548.v21.api import OperationalIntentDetails
+
+    from covpath import geoid
+    from covpath.crs import to_lonlat
+    from covpath.formats import intent
+
+    dep = datetime(2026, 12, 17, 9, 30, tzinfo=UTC)
+    p = replan(planned, small_map, departure=dep, volume_s=15.0, lateral_buffer_m=8.0, vertical_buffer_m=5.0)
+    doc = json.loads(formats.render(p, "intent"))
+    parsed = ImplicitDict.parse(doc, OperationalIntentDetails)
+    assert len(parsed.volumes) >= 3 and parsed.off_nominal_volumes == []
+    vols = []
+    for v in parsed.volumes:
+        assert v.volume.altitude_lower.reference == "W84" and v.volume.altitude_upper.units == "M"
+        assert v.volume.outline_circle is None and len(v.volume.outline_polygon.vertices) >= 3
+        ring = [(q.lng, q.lat) for q in v.volume.outline_polygon.vertices]
+        assert ring[0] != ring[-1]  # F3548: the last vertex does not repeat the first
+        vols.append((Polygon(ring), v.volume.altitude_lower.value, v.volume.altitude_upper.value,
+                     v.time_start.value.datetime, v.time_end.value.datetime))
+    assert vols[0][3] == dep - timedelta(seconds=30)  # the time buffer before take-off
+    # every node of the planned path, at the time the mission reaches it (interpolated along the legs)
+    x, y, h, t, node = intent.timeline(p)
+    k = node >= 0
+    px, py = p.x, p.y
+    lon, lat = p.lon, p.lat
+    hh = geoid.ellipsoidal(lon, lat, p.amsl)
+    steps = np.sqrt(np.diff(px) ** 2 + np.diff(py) ** 2 + np.diff(p.amsl) ** 2)
+    d = np.concatenate([[0.0], np.cumsum(steps)])
+    dn = d[node[k]]
+    tn = np.interp(d, dn, t[k])  # straight legs at constant speed: time is linear in distance
+    samples = [(lon[i], lat[i], hh[i], tn[i]) for i in range(p.n_nodes)]
+    flon, flat = to_lonlat(31370, x[[0, -1]], y[[0, -1]])
+    samples += [(flon[0], flat[0], h[0], t[0]), (flon[1], flat[1], h[-1], t[-1])]  # take-off, touch-down
+    for a, b, z, s in samples:
+        when = dep + timedelta(seconds=float(s))
+        assert any(poly.contains(Point(a, b)) and lo <= z <= hi and t0 <= when <= t1
+                   for poly, lo, hi, t0, t1 in vols), (a, b, z, when)
+    assert p.request.mission.end == "land" and node[-1] == -1
+
+
+def test_operational_intent_needs_a_departure_and_the_geoid(planned: PlannedPath, small_map: CoverageMap,
+                                                            without_geoid: None) -> None:
+    from datetime import UTC, datetime
+
+    from covpath.errors import InvalidInput
+
+    with pytest.raises(InvalidInput) as e:
+        formats.render(planned, "intent")
+    assert e.value.field == "mission.departure"
+    p = replan(planned, small_map, departure=datetime(2026, 12, 17, tzinfo=UTC))
+    with pytest.raises(InvalidInput) as e:
+        formats.render(p, "intent")
+    assert e.value.field == "format" and "proj-data" in str(e.value)

@@ -237,7 +237,22 @@ def test_waypoints_describe_the_same_flight(planned: PlannedPath) -> None:
             assert np.allclose(arr[a : b + 1], arr[a] + t * (arr[b] - arr[a]))
 
 
-def test_geojson(planned: PlannedPath) -> None:
+def test_geojson_heights_above_the_ellipsoid(planned: PlannedPath, with_geoid: str) -> None:
+    """With the EGM96 grid, coordinate heights are ellipsoidal as RFC 7946 says: AMSL + N (here ~45.5 m
+    at Ghent)."""
+    from covpath import geoid
+
+    g = json.loads(json.dumps(geojson.feature(planned)))
+    coords = np.array(g["geometry"]["coordinates"])
+    n = geoid.undulation(planned.lon, planned.lat)
+    assert n.min() > 40 and n.max() < 50
+    assert np.allclose(coords[:, 2], planned.amsl + n, atol=0.01)
+    pr = g["properties"]
+    assert pr["vertical_reference"] == "WGS 84 ellipsoid" and "EGM96" in pr["vertical_reference_note"]
+    assert np.allclose(pr["amsl"], planned.amsl, atol=0.01) and "crs" not in pr
+
+
+def test_geojson(planned: PlannedPath, without_geoid: None) -> None:
     g = json.loads(json.dumps(geojson.feature(planned)))
     assert g["type"] == "Feature" and g["geometry"]["type"] == "LineString"
     coords = np.array(g["geometry"]["coordinates"])
@@ -245,7 +260,8 @@ def test_geojson(planned: PlannedPath) -> None:
     assert np.allclose(coords[:, 0], planned.lon, atol=1e-7)
     assert np.allclose(coords[:, 2], planned.amsl, atol=0.01)
     pr = g["properties"]
-    assert pr["vertical_reference"] == "AMSL" and pr["crs"] == "EPSG:4326"
+    assert pr["vertical_reference"] == "AMSL" and "crs" not in pr and pr["map_crs"] == "EPSG:31370"
+    assert pr["mission"]["items"] == len(planned.mission_nodes())
     for key in ("agl", "amsl", "sinr_db", "serving_cell"):
         assert len(pr[key]) == planned.n_nodes
     assert np.allclose(np.array(pr["amsl"]) - np.array(pr["agl"]), planned.amsl - planned.agl, atol=0.02)

@@ -110,6 +110,9 @@ def test_every_format_on_demand(client: httpx.Client, built: dict, stack) -> Non
     assert cached == ["geojson", "map", "request"]
     for name, f in FORMATS.items():
         r = client.post(f"/v1/paths?format={name}", json=body)
+        if name == "intent":  # needs mission.departure: a problem for this format only, cached like a body
+            assert r.status_code == 422 and r.json()["field"] == "mission.departure", r.text
+            continue
         assert r.status_code == 200 and r.headers["content-type"].startswith(f.media_type.split(";")[0]), name
         assert r.headers["x-covpath-cache"] == "hit" and len(r.content) > 100, name
         assert (name == "geojson") != ("attachment" in r.headers.get("content-disposition", "")), name

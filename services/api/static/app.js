@@ -598,7 +598,7 @@ async function buildMap() {
 async function loadCatalog() {
   await guarded("Listing planners", async () => {
     const [pl, fm] = await Promise.all([apiJson("/v1/planners"), apiJson("/v1/formats")]);
-    state.formats = fm.formats;
+    state.formats = fm.formats.filter((f) => f.name !== "intent"); // an intent needs a departure time
     const box = $("planners");
     box.querySelectorAll("label").forEach((l) => l.remove());
     pl.planners.forEach((p, i) => {

@@ -59,11 +59,12 @@ from covpath.formats import ardupilot as _ardupilot  # noqa: E402 - they need Fo
 from covpath.formats import csv as _csv  # noqa: E402
 from covpath.formats import geojson as _geojson  # noqa: E402
 from covpath.formats import gpx as _gpx  # noqa: E402
+from covpath.formats import intent as _intent  # noqa: E402
 from covpath.formats import kml as _kml  # noqa: E402
 from covpath.formats import qgc as _qgc  # noqa: E402
 from covpath.formats import wpml as _wpml  # noqa: E402
 
-_MODULES = (_geojson, _qgc, _ardupilot, _wpml, _kml, _gpx, _csv)
+_MODULES = (_geojson, _qgc, _ardupilot, _wpml, _kml, _gpx, _csv, _intent)
 """The format modules, registered in this order on import."""
 
 for _m in _MODULES:
