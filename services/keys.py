@@ -107,3 +107,13 @@ def digest(*parts: Any) -> str:
     """A stable 24-hex-digit hash of JSON-serialisable ``parts``."""
     blob = json.dumps(parts, sort_keys=True, separators=(",", ":"), default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:24]
+
+
+def rate(client: str, window: int) -> str:
+    """Counter of the jobs ``client`` submitted in minute ``window`` (unix time // 60)."""
+    return f"{PREFIX}:rate:{client}:{window}"
+
+
+def idempotency(client: str, token: str) -> str:
+    """The job an ``Idempotency-Key`` of ``client`` names (JSON ``{"job", "fingerprint"}``)."""
+    return f"{PREFIX}:idem:{client}:{digest(token)}"

@@ -15,7 +15,7 @@ import json
 from functools import lru_cache
 from typing import Annotated, Any, Literal
 
-from pydantic import AliasChoices, Field, field_validator, model_validator
+from pydantic import AliasChoices, Field, ValidationInfo, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 MiB = 1024 * 1024
@@ -44,6 +44,15 @@ class Settings(BaseSettings):
     api_keys: Annotated[list[str], NoDecode] = Field(
         default_factory=list, description="accepted X-API-Key values; empty: no key required"
     )
+    cors_origins: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="origins allowed to call the API from a browser (CORS), "
+        "comma-separated, or '*'; empty: none")
+    rate_limit_jobs_per_min: Annotated[int, Field(ge=0, description="new jobs (builds, plans, batches) a "
+                                                  "client may submit per minute; 0: no limit")] = 120
+    max_queue_depth: Annotated[int, Field(ge=0, description="tasks waiting in a queue beyond which new "
+                                          "jobs are refused with 503 + Retry-After; 0: no limit")] = 10_000
+    idempotency_ttl_s: Annotated[int, Field(ge=60, description="how long an Idempotency-Key names its "
+                                            "job")] = 24 * 3600
     max_body_bytes: Annotated[int, Field(ge=1024)] = 1 * MiB
     max_upload_bytes: Annotated[int, Field(ge=1024)] = 64 * MiB
     max_batch: Annotated[int, Field(ge=1, le=100_000, description="requests per batch")] = 1000
@@ -100,9 +109,9 @@ class Settings(BaseSettings):
 
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
 
-    @field_validator("api_keys", mode="before")
+    @field_validator("api_keys", "cors_origins", mode="before")
     @classmethod
-    def _split_keys(cls, v: Any) -> Any:
+    def _split_keys(cls, v: Any, info: ValidationInfo) -> Any:
         if isinstance(v, str):
             text = v.strip()
             if text.startswith("["):
@@ -110,7 +119,8 @@ class Settings(BaseSettings):
             else:
                 v = [k.strip() for k in text.split(",") if k.strip()]
                 if text and not v:  # ',,,' would silently turn authentication off
-                    raise ValueError("COVPATH_API_KEYS is set but names no key; unset it to run without keys")
+                    raise ValueError(f"COVPATH_{str(info.field_name).upper()} is set but names nothing; "
+                                     "unset it instead")
         return v
 
     @model_validator(mode="after")

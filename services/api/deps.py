@@ -9,21 +9,30 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import hashlib
 import hmac
 import json
+import time
 from collections import OrderedDict
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Annotated, Any, TypeVar
 
 import redis.asyncio as aioredis
-from fastapi import Depends, Request, Security
+from fastapi import Depends, Header, Request, Security
 from fastapi.security import APIKeyHeader
 from kombu.exceptions import OperationalError as KombuOperationalError
 from starlette.concurrency import run_in_threadpool
 
-from covpath.errors import MapNotReady, NotFound
+from covpath.errors import InvalidInput, MapNotReady, NotFound
 from services import keys, queue
-from services.api.errors import InvalidApiKey, MissingApiKey, ServiceUnavailable
+from services.api.errors import (
+    IdempotencyKeyReused,
+    InvalidApiKey,
+    MissingApiKey,
+    ServiceUnavailable,
+    TooManyRequests,
+)
 from services.api.metrics import JOBS_CREATED
 from services.api.waiter import DoneWaiter
 from services.callbacks import Subscriber, check_subscriber, deliveries
@@ -173,7 +182,7 @@ class Services:
     async def submit(
         self, process: str, task: str, args: Callable[[str], list[Any]], *, claim: str | None = None,
         dedupe_ttl_s: int = 0, map_id: str | None = None, message: str = "",
-        subscriber: Subscriber | None = None,
+        subscriber: Subscriber | None = None, caller: Caller | None = None, fingerprint: str = "",
     ) -> tuple[str, bool]:
         """Create the job of ``process`` and queue ``task`` with ``args(job_id)``: ``(job_id, created)``.
 
@@ -183,9 +192,26 @@ class Services:
         task cannot be queued, the new job is failed, the claim released and :class:`ServiceUnavailable`
         raised, so a retry starts afresh. A ``subscriber``'s URIs are checked first (422 naming the field) and
         it is attached to the job, new or joined (:mod:`services.callbacks`).
+
+        For a ``caller``: the ``Idempotency-Key`` it sent names the job of its first request (the same
+        key with another ``fingerprint`` of the request is a 422); then the queue's depth
+        (``COVPATH_MAX_QUEUE_DEPTH``, else 503 + ``Retry-After``) and the caller's jobs per minute
+        (``COVPATH_RATE_LIMIT_JOBS_PER_MIN``, else 429 + ``Retry-After``) are checked.
         """
+        idem = None
+        if caller is not None and caller.idempotency_key:
+            idem = keys.idempotency(caller.client, caller.idempotency_key)
+            got = await self.redis.get(idem)
+            if got is not None:
+                rec = json.loads(got)
+                if rec["fingerprint"] != fingerprint:
+                    raise IdempotencyKeyReused("this Idempotency-Key was sent with another request "
+                                               f"(job {rec['job']}); use a new key", "Idempotency-Key")
+                if await self.jobs.get(rec["job"]) is not None:
+                    return rec["job"], False
         if subscriber is not None:
             await self.in_thread(check_subscriber, subscriber, self.settings.callback_allow_private)
+        await self._admit(task, caller)
         if claim is None:
             job_id, created = await self.jobs.add(process, map_id=map_id, message=message), True
         else:
@@ -193,6 +219,9 @@ class Services:
                                                     message=message)
         if subscriber is not None:
             await self._subscribe(job_id, subscriber)
+        if idem is not None:
+            await self.redis.set(idem, json.dumps({"job": job_id, "fingerprint": fingerprint}),
+                                 ex=self.settings.idempotency_ttl_s, nx=True)
         if not created:
             return job_id, False
         JOBS_CREATED.labels(process).inc()
@@ -210,6 +239,27 @@ class Services:
         return job_id, True
 
 
+    async def _admit(self, task: str, caller: Caller | None) -> None:
+        """Backpressure and the per-client rate limit of new jobs (see :meth:`submit`)."""
+        s = self.settings
+        if s.max_queue_depth:
+            name = queue.ROUTES.get(task, {}).get("queue", queue.QUEUE_PLANS)
+            depth = int(await self.redis.llen(name))
+            if depth >= s.max_queue_depth:
+                raise ServiceUnavailable(f"{depth} tasks are waiting in the {name} queue (the limit is "
+                                         f"{s.max_queue_depth}); retry later", retry_after=5)
+        if caller is not None and s.rate_limit_jobs_per_min:
+            now = time.time()
+            window = int(now // 60)
+            key = keys.rate(caller.client, window)
+            async with self.redis.pipeline(transaction=True) as p:
+                p.incr(key)
+                p.expire(key, 120)
+                n, _ = await p.execute()
+            if int(n) > s.rate_limit_jobs_per_min:
+                raise TooManyRequests(f"more than {s.rate_limit_jobs_per_min} new jobs in a minute from this "
+                                      "client", "X-API-Key", retry_after=60 * (window + 1) - now)
+
     async def _subscribe(self, job_id: str, subscriber: Subscriber) -> None:
         key = keys.subscribers(job_id)
         await self.redis.rpush(key, subscriber.model_dump_json(exclude_none=True))
@@ -220,8 +270,37 @@ class Services:
                 await self.send(queue.DELIVER_CALLBACK, list(args))
 
 
+@dataclass(frozen=True)
+class Caller:
+    """Who submits a job: ``client`` (a hash of the API key, or the client address without keys) and the
+    ``Idempotency-Key`` it sent, if any."""
+
+    client: str
+    idempotency_key: str | None = None
+
+
 def get_services(request: Request) -> Services:
     return request.app.state.services
+
+
+async def get_caller(
+    request: Request,
+    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=255,
+                                                  description="repeat a POST safely: the same key gives "
+                                                  "the same job (for 24 h)")] = None,
+) -> Caller:
+    key = request.headers.get(API_KEY_HEADER)
+    if key:
+        client = "key:" + hashlib.sha256(key.encode()).hexdigest()[:16]
+    else:
+        client = "ip:" + (request.client.host if request.client else "unknown")
+    if idempotency_key is not None and not (idempotency_key.isascii() and idempotency_key.isprintable()
+                                            and idempotency_key.strip()):
+        raise InvalidInput("must be 1-255 printable ASCII characters", "Idempotency-Key")
+    return Caller(client, idempotency_key)
+
+
+CallerDep = Annotated[Caller, Depends(get_caller)]
 
 
 ServicesDep = Annotated[Services, Depends(get_services)]

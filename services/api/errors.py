@@ -12,6 +12,7 @@ Every problem has ``type``, ``title``, ``status``, ``detail`` and ``instance``, 
 from __future__ import annotations
 
 import logging
+import math
 from typing import Any
 
 import pydantic
@@ -46,10 +47,12 @@ class ServiceError(Exception):
     title = "Service error"
     type_uri: str | None = None
 
-    def __init__(self, reason: str, field: str | None = None) -> None:
+    def __init__(self, reason: str, field: str | None = None, retry_after: float | None = None) -> None:
         super().__init__(reason)
         self.reason = reason
         self.field = field
+        self.retry_after = retry_after
+        """Seconds after which a retry may succeed (the ``Retry-After`` header)."""
 
 
 class MissingApiKey(ServiceError):
@@ -80,6 +83,14 @@ class ServiceUnavailable(ServiceError):
     code, title = "service-unavailable", "Service temporarily unavailable"
 
 
+class TooManyRequests(ServiceError):
+    code, title = "too-many-requests", "Too many requests"
+
+
+class IdempotencyKeyReused(ServiceError):
+    code, title = "idempotency-key-reused", "The Idempotency-Key was used for another request"
+
+
 class InternalError(ServiceError):
     code, title = "internal-error", "Internal error"
 
@@ -102,6 +113,8 @@ ERROR_STATUS: dict[type[BaseException], int] = {
     NoSuchJob: 404,
     ResultNotReady: 404,
     ServiceUnavailable: 503,
+    TooManyRequests: 429,
+    IdempotencyKeyReused: 422,
     InternalError: 500,
     # validation and infrastructure
     RequestValidationError: 422,
@@ -155,7 +168,8 @@ def status_of(exc: BaseException) -> int:
 
 def problem(
     status: int, title: str, code: str, *, detail: str | None = None, field: str | None = None,
-    reason: str | None = None, instance: str | None = None, type_uri: str | None = None, **extra: Any,
+    reason: str | None = None, instance: str | None = None, type_uri: str | None = None,
+    retry_after: float | None = None, **extra: Any,
 ) -> JSONResponse:
     """A problem+json response."""
     body: dict[str, Any] = {
@@ -170,7 +184,9 @@ def problem(
     if instance:
         body["instance"] = instance
     body.update(extra)
-    headers = {"Retry-After": "1"} if status == 503 else None
+    headers = None
+    if retry_after is not None or status == 503:
+        headers = {"Retry-After": str(max(1, math.ceil(retry_after or 1)))}
     return JSONResponse(body, status_code=status, media_type=PROBLEM_JSON, headers=headers)
 
 
@@ -222,7 +238,8 @@ def problem_of(exc: BaseException, instance: str | None = None) -> JSONResponse:
         if len(problems) > 1:  # an input checked as a whole: every problem found
             extra["errors"] = [{"field": f, "reason": r} for f, r in problems]
         return problem(status, title, exc.code, detail=str(exc), field=exc.field, reason=exc.reason,
-                       instance=instance, type_uri=getattr(exc, "type_uri", None), **extra)
+                       instance=instance, type_uri=getattr(exc, "type_uri", None),
+                       retry_after=getattr(exc, "retry_after", None), **extra)
     if _redis_full(exc):
         return problem(503, ServiceUnavailable.title, ServiceUnavailable.code, instance=instance,
                        reason="Redis is full (maxmemory) and refuses new writes; retry shortly")

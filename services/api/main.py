@@ -11,6 +11,7 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import Depends, FastAPI
+from fastapi.middleware.cors import CORSMiddleware
 
 from services.api import errors
 from services.api.deps import Services, require_api_key
@@ -81,6 +82,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(BodySizeLimit, max_body=settings.max_body_bytes, max_upload=settings.max_upload_bytes,
                        upload_paths=("/v1/cities",))
     app.add_middleware(MetricsMiddleware)
+    if settings.cors_origins:  # outermost: a browser's preflight is answered before keys are asked for
+        app.add_middleware(
+            CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST", "DELETE"],
+            allow_headers=["X-API-Key", "Content-Type", "Prefer", "Idempotency-Key"], max_age=600,
+            expose_headers=["Location", "Retry-After", "Content-Disposition", "X-Covpath-Cache",
+                            "X-Covpath-Path"])
     return app
 
 

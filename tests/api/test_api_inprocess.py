@@ -115,7 +115,7 @@ def test_settings_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
         Settings()
     for no_key in (",,,", " , "):  # set, but naming no key: refused, not authentication turned off
         monkeypatch.setenv("COVPATH_API_KEYS", no_key)
-        with pytest.raises(ValueError, match="names no key"):
+        with pytest.raises(ValueError, match="COVPATH_API_KEYS is set but names nothing"):
             Settings()
     monkeypatch.setenv("COVPATH_API_KEYS", '["                    "]')
     with pytest.raises(ValueError, match="white space"):

@@ -19,7 +19,7 @@ from covpath.request import Position
 from covpath.tiles import MAX_ZOOM, Layer, check_tile
 from covpath.volume import FarField, MapSpec, check_map_cost, snap_area
 from services import keys, queue
-from services.api.deps import Services, ServicesDep
+from services.api.deps import CallerDep, Services, ServicesDep
 from services.api.errors import ServiceUnavailable, problem_from_record
 from services.api.schemas import PROBLEMS, MapId, MapRequest
 from services.jobs import status_info
@@ -41,7 +41,7 @@ AglQuery = Annotated[float, Query(ge=0.0, le=500.0, allow_inf_nan=False, descrip
     responses={**PROBLEMS, 200: {"description": "the map exists: its metadata"},
                201: {"description": "a build job (OGC statusInfo)"}},
 )
-async def build_map(body: MapRequest, svc: ServicesDep) -> JSONResponse:
+async def build_map(body: MapRequest, svc: ServicesDep, caller: CallerDep) -> JSONResponse:
     cid = await svc.city_id(body.city)
     meta = await svc.city_meta(cid)
     if body.area is not None and body.area_lonlat is not None:
@@ -61,7 +61,7 @@ async def build_map(body: MapRequest, svc: ServicesDep) -> JSONResponse:
     spec_json = spec.model_dump(mode="json")
     job_id, _ = await svc.submit("build-map", queue.BUILD_MAP, lambda jid: [jid, spec_json],
                                  claim=keys.build(map_id), dedupe_ttl_s=svc.settings.job_ttl_s, map_id=map_id,
-                                 subscriber=body.subscriber)
+                                 subscriber=body.subscriber, caller=caller, fingerprint=map_id)
     job = await svc.jobs.get(job_id)
     if job is None:  # expired between the claim and now: practically never
         raise ServiceUnavailable("the job record vanished; retry")

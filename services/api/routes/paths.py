@@ -17,7 +17,7 @@ from covpath.errors import InputTooLarge, MapNotReady, NotFound
 from covpath.formats import FORMATS
 from covpath.planners import PLANNERS
 from services import keys, queue
-from services.api.deps import Services, ServicesDep
+from services.api.deps import CallerDep, Services, ServicesDep
 from services.api.errors import ServiceUnavailable, problem_from_record
 from services.api.metrics import PATH_CACHE
 from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, PathRequest
@@ -107,6 +107,7 @@ async def cached_path(svc: Services, ck: str, format: str) -> list[bytes | None]
 async def plan_path(
     body: PathRequest,
     svc: ServicesDep,
+    caller: CallerDep,
     format: FormatQuery = "geojson",
     prefer: Annotated[str | None, Header(description="RFC 7240: 'respond-async' (a job at once) or "
                                          "'wait=N' (seconds, at most the server's path wait)")] = None,
@@ -121,7 +122,7 @@ async def plan_path(
     req = body.plan_request()
     job_id, _ = await svc.submit("plan-path", queue.PLAN_PATH, lambda jid: [jid, body.map, req, ck, [format]],
                                  claim=keys.path_job(ck), dedupe_ttl_s=600, map_id=body.map,
-                                 subscriber=body.subscriber)
+                                 subscriber=body.subscriber, caller=caller, fingerprint=ck)
     jkey = keys.job(job_id)
 
     async def finished() -> bool:
@@ -158,7 +159,7 @@ async def plan_path(
     status_code=201,
     responses={**PROBLEMS, 201: {"description": "the batch job (OGC statusInfo)"}},
 )
-async def plan_batch(body: BatchRequest, svc: ServicesDep) -> JSONResponse:
+async def plan_batch(body: BatchRequest, svc: ServicesDep, caller: CallerDep) -> JSONResponse:
     n = len(body.requests)
     if n > svc.settings.max_batch:
         raise InputTooLarge(f"{n} requests; the limit is {svc.settings.max_batch}", "requests")
@@ -180,6 +181,7 @@ async def plan_batch(body: BatchRequest, svc: ServicesDep) -> JSONResponse:
             item["error"] = problems[(r.map, r.band)]
         items.append(item)
     job_id, _ = await svc.submit("plan-batch", queue.PLAN_BATCH, lambda jid: [jid, items],
-                                 message=f"{n} paths", subscriber=body.subscriber)
+                                 message=f"{n} paths", subscriber=body.subscriber, caller=caller,
+                                 fingerprint=keys.digest([it["cache_key"] for it in items]))
     job = await svc.jobs.get(job_id)
     return JSONResponse(status_info(job), status_code=201, headers={"Location": f"/v1/jobs/{job_id}"})

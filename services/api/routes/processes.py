@@ -19,7 +19,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
 from covpath.errors import NotFound
-from services.api.deps import ServicesDep
+from services.api.deps import CallerDep, ServicesDep
 from services.api.routes import maps, paths
 from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, MapRequest, PathRequest
 from services.jobs import PROCESS_TITLES
@@ -114,6 +114,7 @@ async def describe_process(process_id: Annotated[str, Path(max_length=32)]) -> d
 async def execute(
     process_id: Annotated[str, Path(max_length=32)],
     svc: ServicesDep,
+    caller: CallerDep,
     body: Annotated[dict[str, Any], Body(description='{"inputs": {...}}: the body of the process\'s route')],
     format: FormatQuery = "geojson",
     prefer: Annotated[str | None, Header()] = None,
@@ -132,7 +133,7 @@ async def execute(
                                                                 else ("inputs",)), *err["loc"])}
                                       for err in e.errors()]) from None
     if pid == "build-map":
-        return await maps.build_map(req, svc)
+        return await maps.build_map(req, svc, caller)
     if pid == "plan-path":
-        return await paths.plan_path(req, svc, format, prefer)
-    return await paths.plan_batch(req, svc)
+        return await paths.plan_path(req, svc, caller, format, prefer)
+    return await paths.plan_batch(req, svc, caller)

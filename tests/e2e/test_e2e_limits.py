@@ -1,0 +1,112 @@
+"""The service's limits for integrators, with a stack of its own: CORS for browser dashboards, new jobs
+per minute per key (429), queue-depth backpressure (503), and Idempotency-Key on job-creating POSTs."""
+
+from __future__ import annotations
+
+import signal
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+from e2e_support import MAP_REQUEST, SMALL, build, pair
+
+from services.procs import Stack
+
+KEY_A, KEY_B, KEY_C = "limits-key-a-0123456789", "limits-key-b-0123456789", "limits-key-c-0123456789"
+ORIGIN = "https://fleet.example"
+LIMIT = 4
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
+    s = Stack(Path(tmp_path_factory.mktemp("limits")), workers=1, **SMALL,
+              api_keys=f"{KEY_A},{KEY_B},{KEY_C}", cors_origins=ORIGIN, rate_limit_jobs_per_min=LIMIT,
+              max_queue_depth=3, path_wait_s=10)
+    try:
+        s.start()
+        yield s
+    except Exception:
+        print(s.logs())
+        raise
+    finally:
+        s.stop()
+
+
+def client(stack: Stack, key: str) -> httpx.Client:
+    return httpx.Client(base_url=stack.base_url, headers={"X-API-Key": key}, timeout=60)
+
+
+@pytest.fixture(scope="module")
+def built(stack: Stack) -> dict:
+    with client(stack, KEY_B) as c:
+        return build(c, MAP_REQUEST)
+
+
+def path(built: dict, k: int) -> dict:
+    start, goal = pair(built, 0.1 + 0.01 * k)
+    return {"map": built["map_id"], "band": "lte1800", "planner": "straight", "start": start, "goal": goal}
+
+
+def test_cors_preflight_and_simple_requests(stack: Stack) -> None:
+    with httpx.Client(base_url=stack.base_url) as bare:
+        pre = {"Origin": ORIGIN, "Access-Control-Request-Method": "POST",
+               "Access-Control-Request-Headers": "x-api-key,content-type,idempotency-key"}
+        r = bare.options("/v1/paths", headers=pre)
+        assert r.status_code == 200, r.text  # answered before any key is asked for
+        assert r.headers["access-control-allow-origin"] == ORIGIN
+        assert "x-api-key" in r.headers["access-control-allow-headers"].lower()
+        r = bare.options("/v1/paths", headers={**pre, "Origin": "https://evil.example"})
+        assert r.status_code == 400 and "access-control-allow-origin" not in r.headers
+        r = bare.get("/v1/cities", headers={"Origin": ORIGIN, "X-API-Key": KEY_A})
+        assert r.status_code == 200 and r.headers["access-control-allow-origin"] == ORIGIN
+        assert "location" in r.headers["access-control-expose-headers"].lower()
+
+
+def test_new_jobs_per_minute_per_key(stack: Stack, built: dict) -> None:
+    if time.time() % 60 > 40:  # the limit counts per wall-clock minute: start with one whole
+        time.sleep(61 - time.time() % 60)
+    with client(stack, KEY_A) as a, client(stack, KEY_B) as b:
+        for k in range(LIMIT):
+            r = a.post("/v1/paths", json=path(built, k))
+            assert r.status_code in (200, 201), r.text
+        r = a.post("/v1/paths", json=path(built, 10))
+        assert r.status_code == 429 and r.headers["content-type"] == "application/problem+json"
+        assert 1 <= int(r.headers["retry-after"]) <= 60 and r.json()["code"] == "too-many-requests"
+        assert a.post("/v1/paths", json=path(built, 0)).status_code in (200, 201)  # a repeat is no new job
+        assert b.post("/v1/paths", json=path(built, 11)).status_code in (200, 201)  # another key's own
+
+
+def test_idempotency_key(stack: Stack, built: dict) -> None:
+    with client(stack, KEY_B) as b:
+        body = {"requests": [path(built, 20), path(built, 21)]}
+        h = {"Idempotency-Key": "fleet-order-4711"}
+        first = b.post("/v1/paths/batch", json=body, headers=h)
+        assert first.status_code == 201, first.text
+        again = b.post("/v1/paths/batch", json=body, headers=h)
+        assert again.json()["jobID"] == first.json()["jobID"]
+        assert again.headers["location"] == first.headers["location"]
+        other = b.post("/v1/paths/batch", json={"requests": [path(built, 22)]}, headers=h)
+        assert other.status_code == 422 and other.json()["field"] == "Idempotency-Key"
+        new = b.post("/v1/paths/batch", json=body)
+        assert new.status_code == 201 and new.json()["jobID"] != first.json()["jobID"]  # no key: a new job
+        bad = b.post("/v1/paths/batch", json=body, headers={"Idempotency-Key": "\u00e9t\u00e9".encode()})
+        assert bad.status_code == 422 and bad.json()["field"] == "Idempotency-Key"
+
+
+def test_a_deep_queue_is_503_with_retry_after(stack: Stack, built: dict) -> None:
+    w = stack.workers[0]
+    w.signal_group(signal.SIGSTOP)  # the worker takes nothing: tasks wait in the queue
+    try:
+        with client(stack, KEY_C) as b:
+            codes = []
+            for k in range(30, 36):
+                r = b.post("/v1/paths", json=path(built, k), headers={"Prefer": "respond-async"})
+                codes.append(r.status_code)
+                if r.status_code == 503:
+                    assert r.headers["retry-after"] == "5" and "queue" in r.json()["reason"]
+                    break
+            assert codes[-1] == 503 and set(codes[:-1]) <= {201}, codes
+    finally:
+        w.signal_group(signal.SIGCONT)
