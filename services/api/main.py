@@ -13,7 +13,7 @@ from contextlib import asynccontextmanager
 from fastapi import Depends, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 
-from services.api import errors
+from services.api import errors, openapi
 from services.api.deps import Services, require_api_key
 from services.api.limits import BodySizeLimit
 from services.api.metrics import MetricsMiddleware
@@ -67,7 +67,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
         docs_url=None,  # served by services.api.routes.ui from vendored assets, not from a CDN
         redoc_url=None,
+        generate_unique_id_function=openapi.operation_id,
     )
+    app.openapi = lambda: openapi.document(app)  # type: ignore[method-assign]
     errors.install(app)
     v1 = [Depends(require_api_key)]
     app.include_router(cities.router, prefix="/v1/cities", tags=["cities"], dependencies=v1)
