@@ -199,14 +199,14 @@ class AsyncJobs:
             p.publish(keys.DONE_CHANNEL, job_id)
             await p.execute()
 
-    async def count(self) -> int:
-        """Jobs in the index (expired ones included until a listing drops them)."""
-        return int(await self.r.zcard(keys.JOBS_INDEX))
+    async def count(self, index: str = keys.JOBS_INDEX) -> int:
+        """Jobs in ``index`` (expired ones included until a listing drops them)."""
+        return int(await self.r.zcard(index))
 
-    async def list(self, limit: int = 100, offset: int = 0) -> list[JobRecord]:
-        """The most recent jobs, newest first, from the ``offset`` th (expired records are dropped from the
-        index)."""
-        ids = await self.r.zrevrange(keys.JOBS_INDEX, offset, offset + limit - 1)
+    async def list(self, limit: int = 100, offset: int = 0, index: str = keys.JOBS_INDEX) -> list[JobRecord]:
+        """The most recent jobs of ``index`` (all jobs, or a client's: :func:`services.keys.client_jobs`),
+        newest first, from the ``offset`` th (expired records are dropped from the index)."""
+        ids = await self.r.zrevrange(index, offset, offset + limit - 1)
         if not ids:
             return []
         async with self.r.pipeline(transaction=False) as p:
@@ -215,7 +215,7 @@ class AsyncJobs:
             hashes = await p.execute()
         gone = [i for i, h in zip(ids, hashes, strict=True) if not h]
         if gone:
-            await self.r.zrem(keys.JOBS_INDEX, *gone)
+            await self.r.zrem(index, *gone)
         return [JobRecord.from_hash(h) for h in hashes if h]
 
     async def dismiss(self, job_id: str) -> bool:

@@ -117,3 +117,13 @@ def rate(client: str, window: int) -> str:
 def idempotency(client: str, token: str) -> str:
     """The job an ``Idempotency-Key`` of ``client`` names (JSON ``{"job", "fingerprint"}``)."""
     return f"{PREFIX}:idem:{client}:{digest(token)}"
+
+
+def owners(kind: str, ident: str) -> str:
+    """Set of the clients that own a ``city`` or a ``job`` (tenants, :mod:`services.api.deps`)."""
+    return f"{PREFIX}:owners:{kind}:{ident}"
+
+
+def client_jobs(client: str) -> str:
+    """Sorted set (by creation time) of the jobs a client submitted or joined."""
+    return f"{PREFIX}:client-jobs:{client}"

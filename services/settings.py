@@ -44,6 +44,9 @@ class Settings(BaseSettings):
     api_keys: Annotated[list[str], NoDecode] = Field(
         default_factory=list, description="accepted X-API-Key values; empty: no key required"
     )
+    admin_keys: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="API keys that see every tenant's cities, maps and jobs (also "
+        "accepted where COVPATH_API_KEYS are)")
     cors_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list, description="origins allowed to call the API from a browser (CORS), "
         "comma-separated, or '*'; empty: none")
@@ -109,7 +112,7 @@ class Settings(BaseSettings):
 
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
 
-    @field_validator("api_keys", "cors_origins", mode="before")
+    @field_validator("api_keys", "admin_keys", "cors_origins", mode="before")
     @classmethod
     def _split_keys(cls, v: Any, info: ValidationInfo) -> Any:
         if isinstance(v, str):
@@ -126,10 +129,12 @@ class Settings(BaseSettings):
     @model_validator(mode="after")
     def _fail_fast(self) -> Settings:
         # Unsafe configurations are refused at start-up rather than discovered in production.
-        short = [k for k in self.api_keys if len(k) < 16]
+        short = [k for k in (*self.api_keys, *self.admin_keys) if len(k) < 16]
         if short:
             raise ValueError("every API key must have at least 16 characters")
-        if any(k != k.strip() or any(c.isspace() for c in k) for k in self.api_keys):
+        if self.admin_keys and not self.api_keys:
+            raise ValueError("COVPATH_ADMIN_KEYS needs COVPATH_API_KEYS: without keys there are no tenants")
+        if any(k != k.strip() or any(c.isspace() for c in k) for k in (*self.api_keys, *self.admin_keys)):
             raise ValueError("an API key must not contain white space")
         if self.host not in ("127.0.0.1", "localhost", "::1") and not self.api_keys:
             import warnings

@@ -15,6 +15,7 @@ import json
 import time
 from collections import OrderedDict
 from collections.abc import Callable
+from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import Annotated, Any, TypeVar
 
@@ -95,6 +96,35 @@ class Services:
         """Run blocking ``fn`` (store, loaders) in the thread pool."""
         return await run_in_threadpool(fn, *args, **kw)
 
+    # -- tenants: a key owns the cities it uploads and the jobs it submits -----------------------------
+    async def owns(self, kind: str, ident: str) -> bool:
+        """Whether the request's tenant may see a ``city`` or ``job`` (always without tenants, and for the
+        built-in demo city and admin keys)."""
+        t = TENANT.get()
+        if t is None or not t.scoped:
+            return True
+        if kind == "city" and ident == await self.demo_city_id():
+            return True
+        return bool(await self.redis.sismember(keys.owners(kind, ident), t.client))
+
+    async def own(self, kind: str, ident: str) -> None:
+        """Record the request's tenant as an owner of a ``city`` or a ``job``."""
+        t = TENANT.get()
+        if t is None:
+            return
+        async with self.redis.pipeline(transaction=False) as p:
+            p.sadd(keys.owners(kind, ident), t.client)
+            if kind == "job":
+                p.expire(keys.owners(kind, ident), self.settings.job_ttl_s)
+                p.zadd(keys.client_jobs(t.client), {ident: time.time()})
+                p.expire(keys.client_jobs(t.client), self.settings.job_ttl_s)
+            await p.execute()
+
+    def jobs_index(self) -> str:
+        """The job index the request's tenant lists: its own, or every job."""
+        t = TENANT.get()
+        return keys.client_jobs(t.client) if t is not None and t.scoped else keys.JOBS_INDEX
+
     # -- cities ------------------------------------------------------------------------------------
     async def demo_city_id(self) -> str:
         """The id of the built-in demo city (generated and stored on first use)."""
@@ -114,12 +144,12 @@ class Services:
         return self._demo
 
     async def city_id(self, ref: str) -> str:
-        """``demo`` or a stored city id -> the city id (``NotFound`` otherwise)."""
+        """``demo`` or a stored city id the tenant may see -> the city id (``NotFound`` otherwise, the same
+        answer for another tenant's city as for none)."""
         if ref == "demo":
             return await self.demo_city_id()
-        if ref in self.city_metas:
-            return ref
-        if not await self.in_thread(self.store.has_city, ref):
+        if (ref not in self.city_metas and not await self.in_thread(self.store.has_city, ref)) or \
+                not await self.owns("city", ref):
             raise NotFound(f"no city {ref!r}; create one with POST /v1/cities", "city")
         return ref
 
@@ -137,7 +167,14 @@ class Services:
         return await self.in_thread(self.store.map_state, map_id)
 
     async def map_info(self, map_id: str) -> dict[str, Any]:
-        """Metadata of a complete map (cached: a complete map never changes)."""
+        """Metadata of a complete map the tenant may see (its city's); cached: a complete map never
+        changes. A map of another tenant's city is ``NotFound``, as a missing one."""
+        info = await self._map_info(map_id)
+        if not await self.owns("city", info["city_id"]):
+            raise NotFound(f"no map {map_id!r}", "map")
+        return info
+
+    async def _map_info(self, map_id: str) -> dict[str, Any]:
         info = self.map_infos.get(map_id)
         if info is not None:
             return info
@@ -217,6 +254,7 @@ class Services:
         else:
             job_id, created = await self.jobs.claim(claim, process, map_id=map_id, dedupe_ttl_s=dedupe_ttl_s,
                                                     message=message)
+        await self.own("job", job_id)
         if subscriber is not None:
             await self._subscribe(job_id, subscriber)
         if idem is not None:
@@ -271,6 +309,23 @@ class Services:
 
 
 @dataclass(frozen=True)
+class Tenant:
+    """Who is asking: ``client`` (a hash of the API key), and whether the request is ``scoped`` to that
+    client's own cities, maps and jobs (API keys configured and the key not an admin key)."""
+
+    client: str
+    scoped: bool
+
+
+TENANT: ContextVar[Tenant | None] = ContextVar("covpath_tenant", default=None)
+"""The tenant of the request being served (set by :func:`require_api_key`)."""
+
+
+def client_of_key(key: str) -> str:
+    return "key:" + hashlib.sha256(key.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
 class Caller:
     """Who submits a job: ``client`` (a hash of the API key, or the client address without keys) and the
     ``Idempotency-Key`` it sent, if any."""
@@ -290,10 +345,7 @@ async def get_caller(
                                                   "the same job (for 24 h)")] = None,
 ) -> Caller:
     key = request.headers.get(API_KEY_HEADER)
-    if key:
-        client = "key:" + hashlib.sha256(key.encode()).hexdigest()[:16]
-    else:
-        client = "ip:" + (request.client.host if request.client else "unknown")
+    client = client_of_key(key) if key else "ip:" + (request.client.host if request.client else "unknown")
     if idempotency_key is not None and not (idempotency_key.isascii() and idempotency_key.isprintable()
                                             and idempotency_key.strip()):
         raise InvalidInput("must be 1-255 printable ASCII characters", "Idempotency-Key")
@@ -310,11 +362,16 @@ _api_key = APIKeyHeader(name=API_KEY_HEADER, auto_error=False,
 
 
 async def require_api_key(request: Request, key: Annotated[str | None, Security(_api_key)] = None) -> None:
-    """Refuse the request unless it carries a configured API key (no-op when none are configured)."""
-    accepted = request.app.state.services.settings.api_keys
+    """Refuse the request unless it carries a configured API key (no-op when none are configured), and
+    set the request's :data:`TENANT`."""
+    settings = request.app.state.services.settings
+    accepted = settings.api_keys
     if not accepted:
+        TENANT.set(None)
         return
     if not key:
         raise MissingApiKey(f"send a key in the {API_KEY_HEADER} header", API_KEY_HEADER)
-    if not any(hmac.compare_digest(key.encode(), k.encode()) for k in accepted):
+    admin = any(hmac.compare_digest(key.encode(), k.encode()) for k in settings.admin_keys)
+    if not admin and not any(hmac.compare_digest(key.encode(), k.encode()) for k in accepted):
         raise InvalidApiKey("the key is not one of the configured keys", API_KEY_HEADER)
+    TENANT.set(Tenant(client_of_key(key), scoped=not admin))

@@ -34,7 +34,7 @@ def path_body() -> dict:
 
 
 def test_redis_down_is_503_not_500(client: TestClient) -> None:
-    for r in (client.post("/v1/paths", json=path_body()), client.get("/v1/jobs"),
+    for r in (client.post("/v1/paths/batch", json={"requests": [path_body()]}), client.get("/v1/jobs"),
               client.get(f"/v1/jobs/{'0' * 32}"), client.get("/readyz")):
         assert r.status_code == 503, r.text
         assert r.headers["content-type"] == "application/problem+json" and r.headers["retry-after"] == "1"

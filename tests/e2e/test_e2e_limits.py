@@ -1,5 +1,6 @@
 """The service's limits for integrators, with a stack of its own: CORS for browser dashboards, new jobs
-per minute per key (429), queue-depth backpressure (503), and Idempotency-Key on job-creating POSTs."""
+per minute per key (429), queue-depth backpressure (503), Idempotency-Key on job-creating POSTs, and
+tenants (a key sees its own cities, maps and jobs; an admin key sees all)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from e2e_support import MAP_REQUEST, SMALL, build, pair
 from services.procs import Stack
 
 KEY_A, KEY_B, KEY_C = "limits-key-a-0123456789", "limits-key-b-0123456789", "limits-key-c-0123456789"
+KEY_D, KEY_E, ADMIN = "tenant-key-d-0123456789", "tenant-key-e-0123456789", "admin-key-0123456789ab"
 ORIGIN = "https://fleet.example"
 LIMIT = 4
 
@@ -22,7 +24,8 @@ LIMIT = 4
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     s = Stack(Path(tmp_path_factory.mktemp("limits")), workers=1, **SMALL,
-              api_keys=f"{KEY_A},{KEY_B},{KEY_C}", cors_origins=ORIGIN, rate_limit_jobs_per_min=LIMIT,
+              api_keys=f"{KEY_A},{KEY_B},{KEY_C},{KEY_D},{KEY_E}", admin_keys=ADMIN,
+              cors_origins=ORIGIN, rate_limit_jobs_per_min=LIMIT,
               max_queue_depth=3, path_wait_s=10)
     try:
         s.start()
@@ -110,3 +113,50 @@ def test_a_deep_queue_is_503_with_retry_after(stack: Stack, built: dict) -> None
             assert codes[-1] == 503 and set(codes[:-1]) <= {201}, codes
     finally:
         w.signal_group(signal.SIGCONT)
+
+
+def test_tenants_see_their_own_cities_maps_and_jobs(stack: Stack, tmp_path: Path) -> None:
+    import json
+
+    x0, y0 = 104_000.0, 196_000.0
+    crs = {"type": "name", "properties": {"name": "EPSG:31370"}}
+    blocks = {"type": "FeatureCollection", "crs": crs, "features": [
+        {"type": "Feature", "properties": {"height": 15.0}, "geometry": {"type": "Polygon", "coordinates": [[
+            [x0 + a + u, y0 + a + v] for u, v in ((0, 0), (20, 0), (20, 20), (0, 20), (0, 0))]]}}
+        for a in (10, 70)]}
+    sites = f"id,x,y,height\nT1,{x0 + 50:.1f},{y0 + 50:.1f},25\n"
+    files = {"footprints": ("b.geojson", json.dumps(blocks)), "sites": ("s.csv", sites)}
+    with client(stack, KEY_D) as d, client(stack, KEY_E) as e, client(stack, ADMIN) as admin:
+        r = d.post("/v1/cities", files=files, data={"crs_epsg": "31370", "name": "d-private"})
+        assert r.status_code == 201, r.text
+        cid = r.json()["id"]
+        info = build(d, {"city": cid, "bands": ["lte1800"], "tile": 64})
+        mid = info["map_id"]
+        job = d.get("/v1/jobs").json()["jobs"][0]
+        assert job["mapID"] == mid
+        # the other key: 404 everywhere, as if none of it existed
+        for r in (e.get(f"/v1/cities/{cid}"), e.get(f"/v1/maps/{mid}"), e.get(f"/v1/jobs/{job['jobID']}"),
+                  e.delete(f"/v1/jobs/{job['jobID']}"), e.get(f"/v1/ui/maps/{mid}/sites"),
+                  e.get(f"/v1/maps/{mid}/point", params={"band": "lte1800", "x": x0 + 12, "y": y0 + 50}),
+                  e.post("/v1/maps", json={"city": cid, "bands": ["lte1800"], "tile": 64}),
+                  e.post("/v1/paths", json={"map": mid, "band": "lte1800",
+                                            "start": {"x": x0 + 12, "y": y0 + 50},
+                                            "goal": {"x": x0 + 88, "y": y0 + 50}})):
+            assert r.status_code == 404 and r.headers["content-type"] == "application/problem+json", r.text
+        assert cid not in [c["id"] for c in e.get("/v1/cities").json()["cities"]]
+        assert mid not in [m["map_id"] for m in e.get("/v1/maps").json()["maps"]]
+        assert job["jobID"] not in [j["jobID"] for j in e.get("/v1/jobs").json()["jobs"]]
+        assert "demo" in [c["name"].split("-")[0] for c in e.get("/v1/cities").json()["cities"]]  # shared
+        # the owner and an admin see it all
+        assert d.get(f"/v1/maps/{mid}").status_code == 200 and d.get(f"/v1/cities/{cid}").status_code == 200
+        mine = d.post("/v1/paths", json={"map": mid, "band": "lte1800", "start": {"x": x0 + 12, "y": y0 + 50},
+                                         "goal": {"x": x0 + 88, "y": y0 + 50}})
+        assert mine.status_code == 200, mine.text
+        assert admin.get(f"/v1/jobs/{job['jobID']}").status_code == 200
+        assert mid in [m["map_id"] for m in admin.get("/v1/maps").json()["maps"]]
+        every = admin.get("/v1/jobs", params={"limit": 1000}).json()["jobs"]
+        assert job["jobID"] in [j["jobID"] for j in every]
+        # the same upload by the other key makes it an owner too (content-addressed: one city)
+        r = e.post("/v1/cities", files=files, data={"crs_epsg": "31370", "name": "d-private"})
+        assert r.status_code == 200 and r.json()["id"] == cid
+        assert e.get(f"/v1/maps/{mid}").status_code == 200

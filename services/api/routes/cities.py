@@ -15,12 +15,14 @@ from services.api.views import city_document
 router = APIRouter()
 
 
-@router.get("", summary="List the cities (the built-in demo first)")
+@router.get("", summary="List the cities (the built-in demo first) the key may see: the demo and its own")
 async def list_cities(svc: ServicesDep) -> dict[str, Any]:
     demo = await svc.demo_city_id()
     ids = await svc.in_thread(svc.store.list_cities)
     out = []
     for cid in [demo, *(i for i in ids if i != demo)]:
+        if not await svc.owns("city", cid):  # another tenant's
+            continue
         meta = await svc.city_meta(cid)
         out.append({"id": cid, "name": meta.name, "builtin": cid == demo, "sites": len(meta.sites),
                     "links": [{"rel": "self", "href": f"/v1/cities/{cid}"}]})
@@ -101,6 +103,7 @@ async def create_city(
         city = await svc.in_thread(load_footprints_city, fp_b, crs_epsg=crs_epsg, **common)
     existed = await svc.in_thread(svc.store.has_city, city.city_id)
     response.headers["Location"] = f"/v1/cities/{city.city_id}"
+    await svc.own("city", city.city_id)  # the same inputs uploaded by two keys: both own the city
     if existed:  # the same inputs: the stored city, as it is (its name is the first upload's)
         response.status_code = 200
         return city_document(city.city_id, await svc.city_meta(city.city_id))

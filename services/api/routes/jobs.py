@@ -22,7 +22,7 @@ JobIdPath = Annotated[JobId, Path()]
 
 async def _job(svc: ServicesDep, job_id: str) -> JobRecord:
     job = await svc.jobs.get(job_id)
-    if job is None:
+    if job is None or not await svc.owns("job", job_id):  # another tenant's job: as if there were none
         raise NoSuchJob(f"no job {job_id!r} (it may have expired)", "jobId")
     return job
 
@@ -33,8 +33,9 @@ async def list_jobs(
     limit: Annotated[int, Query(ge=1, le=1000, description="jobs per page")] = 100,
     offset: Annotated[int, Query(ge=0, le=10**9, description="jobs to skip (newest first)")] = 0,
 ) -> dict[str, Any]:
-    total = await svc.jobs.count()
-    jobs = await svc.jobs.list(limit, offset)
+    index = svc.jobs_index()  # the key's own jobs (all of them for an admin key, or without keys)
+    total = await svc.jobs.count(index)
+    jobs = await svc.jobs.list(limit, offset, index)
     page = f"/v1/jobs?limit={limit}&offset={{}}"
     links = [{"rel": "self", "href": page.format(offset), "type": "application/json"}]
     if offset + len(jobs) < total:

@@ -75,7 +75,10 @@ async def list_maps(svc: ServicesDep) -> dict[str, Any]:
     for mid in ids:
         if await svc.map_state(mid) != "complete":
             continue
-        info = await svc.map_info(mid)
+        try:
+            info = await svc.map_info(mid)
+        except NotFound:  # a map of another tenant's city
+            continue
         out.append({"map_id": mid, "city_id": info["city_id"], "city": info["city"],
                     "bands": [b["id"] for b in info["bands"]], "antenna": info["antenna"]["kind"],
                     "links": [{"rel": "self", "href": f"/v1/maps/{mid}"}]})

@@ -113,12 +113,12 @@ async def plan_path(
                                          "'wait=N' (seconds, at most the server's path wait)")] = None,
 ) -> Response:
     ck = body.key()
+    await _check_map(svc, body.map, body.band)  # first: a cached path of another tenant's map is not served
     h = await cached_path(svc, ck, format)
     if h is not None:
         PATH_CACHE.labels("hit").inc()
         return h if isinstance(h, Response) else path_response(h, format, ck, "hit")
     PATH_CACHE.labels("miss").inc()
-    await _check_map(svc, body.map, body.band)
     req = body.plan_request()
     job_id, _ = await svc.submit("plan-path", queue.PLAN_PATH, lambda jid: [jid, body.map, req, ck, [format]],
                                  claim=keys.path_job(ck), dedupe_ttl_s=600, map_id=body.map,
