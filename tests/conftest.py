@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from geoid_support import find_egm96
 
 from covpath.bands import DEFAULT_BANDS
 from covpath.city import City
@@ -37,27 +38,11 @@ def small_map(small_store: Store, small_city: City) -> CoverageMap:
 
 @pytest.fixture(scope="session")
 def egm96_dir(tmp_path_factory: pytest.TempPathFactory) -> str:
-    """A folder holding PROJ's EGM96 grid (``egm96_15.gtx``): the installed one, or Debian's ``proj-data``
-    package unpacked here (``apt-get download``; CI has apt). Skips, saying why, where neither works."""
-    import shutil
-    import subprocess
-
-    from covpath import geoid
-
-    found = geoid.available()
-    if found is not None:
-        return str(found.parent)
-    tmp = tmp_path_factory.mktemp("proj-data")
-    if shutil.which("apt-get") and shutil.which("dpkg"):
-        r = subprocess.run(["apt-get", "download", "proj-data"], cwd=tmp, capture_output=True, text=True,
-                           timeout=300)
-        debs = list(tmp.glob("proj-data_*.deb"))
-        if r.returncode == 0 and debs:
-            subprocess.run(["dpkg", "-x", str(debs[0]), str(tmp / "x")], check=True, timeout=120)
-            grid = tmp / "x" / "usr" / "share" / "proj" / geoid.GRID_NAME
-            if grid.is_file():
-                return str(grid.parent)
-    pytest.skip("no EGM96 grid: Debian's proj-data is not installed and cannot be downloaded here")
+    """:func:`find_egm96`, or a skip saying why."""
+    found = find_egm96(tmp_path_factory.getbasetemp() / "proj-data")
+    if found is None:
+        pytest.skip("no EGM96 grid: Debian's proj-data is not installed and cannot be downloaded here")
+    return found
 
 
 @pytest.fixture

@@ -28,9 +28,11 @@ MAP_REQUEST = {"city": "demo", "bands": ["lte1800", "mmw28"], "tile": 32}
 
 
 @contextmanager
-def session_stack(root: Path) -> Iterator[Stack]:
-    """One worker's stack with the session settings, started; its logs printed if anything fails."""
-    s = Stack(root, workers=1, **SESSION_SETTINGS)
+def session_stack(root: Path, geoid_dir: str | None = None) -> Iterator[Stack]:
+    """One worker's stack with the session settings, started; its logs printed if anything fails.
+    ``geoid_dir``: where the services find the EGM96 grid (``COVPATH_GEOID_DIR``), when there is one."""
+    extra = {"geoid_dir": geoid_dir} if geoid_dir else {}
+    s = Stack(root, workers=1, **SESSION_SETTINGS, **extra)
     try:
         s.start()
         yield s

@@ -1,0 +1,60 @@
+"""docs/integration.md's examples, run in order against the session stack: the guide cannot drift."""
+
+from __future__ import annotations
+
+import re
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any
+
+import httpx
+from e2e_support import API_KEY, SESSION_SETTINGS, pair
+
+from covpath.crs import to_lonlat
+from services.callbacks import signature
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "integration.md"
+
+
+def test_the_integration_guide_runs(client: httpx.Client, built: dict[str, Any], stack) -> None:  # noqa: ANN001
+    calls: list[tuple[str, dict[str, str], bytes]] = []
+
+    class Handler(BaseHTTPRequestHandler):
+        def do_POST(self) -> None:  # noqa: N802
+            body = self.rfile.read(int(self.headers["Content-Length"]))
+            calls.append((self.path, dict(self.headers), body))
+            self.send_response(204)
+            self.end_headers()
+
+        def log_message(self, *args: Any) -> None:
+            pass
+
+    server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    s, g = pair(built, 0.31)
+    lon, lat = to_lonlat(31370, [s["x"], g["x"]], [s["y"], g["y"]])
+    ns: dict[str, Any] = {"BASE": str(client.base_url), "KEY": API_KEY, "MAP": built["map_id"],
+                          "START": {"lon": float(lon[0]), "lat": float(lat[0])},
+                          "GOAL": {"lon": float(lon[1]), "lat": float(lat[1])},
+                          "RECEIVER": f"http://127.0.0.1:{server.server_address[1]}"}
+    blocks = re.findall(r"```python\n(.*?)```", DOC.read_text(), re.S)
+    assert len(blocks) >= 7
+    try:
+        for k, code in enumerate(blocks):
+            exec(compile(code, f"{DOC.name}[block {k}]", "exec"), ns)  # noqa: S102 - our own documentation
+        # the callback example: its receiver got the signed call, and the guide's verify() accepts it
+        deadline = time.monotonic() + 60
+        while not calls and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if calls:  # none when the path was already planned (answered 200, no job)
+            path, headers, body = calls[0]
+            assert path == "/done" and ns["verify"](body, headers["X-Covpath-Signature"],
+                                                    str(SESSION_SETTINGS["callback_secret"]))
+        good = signature(b"x", "k")
+        assert ns["verify"](b"x", good, "k") and not ns["verify"](b"y", good, "k")
+        if stack.geoid_dir:  # with the EGM96 grid the intent example took its 200 branch
+            assert "intent" in ns
+    finally:
+        server.shutdown()
