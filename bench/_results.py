@@ -36,3 +36,29 @@ def write_section(section: str, body: str) -> None:
     else:
         text = text.rstrip() + "\n\n" + section + "\n\n" + body.strip("\n") + "\n"
     RESULTS.write_text(text)
+
+
+def publish(section: str, md: str, write: bool) -> int:
+    """Print a benchmark's Markdown and, with ``write``, put it in its section of bench/RESULTS.md; 0."""
+    print(md)
+    if write:
+        write_section(section, md)
+    return 0
+
+
+def demo_map(store_root: str):  # noqa: ANN201 - covpath.coverage.CoverageMap
+    """The demo city's map of the three default bands in ``store_root``, built there first when missing
+    (as ``covpath build-map --city demo``)."""
+    from covpath.bands import DEFAULT_BANDS
+    from covpath.demo import demo_city
+    from covpath.store import Store
+    from covpath.volume import MapSpec
+
+    store = Store(store_root)
+    city = demo_city()
+    spec = MapSpec(city_id=city.city_id, bands=tuple(DEFAULT_BANDS.values()), area=city.meta.area)
+    if store.map_state(spec.map_id) != "complete":
+        print(f"building the demo map {spec.map_id} into {store_root} ...", flush=True)
+        store.put_city(city)
+        store.build_map(city, spec)
+    return store.open_map(spec.map_id)

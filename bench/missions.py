@@ -17,16 +17,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _results import machine, write_section  # noqa: E402
+from _results import demo_map, machine, publish  # noqa: E402
 
-from covpath.bands import DEFAULT_BANDS
-from covpath.demo import demo_city
 from covpath.errors import CovpathError
 from covpath.evaluation.run import sample_pairs
 from covpath.planning import plan
 from covpath.request import PlanRequest
-from covpath.store import Store
-from covpath.volume import MapSpec
 
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "## Mission waypoints (bench/missions.py)"
@@ -40,14 +36,8 @@ def main() -> int:
     ap.add_argument("--band", default="nr3500")
     ap.add_argument("--write", action="store_true")
     args = ap.parse_args()
-    store = Store(args.store)
-    city = demo_city()
-    spec = MapSpec(city_id=city.city_id, bands=tuple(DEFAULT_BANDS.values()), area=city.meta.area)
-    if store.map_state(spec.map_id) != "complete":
-        print(f"building the demo map {spec.map_id} into {args.store} ...", flush=True)
-        store.put_city(city)
-        store.build_map(city, spec)
-    cmap = store.open_map(spec.map_id)
+    cmap = demo_map(args.store)
+    city = cmap.city
     cmap.volume(args.band)
     pairs = sample_pairs(cmap, args.pairs, seed=0)
     rows = []
@@ -91,10 +81,7 @@ def main() -> int:
         *(f"| {p} | {n} | {a:.0f} | {b:.1f} | {c:.1f} | {d:.2f} | {e:.3f} | {f:.1f} | {g} | {h} |"
           for p, n, a, b, c, d, e, f, g, h in rows),
     ])
-    print(md)
-    if args.write:
-        write_section(SECTION, md)
-    return 0
+    return publish(SECTION, md, args.write)
 
 
 if __name__ == "__main__":

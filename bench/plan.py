@@ -35,18 +35,14 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from _results import machine, write_section  # noqa: E402
+from _results import demo_map, machine, write_section  # noqa: E402
 
-from covpath.bands import DEFAULT_BANDS
-from covpath.demo import demo_city
 from covpath.evaluation import VARIANTS, evaluate, write_report
 from covpath.planners import PLANNERS, feasible_band
 from covpath.planning import plan
 from covpath.profile import guard_surface as profile_guard_surface
 from covpath.profile import sample_segment
 from covpath.request import PlanRequest
-from covpath.store import Store
-from covpath.volume import MapSpec
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "RESULTS.md"
@@ -109,14 +105,7 @@ def main() -> int:
         print(s, flush=True)
         lines.append(s)
 
-    store = Store(args.store)
-    city = demo_city()
-    spec = MapSpec(city_id=city.city_id, bands=tuple(DEFAULT_BANDS.values()), area=city.meta.area)
-    if store.map_state(spec.map_id) != "complete":
-        print(f"building the demo map {spec.map_id} into {args.store} ...", flush=True)
-        store.put_city(city)
-        store.build_map(city, spec)
-    cmap = store.open_map(spec.map_id)
+    cmap = demo_map(args.store)
     t0 = time.perf_counter()
     for b in cmap.bands:
         cmap.volume(b)

@@ -19,7 +19,7 @@ from typing import Any
 
 import httpx
 import numpy as np
-from _results import machine, write_section  # noqa: E402
+from _results import machine, publish  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -205,10 +205,7 @@ def main() -> int:
         *(f"| {c} | {n} | {s} | {n5} | {u} |" for c, n, s, n5, u in rows),
         "", f"Total: {sum(r[1] for r in rows)} requests, {sum(r[3] for r in rows)} 5xx.",
     ])
-    print(md)
-    if args.write:
-        write_section(SECTION, md)
-    return 0
+    return publish(SECTION, md, args.write)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from _results import machine, write_section  # noqa: E402
+from _results import machine, publish  # noqa: E402
 from http_load import Conn, build_demo, http, requests_on  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -134,10 +134,7 @@ def main() -> int:
         f"cap is lifted the next request answers {unbounded.get('after_freeing', '-')} (200: planned by the "
         f"worker, which {'kept running' if unbounded['worker_alive'] else 'had exited'}).",
     ])
-    print(md)
-    if args.write:
-        write_section(SECTION, md)
-    return 0
+    return publish(SECTION, md, args.write)
 
 
 if __name__ == "__main__":

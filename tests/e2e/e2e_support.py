@@ -32,7 +32,14 @@ def session_stack(root: Path, geoid_dir: str | None = None) -> Iterator[Stack]:
     """One worker's stack with the session settings, started; its logs printed if anything fails.
     ``geoid_dir``: where the services find the EGM96 grid (``COVPATH_GEOID_DIR``), when there is one."""
     extra = {"geoid_dir": geoid_dir} if geoid_dir else {}
-    s = Stack(root, workers=1, **SESSION_SETTINGS, **extra)
+    with started_stack(root, **SESSION_SETTINGS, **extra) as s:
+        yield s
+
+
+@contextmanager
+def started_stack(root: Path, workers: int = 1, **settings: Any) -> Iterator[Stack]:
+    """A stack with ``settings``, started; its logs printed if anything fails; stopped at the end."""
+    s = Stack(root, workers=workers, **settings)
     try:
         s.start()
         yield s

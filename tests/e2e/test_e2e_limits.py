@@ -11,30 +11,23 @@ from pathlib import Path
 
 import httpx
 import pytest
-from e2e_support import MAP_REQUEST, SMALL, build, pair
+from e2e_support import MAP_REQUEST, SMALL, build, pair, started_stack
 
 from services.procs import Stack
 
 KEY_A, KEY_B, KEY_C = "limits-key-a-0123456789", "limits-key-b-0123456789", "limits-key-c-0123456789"
 KEY_D, KEY_E, ADMIN = "tenant-key-d-0123456789", "tenant-key-e-0123456789", "admin-key-0123456789ab"
+KEYS = (KEY_A, KEY_B, KEY_C, KEY_D, KEY_E)
 ORIGIN = "https://fleet.example"
 LIMIT = 4
 
 
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
-    s = Stack(Path(tmp_path_factory.mktemp("limits")), workers=1, **SMALL,
-              api_keys=f"{KEY_A},{KEY_B},{KEY_C},{KEY_D},{KEY_E}", admin_keys=ADMIN,
-              cors_origins=ORIGIN, rate_limit_jobs_per_min=LIMIT,
-              max_queue_depth=3, path_wait_s=10)
-    try:
-        s.start()
+    with started_stack(Path(tmp_path_factory.mktemp("limits")), **SMALL, api_keys=",".join(KEYS),
+                       admin_keys=ADMIN, cors_origins=ORIGIN, rate_limit_jobs_per_min=LIMIT,
+                       max_queue_depth=3, path_wait_s=10) as s:
         yield s
-    except Exception:
-        print(s.logs())
-        raise
-    finally:
-        s.stop()
 
 
 def client(stack: Stack, key: str) -> httpx.Client:
