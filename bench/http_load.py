@@ -192,7 +192,8 @@ def main() -> int:
     ap.add_argument("--write", action="store_true", help="update bench/RESULTS.md")
     args = ap.parse_args()
     bands = args.bands.split(",")
-    settings = {"demo_size": args.size, "demo_sites": args.sites, "log_level": "WARNING", "path_wait_s": 30}
+    settings = {"demo_size": args.size, "demo_sites": args.sites, "log_level": "WARNING", "path_wait_s": 30,
+                "rate_limit_jobs_per_min": 0}  # the new-path run submits 200 jobs in a few seconds
     res: dict[str, Any] = {"machine": machine(), "size": args.size, "bands": bands}
     with tempfile.TemporaryDirectory(prefix="covpath-bench-") as tmp:
         root = Path(tmp)

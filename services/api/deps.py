@@ -120,6 +120,12 @@ class Services:
                 p.expire(keys.client_jobs(t.client), self.settings.job_ttl_s)
             await p.execute()
 
+    @staticmethod
+    def scoped() -> bool:
+        """Whether the request's tenant sees only its own cities and jobs."""
+        t = TENANT.get()
+        return t is not None and t.scoped
+
     def jobs_index(self) -> str:
         """The job index the request's tenant lists: its own, or every job."""
         t = TENANT.get()
@@ -334,22 +340,33 @@ class Caller:
     idempotency_key: str | None = None
 
 
-def get_services(request: Request) -> Services:
+async def get_services(request: Request) -> Services:  # async: no thread-pool hop per request
     return request.app.state.services
+
+
+IDEMPOTENCY_DOC = "repeat a POST safely: the same key gives the same job (for 24 h)"
+IDEMPOTENCY_PARAM = {"name": "Idempotency-Key", "in": "header", "required": False,
+                     "description": IDEMPOTENCY_DOC, "schema": {"type": "string", "maxLength": 255}}
+"""The header's OpenAPI parameter, for routes that read it with :func:`caller_of` (no dependency cost)."""
+
+
+def caller_of(request: Request) -> Caller:
+    """The :class:`Caller` of a request: its key's client and its ``Idempotency-Key`` header, checked."""
+    key = request.headers.get(API_KEY_HEADER)
+    client = client_of_key(key) if key else "ip:" + (request.client.host if request.client else "unknown")
+    token = request.headers.get("Idempotency-Key")
+    if token is not None and not (token.isascii() and token.isprintable() and token.strip()
+                                  and len(token) <= 255):
+        raise InvalidInput("must be 1-255 printable ASCII characters", "Idempotency-Key")
+    return Caller(client, token)
 
 
 async def get_caller(
     request: Request,
-    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=255,
-                                                  description="repeat a POST safely: the same key gives "
-                                                  "the same job (for 24 h)")] = None,
+    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key",
+                                                  description=IDEMPOTENCY_DOC)] = None,
 ) -> Caller:
-    key = request.headers.get(API_KEY_HEADER)
-    client = client_of_key(key) if key else "ip:" + (request.client.host if request.client else "unknown")
-    if idempotency_key is not None and not (idempotency_key.isascii() and idempotency_key.isprintable()
-                                            and idempotency_key.strip()):
-        raise InvalidInput("must be 1-255 printable ASCII characters", "Idempotency-Key")
-    return Caller(client, idempotency_key)
+    return caller_of(request)
 
 
 CallerDep = Annotated[Caller, Depends(get_caller)]

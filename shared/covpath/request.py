@@ -10,7 +10,6 @@ so equal requests have equal JSON and an equal :meth:`PlanRequest.cache_key`. Va
 from __future__ import annotations
 
 import hashlib
-import json
 from typing import Annotated, Any, Literal
 
 from pydantic import AwareDatetime, Field, ValidationError, model_validator
@@ -130,17 +129,9 @@ class PlanRequest(Frozen):
     def cache_key(self, map_id: str) -> str:
         """SHA-256 (hex) of the map id, band, planner, params, start, goal, constraints, mission options and
         versions."""
-        blob = json.dumps(
-            {
-                "plan_version": PLAN_VERSION,
-                "map_id": map_id,
-                # PlanRequest's own fields only: a subclass's extra fields do not change the key
-                **self.model_dump(mode="json", include=set(PlanRequest.model_fields)),
-            },
-            sort_keys=True,
-            separators=(",", ":"),
-        )
-        return hashlib.sha256(blob.encode()).hexdigest()
+        # PlanRequest's own fields only, in their declared order: a subclass's extra fields do not change it
+        body = self.model_dump_json(include=_KEY_FIELDS)
+        return hashlib.sha256(f"{PLAN_VERSION}:{map_id}:".encode() + body.encode()).hexdigest()
 
     @classmethod
     def parse(cls, data: str | bytes | dict[str, Any]) -> PlanRequest:
@@ -159,3 +150,6 @@ class PlanRequest(Frozen):
             else:
                 reason = err["msg"]
             raise InvalidInput(reason, ".".join(loc) or None) from None
+
+
+_KEY_FIELDS = set(PlanRequest.model_fields)

@@ -10,14 +10,14 @@ from __future__ import annotations
 import json
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header
+from fastapi import APIRouter, Header, Request
 from fastapi.responses import JSONResponse, Response
 
 from covpath.errors import InputTooLarge, MapNotReady, NotFound
 from covpath.formats import FORMATS
 from covpath.planners import PLANNERS
 from services import keys, queue
-from services.api.deps import CallerDep, Services, ServicesDep
+from services.api.deps import IDEMPOTENCY_PARAM, CallerDep, Services, ServicesDep, caller_of
 from services.api.errors import ServiceUnavailable, problem_from_record
 from services.api.metrics import PATH_CACHE
 from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, PathRequest
@@ -65,10 +65,10 @@ async def cached_path(svc: Services, ck: str, format: str) -> list[bytes | None]
     the path is not in the cache; a :class:`Response`: the problem of a render that failed."""
     pkey = keys.path(ck)
     fields = [format, f"{format}_error", "error"]
-    h = await svc.redis.hmget(pkey, [*fields, "request"])
-    if any(v is not None for v in h[:3]):
-        return h[:3]
-    if h[3] is None:
+    h = await svc.redis.hmget(pkey, fields)
+    if any(v is not None for v in h):
+        return h
+    if not await svc.redis.hexists(pkey, "request"):
         return None
     done = keys.digest("render", ck, format)
 
@@ -103,26 +103,29 @@ async def cached_path(svc: Services, ck: str, format: str) -> list[bytes | None]
     ),
     response_class=Response,
     responses=PATH_RESPONSES,
+    openapi_extra={"parameters": [IDEMPOTENCY_PARAM]},
 )
 async def plan_path(
     body: PathRequest,
     svc: ServicesDep,
-    caller: CallerDep,
+    request: Request,
     format: FormatQuery = "geojson",
     prefer: Annotated[str | None, Header(description="RFC 7240: 'respond-async' (a job at once) or "
                                          "'wait=N' (seconds, at most the server's path wait)")] = None,
 ) -> Response:
     ck = body.key()
-    await _check_map(svc, body.map, body.band)  # first: a cached path of another tenant's map is not served
+    if svc.scoped():  # tenants: a cached path of another tenant's map is not served
+        await _check_map(svc, body.map, body.band)
     h = await cached_path(svc, ck, format)
     if h is not None:
         PATH_CACHE.labels("hit").inc()
         return h if isinstance(h, Response) else path_response(h, format, ck, "hit")
     PATH_CACHE.labels("miss").inc()
+    await _check_map(svc, body.map, body.band)
     req = body.plan_request()
     job_id, _ = await svc.submit("plan-path", queue.PLAN_PATH, lambda jid: [jid, body.map, req, ck, [format]],
                                  claim=keys.path_job(ck), dedupe_ttl_s=600, map_id=body.map,
-                                 subscriber=body.subscriber, caller=caller, fingerprint=ck)
+                                 subscriber=body.subscriber, caller=caller_of(request), fingerprint=ck)
     jkey = keys.job(job_id)
 
     async def finished() -> bool:

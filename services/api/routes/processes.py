@@ -14,7 +14,7 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 import pydantic
-from fastapi import APIRouter, Body, Header, Path
+from fastapi import APIRouter, Body, Header, Path, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
@@ -115,6 +115,7 @@ async def execute(
     process_id: Annotated[str, Path(max_length=32)],
     svc: ServicesDep,
     caller: CallerDep,
+    request: Request,
     body: Annotated[dict[str, Any], Body(description='{"inputs": {...}}: the body of the process\'s route')],
     format: FormatQuery = "geojson",
     prefer: Annotated[str | None, Header()] = None,
@@ -135,5 +136,5 @@ async def execute(
     if pid == "build-map":
         return await maps.build_map(req, svc, caller)
     if pid == "plan-path":
-        return await paths.plan_path(req, svc, caller, format, prefer)
+        return await paths.plan_path(req, svc, request, format, prefer)
     return await paths.plan_batch(req, svc, caller)
