@@ -20,8 +20,12 @@ A 2xx answer ends it; anything else (another status, a timeout of ``COVPATH_CALL
 refused connection) is retried with exponential backoff (1, 2, 4, ... s, at most 5 min apart) up to
 ``COVPATH_CALLBACK_RETRIES`` times. Redirects are not followed. URIs must be ``http`` or ``https`` and
 every address their host resolves to must be public: loopback, private, link-local, multicast and
-reserved addresses are refused at submission and again at each delivery (against DNS rebinding), unless
-``COVPATH_CALLBACK_ALLOW_PRIVATE`` is set (tests, or a receiver inside the deployment).
+reserved addresses are refused at submission and again at each delivery, unless
+``COVPATH_CALLBACK_ALLOW_PRIVATE`` is set (tests, or a receiver inside the deployment). Limits, stated:
+the connection resolves the host once more, so a host that answers DNS differently from one lookup to
+the next (DNS rebinding) is not stopped by the check alone -- put callbacks behind an egress proxy where
+that matters; and ``COVPATH_CALLBACK_TIMEOUT_S`` bounds each phase of a call (connect, each read), not
+the whole call.
 """
 
 from __future__ import annotations
@@ -68,11 +72,14 @@ class Subscriber(BaseModel):
 
 
 def _syntax(uri: str) -> None:
+    if not uri.isprintable() or any(c.isspace() for c in uri):
+        raise ValueError("the URL has white space or control characters")
     parts = urlsplit(uri)
     if parts.scheme not in ("http", "https") or not parts.hostname:
         raise ValueError(f"{uri!r} is not an http(s) URL")
     if parts.username or parts.password:
         raise ValueError("credentials in the URL are not accepted; the calls are signed instead")
+    _ = parts.port  # ValueError for a port that is not a number in 0..65535
 
 
 def check_uri(uri: str, allow_private: bool, field: str = "subscriber") -> str:
@@ -155,6 +162,8 @@ def deliver(uri: str, body: bytes, headers: dict[str, str], secret: str, timeout
         h["X-Covpath-Signature"] = signature(body, secret)
     try:
         r = httpx.post(uri, content=body, headers=h, timeout=timeout_s, follow_redirects=False)
+    except httpx.InvalidURL as e:
+        return "refused", str(e)
     except httpx.HTTPError as e:
         return "retry", f"{type(e).__name__}: {e}"
     if 200 <= r.status_code < 300:

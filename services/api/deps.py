@@ -120,6 +120,19 @@ class Services:
                 p.expire(keys.client_jobs(t.client), self.settings.job_ttl_s)
             await p.execute()
 
+    async def leave_shared_job(self, job_id: str) -> bool:
+        """For a scoped tenant whose job other tenants joined (identical work, one job): drop this tenant
+        from it and say so (True), instead of dismissing it for everyone."""
+        t = TENANT.get()
+        if t is None or not t.scoped:
+            return False
+        owners = keys.owners("job", job_id)
+        if int(await self.redis.scard(owners)) <= 1:
+            return False
+        await self.redis.srem(owners, t.client)
+        await self.redis.zrem(keys.client_jobs(t.client), job_id)
+        return True
+
     @staticmethod
     def scoped() -> bool:
         """Whether the request's tenant sees only its own cities and jobs."""
@@ -263,10 +276,14 @@ class Services:
         await self.own("job", job_id)
         if subscriber is not None:
             await self._subscribe(job_id, subscriber)
-        if idem is not None:
-            await self.redis.set(idem, json.dumps({"job": job_id, "fingerprint": fingerprint}),
-                                 ex=self.settings.idempotency_ttl_s, nx=True)
+
+        async def remember() -> None:  # the key names the job once the job is sure to run
+            if idem is not None:
+                await self.redis.set(idem, json.dumps({"job": job_id, "fingerprint": fingerprint}),
+                                     ex=self.settings.idempotency_ttl_s, nx=True)
+
         if not created:
+            await remember()
             return job_id, False
         JOBS_CREATED.labels(process).inc()
         payload = args(job_id)
@@ -280,6 +297,7 @@ class Services:
             if claim is not None:
                 await self.redis.delete(claim)
             raise
+        await remember()
         return job_id, True
 
 
@@ -352,8 +370,8 @@ IDEMPOTENCY_PARAM = {"name": "Idempotency-Key", "in": "header", "required": Fals
 
 def caller_of(request: Request) -> Caller:
     """The :class:`Caller` of a request: its key's client and its ``Idempotency-Key`` header, checked."""
-    key = request.headers.get(API_KEY_HEADER)
-    client = client_of_key(key) if key else "ip:" + (request.client.host if request.client else "unknown")
+    t = TENANT.get()  # set when keys are configured: any other X-API-Key would be a free new identity
+    client = t.client if t is not None else "ip:" + (request.client.host if request.client else "unknown")
     token = request.headers.get("Idempotency-Key")
     if token is not None and not (token.isascii() and token.isprintable() and token.strip()
                                   and len(token) <= 255):

@@ -335,7 +335,8 @@ def _build_seconds(job_id: str) -> float:
 
 # -- paths ---------------------------------------------------------------------------------------------
 def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str,
-                   formats: list[str] | tuple[str, ...] = ()) -> tuple[bytes | None, dict | None]:
+                   formats: list[str] | tuple[str, ...] = (), render_only: bool = False
+                   ) -> tuple[bytes | None, dict | None]:
     """Plan one path and cache it (or its error) under ``cache_key``: its GeoJSON, the other ``formats``
     asked for, and the request itself (fields ``request``, ``map``), so that a later request for another
     format renders it here again (:func:`render_path`) without the API having to know the request.
@@ -370,7 +371,11 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str,
         return None, error_record(e)
     except CovpathError as e:
         err = error_record(e)
-        fields, gj = {"error": json.dumps(err).encode()}, None
+        if render_only:  # the path is cached already: only this format fails (e.g. the map is gone)
+            fields = {f"{name}_error": json.dumps(err).encode() for name in formats}
+        else:
+            fields = {"error": json.dumps(err).encode()}
+        gj = None
     cache.put(R.redis, keys.path(cache_key), keys.PATHS_INDEX, fields, s.cache_ttl_s, s.cache_max_paths)
     R.redis.hincrby(keys.STATS, "plans", 1)
     return gj, err
@@ -438,7 +443,7 @@ def render_path(self: Task, done_key: str, cache_key: str, fmt: str) -> str:
     functions of map and request) and render it; publishes ``done_key`` when the field is written."""
     h = R.redis.hmget(keys.path(cache_key), ["request", "map", fmt, f"{fmt}_error"])
     if h[0] is not None and h[2] is None and h[3] is None:
-        plan_and_cache(h[1].decode(), json.loads(h[0]), cache_key, (fmt,))
+        plan_and_cache(h[1].decode(), json.loads(h[0]), cache_key, (fmt,), render_only=True)
     R.redis.publish(keys.DONE_CHANNEL, done_key)
     return "ok"
 

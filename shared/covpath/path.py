@@ -63,6 +63,8 @@ class PlannedPath:
     """The city's vertical CRS when its data named one (e.g. ``EPSG:5717``), else ``None``."""
     mission: Simplified | None = None
     """The mission's waypoints (:func:`covpath.simplify.simplify`), set by :func:`covpath.planning.plan`."""
+    mission_error: InvalidInput | None = None
+    """Why there is no mission within ``mission.max_items`` (the mission formats raise it)."""
 
     @property
     def band(self) -> str:
@@ -111,7 +113,9 @@ class PlannedPath:
 
     def mission_nodes(self) -> np.ndarray:
         """Indices of the nodes a mission flies through: the simplified waypoints when the path has them
-        (:attr:`mission`), else :meth:`waypoints`."""
+        (:attr:`mission`), else :meth:`waypoints`; :attr:`mission_error` when no mission fits."""
+        if self.mission_error is not None:
+            raise self.mission_error
         return self.mission.nodes if self.mission is not None else self.waypoints()
 
     def lonlat_or_xy(self) -> tuple[np.ndarray, np.ndarray]:

@@ -35,7 +35,7 @@ import numpy as np
 
 from covpath.city import Frozen
 from covpath.coverage import CoverageMap
-from covpath.errors import InfeasiblePosition, InputTooLarge, NoFeasiblePath, NotFound
+from covpath.errors import InfeasiblePosition, InputTooLarge, InvalidInput, NoFeasiblePath, NotFound
 from covpath.path import PlannedPath, build_path
 from covpath.planners import PLANNERS, ProfilePath, VolumePath, check_passable, feasible_band, straight
 from covpath.planners._search import Space, area_levels, corridor
@@ -217,7 +217,10 @@ def plan(cmap: CoverageMap, req: PlanRequest, max_search_nodes: int | None = Non
             ref = None
     out = build_path(cmap, req, prof, path, ref)
     t3 = time.perf_counter()
-    out = replace(out, mission=simplify(cmap, out, prof, req.mission.tolerance_m, req.mission.max_items))
+    try:
+        out = replace(out, mission=simplify(cmap, out, prof, req.mission.tolerance_m, req.mission.max_items))
+    except InvalidInput as e:  # no mission within max_items: the mission formats say so, the path stands
+        out = replace(out, mission_error=e)
     t4 = time.perf_counter()
     out.timings.update({"profile_ms": 1e3 * (t1 - t0), "planner_ms": 1e3 * (t2 - t1),
                         "mission_ms": 1e3 * (t4 - t3), "total_ms": 1e3 * (t4 - t0)})

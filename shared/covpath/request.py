@@ -68,9 +68,10 @@ class MissionOptions(Frozen):
     """How a path becomes a mission (QGroundControl, ArduPilot, DJI WPML, GPX ...; :mod:`covpath.simplify`).
 
     ``tolerance_m``: the waypoint simplification's 3D tolerance (0 keeps every direction change);
-    ``max_items``: at most this many waypoints (PX4 keeps 500 mission items by default), the tolerance
-    widened to fit; ``speed_mps``: the cruise speed the mission sets; ``end``: what the vehicle does at the
-    goal (``land``, ``rtl``: return to launch, ``hover``: nothing). For the ASTM F3548 operational intent
+    ``max_items``: at most this many waypoints, the tolerance widened to fit (the autopilot formats add
+    up to 3 items: take-off, speed, land or RTL; PX4 keeps 500 mission items by default); ``speed_mps``:
+    the cruise speed the mission sets; ``end``: what the vehicle does at the goal (``land``, ``rtl``:
+    return to launch, ``hover``: nothing). For the ASTM F3548 operational intent
     (:mod:`covpath.formats.intent`): ``departure`` (take-off time, with a time zone), the buffers around
     the flight (``lateral_buffer_m``, ``vertical_buffer_m``, ``time_buffer_s``) and the flight time
     ``volume_s`` one 4D volume covers."""
@@ -84,6 +85,12 @@ class MissionOptions(Frozen):
     vertical_buffer_m: Annotated[float, Field(ge=0.0, le=500.0, allow_inf_nan=False)] = 10.0
     time_buffer_s: Annotated[float, Field(ge=0.0, le=3600.0, allow_inf_nan=False)] = 30.0
     volume_s: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 60.0
+
+    @model_validator(mode="after")
+    def _plausible_departure(self) -> MissionOptions:
+        if self.departure is not None and not 2000 <= self.departure.year <= 2200:
+            raise _error("departure", "must be between the years 2000 and 2200")
+        return self
 
 
 class PlanRequest(Frozen):

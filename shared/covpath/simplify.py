@@ -191,13 +191,13 @@ def simplify(cmap: CoverageMap, path: PlannedPath, profile: Profile | None = Non
         return ok and out <= Oo + 1e-6 and ss / max(L, 1e-9) >= So / max(Lo, 1e-9) - MAX_SINR_DROP_DB
 
     tol = float(tolerance_m)
-    for _ in range(6):  # halve the tolerance while the whole mission's mean drifts (rare)
+    while True:  # halve the tolerance while the whole mission's mean drifts (rare); 0 keeps every turn
         nodes = _rdp(xyz, tol, leg_ok)
         _ok, L1, S1, O1 = legs.measure(g[nodes[:-1]], g[nodes[1:]])
-        if abs(S1 / L1 - S0 / L0) <= MAX_SINR_DROP_DB or tol < 0.05:
+        if abs(S1 / L1 - S0 / L0) <= MAX_SINR_DROP_DB or tol == 0.0:
             break
         notes.append(f"tolerance {tol:g} m moved the mean SINR by {S1 / L1 - S0 / L0:+.2f} dB: halved")
-        tol /= 2
+        tol = tol / 2 if tol >= 0.1 else 0.0
     if len(nodes) > max_items:
         first = tol
         while len(nodes) > max_items and tol < 1000.0:
@@ -208,4 +208,7 @@ def simplify(cmap: CoverageMap, path: PlannedPath, profile: Profile | None = Non
                                f"max_items is {max_items}", "mission.max_items")
         _ok, L1, S1, O1 = legs.measure(g[nodes[:-1]], g[nodes[1:]])
         notes.append(f"tolerance widened from {first:g} m to {tol:g} m to fit max_items = {max_items}")
+        if abs(S1 / L1 - S0 / L0) > MAX_SINR_DROP_DB:
+            notes.append(f"at that tolerance the mean SINR moved by {S1 / L1 - S0 / L0:+.2f} dB (every leg "
+                         "still drops it by at most 0.2 dB)")
     return Simplified(nodes, tol, O0, O1, S0 / L0, S1 / L1, L0, tuple(notes))

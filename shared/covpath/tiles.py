@@ -224,7 +224,10 @@ def hillshade_tile(cmap: CoverageMap, z: int, x: int, y: int) -> bytes:
     inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
     if not inside.any():
         return empty_tile()
-    spacing = float(np.hypot(px[0, 1] - px[0, 0], py[0, 1] - py[0, 0]))  # ground metres per tile pixel
+    i, j = (int(np.median(v)) for v in np.nonzero(inside[:, :-1]))  # a pixel over the city (and its right)
+    spacing = float(np.hypot(px[i, j + 1] - px[i, j], py[i, j + 1] - py[i, j]))  # ground m per tile pixel
+    if not np.isfinite(spacing) or spacing <= 0:
+        spacing = 1.0
     step = max(1, int(spacing))
     r0, c0 = int(row[inside].min()) - step, int(col[inside].min()) - step
     rs = np.arange(r0, int(row[inside].max()) + 2 * step, step)

@@ -52,3 +52,14 @@ def test_deliveries_pick_the_uri_of_the_event() -> None:
     assert only[0] == "https://a.example/ok" and only[2]["X-Covpath-Event"] == "successful"
     assert [d[0] for d in deliveries(subs, "running", doc)] == ["https://b.example/run"]
     assert deliveries(subs, "dismissed", doc) == []
+
+
+@pytest.mark.parametrize("uri", ["http://example.com:99999/cb", "http://example.com:abc/cb",
+                                 "http://ex\nample.com/cb", "http://example.com/a b"])
+def test_malformed_uris_are_refused_when_parsed(uri: str) -> None:
+    import pydantic
+
+    with pytest.raises(pydantic.ValidationError):
+        Subscriber(successUri=uri)
+    with pytest.raises(InvalidInput):
+        check_uri(uri, allow_private=True)

@@ -254,3 +254,23 @@ def test_operational_intent_needs_a_departure_and_the_geoid(planned: PlannedPath
     with pytest.raises(InvalidInput) as e:
         formats.render(p, "intent")
     assert e.value.field == "format" and "proj-data" in str(e.value)
+
+
+def test_an_intent_needs_a_landing_and_volumes_stay_short(planned: PlannedPath, small_map: CoverageMap,
+                                                          with_geoid: str) -> None:
+    from datetime import UTC, datetime
+
+    from covpath.errors import InvalidInput
+
+    dep = datetime(2026, 12, 17, tzinfo=UTC)
+    with pytest.raises(InvalidInput) as e:
+        formats.render(replan(planned, small_map, departure=dep, end="rtl"), "intent")
+    assert e.value.field == "mission.end"
+    short = replan(planned, small_map, departure=dep, volume_s=4.0, time_buffer_s=0.0)
+    doc = json.loads(formats.render(short, "intent"))
+
+    def when(t: dict) -> datetime:
+        return datetime.fromisoformat(t["value"].replace("Z", "+00:00"))
+
+    spans = [when(v["time_end"]) - when(v["time_start"]) for v in doc["volumes"]]
+    assert max(s.total_seconds() for s in spans) <= 4.0 + 1e-3

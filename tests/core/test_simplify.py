@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -67,9 +69,17 @@ def test_max_items_widens_the_tolerance_or_says_why_not(small_map: CoverageMap) 
     tight = planned(small_map, "och", tolerance_m=1.0, max_items=k)  # fits at 4 m, not at 1 m
     assert len(tight.mission.nodes) <= k
     assert tight.mission.tolerance_m > 1.0 and "widened" in tight.mission.notes[-1]
-    with pytest.raises(InvalidInput) as e:
-        planned(small_map, "och", max_items=2)
-    assert e.value.field == "mission.max_items" and "waypoints" in str(e.value)
+    # too few items for the limits: the path stands (GeoJSON, CSV), the mission formats say why
+    from covpath import formats
+
+    p = planned(small_map, "och", max_items=2)
+    assert p.mission is None and p.mission_error.field == "mission.max_items"
+    assert "waypoints" in json.loads(formats.render(p, "geojson"))["properties"]["mission"]["error"]
+    assert formats.render(p, "csv").count(b"\n") == p.n_nodes + 2
+    for name in ("plan", "waypoints", "wpml", "gpx"):
+        with pytest.raises(InvalidInput) as e:
+            formats.render(p, name)
+        assert e.value.field == "mission.max_items", name
 
 
 def test_the_volume_path_of_a_profile_path_agrees(small_map: CoverageMap) -> None:

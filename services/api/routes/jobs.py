@@ -84,6 +84,10 @@ async def get_results(job_id: JobIdPath, svc: ServicesDep, format: FormatQuery =
                responses=PROBLEMS)
 async def dismiss_job(job_id: JobIdPath, svc: ServicesDep) -> dict[str, Any]:
     job = await _job(svc, job_id)
+    if await svc.leave_shared_job(job_id):  # other tenants still wait for it: only this key lets go
+        doc = status_info(job)
+        doc["message"] = "left the job: other clients still wait for it, so it goes on"
+        return doc
     await svc.jobs.dismiss(job_id)
     if job.process == "build-map" and job.map_id:
         # a later request for the same map starts a new build (which keeps the tiles already written)

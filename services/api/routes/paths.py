@@ -97,7 +97,8 @@ async def cached_path(svc: Services, ck: str, format: str) -> list[bytes | None]
         "altitude `agl` (above ground) or `z` (AMSL); without one, the lowest feasible altitude. "
         f"`planner`: {', '.join(PLANNERS)} (`GET /v1/planners` lists them with their parameters); `params` "
         "are the planner's (e.g. caastar `sinr_threshold_db`, `c_norm`, `allow_backward`). The answer is a "
-        "GeoJSON Feature (LineString [lon, lat, AMSL]; properties: per-node `agl`, `amsl`, `sinr_db`, "
+        "GeoJSON Feature (LineString [lon, lat, height]: above the WGS 84 ellipsoid where the server has the "
+        "EGM96 grid, else AMSL, as `vertical_reference` says; properties: per-node `agl`, `amsl`, `sinr_db`, "
         "`serving_cell`, `metrics`), or another format with `?format=` "
         f"({', '.join(f'{f.name}: {f.label}' for f in FORMATS.values())}; `GET /v1/formats`)."
     ),

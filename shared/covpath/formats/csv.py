@@ -26,7 +26,8 @@ def render(path: PlannedPath) -> bytes:
     d = np.concatenate([[0.0], np.cumsum(np.sqrt(np.diff(path.x) ** 2 + np.diff(path.y) ** 2
                                                  + np.diff(path.amsl) ** 2))])
     wp = np.zeros(path.n_nodes, bool)
-    wp[path.mission_nodes()] = True
+    if path.mission_error is None:  # a path with no mission within max_items has no waypoints to mark
+        wp[path.mission_nodes()] = True
     out = io.StringIO()
     hor = "WGS 84 (EPSG:4326)" if ll else "the map's local grid"
     out.write(f"# covpath {path.planner} path, band {path.band}, map {path.map_id}; positions {hor}; "

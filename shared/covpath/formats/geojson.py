@@ -60,7 +60,8 @@ def feature(path: PlannedPath) -> dict[str, Any]:
             "start": path.request.start.model_dump(exclude_none=True),
             "goal": path.request.goal.model_dump(exclude_none=True),
             "constraints": path.request.constraints.model_dump(),
-            "mission": path.mission.describe() if path.mission is not None else None,
+            "mission": (path.mission.describe() if path.mission is not None else
+                        {"error": path.mission_error.reason} if path.mission_error is not None else None),
         },
     }
 

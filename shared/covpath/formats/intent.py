@@ -6,9 +6,11 @@ The document is the USS interface's ``OperationalIntentDetails`` (InterUSS ``uas
 
 - take-off at ``departure``: a vertical climb at the start at :data:`CLIMB_MPS` to the first node; then
   the mission's simplified waypoints (:meth:`PlannedPath.mission_nodes`) at ``speed_mps`` along the 3D
-  legs; a vertical descent at the goal when the mission ends by landing;
+  legs; a vertical descent at the goal (the mission must end by landing: ``end`` ``rtl`` or ``hover``
+  is a 422, since what follows the goal is not planned);
 - node times ``t_k = departure + (climb + 3D distance along the legs to node k) / speed``;
-- the flight cut into consecutive pieces of at most ``volume_s`` seconds; each piece is one ``Volume4D``:
+- the flight (legs cut at least every ``volume_s / 2`` seconds) cut into consecutive pieces of at most
+  ``volume_s`` seconds; each piece is one ``Volume4D``:
   ``outline_polygon`` the piece's track buffered by ``lateral_buffer_m`` (round ends, in the map's CRS
   metres, then WGS 84), ``altitude_lower``/``altitude_upper`` its lowest and highest altitude minus/plus
   ``vertical_buffer_m`` (``reference: W84``, ``units: M``), ``time_start``/``time_end`` its first and
@@ -84,7 +86,16 @@ def details(path: PlannedPath) -> dict[str, Any]:
     if opts.departure is None:
         raise InvalidInput("an operational intent needs the take-off time: give mission.departure "
                            "(RFC 3339 with a time zone)", "mission.departure")
+    if opts.end != "land":
+        raise InvalidInput(f"an operational intent covers a flight that lands at the goal; with end "
+                           f"{opts.end!r} what follows the goal is not planned: use end 'land'",
+                           "mission.end")
     x, y, h, t, _ = timeline(path)
+    # cut long legs so that no volume covers more than volume_s of flight
+    step = opts.volume_s / 2.0
+    fine = np.concatenate([[0.0], np.cumsum(np.maximum(1, np.ceil(np.diff(t) / step)))]).astype(int)
+    u = np.interp(np.arange(fine[-1] + 1), fine, np.arange(len(t)))
+    x, y, h, t = (np.interp(u, np.arange(len(t)), v) for v in (x, y, h, t))
     pieces: list[tuple[int, int]] = []
     i = 0
     while i < len(t) - 1:

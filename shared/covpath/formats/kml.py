@@ -67,7 +67,7 @@ def document(path: PlannedPath) -> simplekml.Kml:
                                                  + np.diff(path.amsl) ** 2))])
     cells = path.serving_cell
     wps = kml.newfolder(name="waypoints")
-    for n, i in enumerate(path.mission_nodes()):
+    for n, i in enumerate(path.mission_nodes() if path.mission_error is None else ()):
         i = int(i)
         p = wps.newpoint(name=f"WP{n}", coords=[(float(lon[i]), float(lat[i]), float(path.amsl[i]))])
         p.altitudemode = simplekml.AltitudeMode.absolute
