@@ -111,6 +111,12 @@ class PlannedPath:
             return f"metres above mean sea level in {self.vertical_crs}"
         return "metres in the map's vertical datum (AMSL as the city's data give it)"
 
+    @property
+    def distance_m(self) -> np.ndarray:
+        """3D distance (m) along the path from the start to every node."""
+        steps = np.sqrt(np.diff(self.x) ** 2 + np.diff(self.y) ** 2 + np.diff(self.amsl) ** 2)
+        return np.concatenate([[0.0], np.cumsum(steps)])
+
     def mission_nodes(self) -> np.ndarray:
         """Indices of the nodes a mission flies through: the simplified waypoints when the path has them
         (:attr:`mission`), else :meth:`waypoints`; :attr:`mission_error` when no mission fits."""

@@ -23,8 +23,7 @@ def render(path: PlannedPath) -> bytes:
     a, b = path.lonlat_or_xy()
     ll = path.lon is not None
     names = ("lon", "lat") if ll else ("x", "y")
-    d = np.concatenate([[0.0], np.cumsum(np.sqrt(np.diff(path.x) ** 2 + np.diff(path.y) ** 2
-                                                 + np.diff(path.amsl) ** 2))])
+    d = path.distance_m
     wp = np.zeros(path.n_nodes, bool)
     if path.mission_error is None:  # a path with no mission within max_items has no waypoints to mark
         wp[path.mission_nodes()] = True

@@ -63,8 +63,7 @@ def document(path: PlannedPath) -> simplekml.Kml:
             lo = cls[run[0]] * CLASS_DB
             ls.name = f"SINR {lo:g} to {lo + CLASS_DB:g} dB"
             ls.style.linestyle.color, ls.style.linestyle.width = _colour(float(sinr[run].mean())), 4
-    d = np.concatenate([[0.0], np.cumsum(np.sqrt(np.diff(path.x) ** 2 + np.diff(path.y) ** 2
-                                                 + np.diff(path.amsl) ** 2))])
+    d = path.distance_m
     cells = path.serving_cell
     wps = kml.newfolder(name="waypoints")
     for n, i in enumerate(path.mission_nodes() if path.mission_error is None else ()):
