@@ -72,7 +72,8 @@ import numpy as np
 MODEL_UMA = 0
 """Kernel id of the ``uma`` path-loss model (:data:`covpath.propagation.MODELS`)."""
 MODEL_CLOSE_IN = 1
-"""Kernel id of the ``close_in`` path-loss model."""
+"""Kernel id of the log-distance family: the ``close_in`` and ``log_distance`` path-loss models (their
+intercepts are data: ``band_par[:, 4:6]``)."""
 
 _C_LIGHT = 299_792_458.0
 _KAPPA = math.log2(10.0) / 10.0  # dBm -> log2(mW)
@@ -514,8 +515,10 @@ def _atan2_deg(y, x):
 # cl, cn, g3: the band's constants (tx power included) of the LoS, NLoS and 38.901 NLoS formulas
 @nb.njit(**_FM)
 def _q_close(l2, los, cl, cn, sl, sn):
-    """Close-in model: ``PL = FSPL(1 m) + 10 n log10(d3D)``, i.e. ``q = c - (n / 2) L2``."""
-    return (cl - sl * l2) if los else (cn - sn * l2)
+    """Log-distance family: ``PL = PL0 + 10 n log10(d3D)``, i.e. ``q = c - (n / 2) L2``; NLoS never
+    stronger than LoS (for ``close_in``, whose intercepts are equal and ``n_nlos >= n_los``, the minimum is
+    always the NLoS term, bit for bit)."""
+    return (cl - sl * l2) if los else min(cn - sn * l2, cl - sl * l2)
 
 
 @nb.njit(**_FM)
@@ -553,7 +556,8 @@ def _q_exact(l2, lc, sln, h, hterm, los, cl, cn, g3, d2c, cbp, hbs):
 def _band_consts(band_model, band_fc, band_par):
     """Per band: the constants of the LoS, NLoS and 38.901 NLoS formulas (log2 mW, before tx power) and
     the close-in slopes: uma ``c_los = -kappa (28 + 20 log10 fc)``, ``c_nlos = -kappa (-17.5 + 20 log10(40 pi
-    fc / 3))``, ``c_g3 = -kappa (13.54 + 20 log10 fc)``; close_in ``c = -kappa FSPL(1 m)``, ``s = n / 2``."""
+    fc / 3))``, ``c_g3 = -kappa (13.54 + 20 log10 fc)``; the log-distance family ``c = -kappa PL0`` (its
+    intercepts ``band_par[:, 4:6]``: FSPL(1 m) for close_in), ``s = n / 2``."""
     nb_ = band_fc.shape[0]
     c_los = np.empty(nb_, np.float64)
     c_nlos = np.empty(nb_, np.float64)
@@ -563,10 +567,9 @@ def _band_consts(band_model, band_fc, band_par):
     for b in range(nb_):
         fc = band_fc[b]
         lfc = 20.0 * math.log10(fc)
-        fspl = 20.0 * math.log10(4.0 * math.pi * fc * 1e9 / _C_LIGHT)
         if band_model[b] == MODEL_CLOSE_IN:
-            c_los[b] = -_KAPPA * fspl
-            c_nlos[b] = -_KAPPA * fspl
+            c_los[b] = -_KAPPA * band_par[b, 4]
+            c_nlos[b] = -_KAPPA * band_par[b, 5]
         else:
             c_los[b] = -_KAPPA * (28.0 + lfc)
             c_nlos[b] = -_KAPPA * (-17.5 + 20.0 * math.log10(40.0 * math.pi * fc / 3.0))
@@ -646,7 +649,8 @@ def sinr_tile(
     cell_ptr (S + 1) / cell_idx: the cells of site ``s`` are ``cell_idx[cell_ptr[s]:cell_ptr[s + 1]]``
     in increasing order; cell_az, cell_tilt: (K,) deg; ant: phi3dB, A_m, theta3dB, SLA_V;
     band_model: (B,) kernel ids (MODEL_UMA, MODEL_CLOSE_IN); band_fc: GHz;
-    band_par: (B, 4) n_los, n_nlos, g_max, unused;
+    band_par: (B, 6) n_los, n_nlos, g_max, unused, and the LoS and NLoS intercepts (dB) of the
+    log-distance family;
     site_eirp: (B, S) tx power dBm per cell of the site (< -1e3: off); noise_mw: (B,);
     band_rep, noise_eff: from :func:`shared_bands`.
     far_best, far_oth, far_arg, has_far: where ``has_far``, (B, nz, ty, tx) the far cells' largest power,
@@ -1133,16 +1137,18 @@ def shared_bands(
     tx_dbm: np.ndarray,
     noise_mw: np.ndarray,
     sectored: bool,
+    pl0_db: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which bands :func:`sinr_tile` may derive from an earlier band's sums, and with which noise.
 
     Band ``b`` shares band ``r < b``'s powers when every cell's received power in ``b`` is the one in ``r``
-    times a constant ``c``: same model (``model``: (B,) kernel ids; and exponents ``n_exp[b] ==
-    n_exp[r]``, shape (B, 2), for ``close_in``), the same cells on, and tx powers ``tx_dbm`` (B, K;
-    -inf: off) differing by one constant. Then ``c = 10^((dP + dG_max - 20 log10(fc_b / fc_r)) / 10)``
-    (the path losses of both models differ by ``20 log10(fc)``; for ``uma`` except beyond the 38.901
-    breakpoint, which the kernel handles) and ``SINR_b = best_r / (other_r + N_b / c)``. Returns ``rep``
-    (B,) int64 (``rep[b] == b``: computed) and ``noise_eff`` (B,) (``N_b / c``; ``N_b`` where
+    times a constant ``c``: same model (``model``: (B,) kernel ids; and equal rows ``n_exp[b] ==
+    n_exp[r]`` (exponents, and the NLoS minus LoS intercept) for the log-distance family), the same cells
+    on, and tx powers ``tx_dbm`` (B, K; -inf: off) differing by one constant. Then ``c = 10^((dP + dG_max
+    - dPL0) / 10)`` with ``dPL0 = 20 log10(fc_b / fc_r)`` for ``uma`` (its path losses differ by that,
+    except beyond the 38.901 breakpoint, which the kernel handles) and the difference of the LoS intercepts
+    ``pl0_db`` (B,) for the log-distance family; and ``SINR_b = best_r / (other_r + N_b / c)``. Returns
+    ``rep`` (B,) int64 (``rep[b] == b``: computed) and ``noise_eff`` (B,) (``N_b / c``; ``N_b`` where
     ``rep[b] == b``).
     """
     nb_ = len(model)
@@ -1161,7 +1167,11 @@ def shared_bands(
             if np.ptp(diff) > 1e-9:
                 continue
             dg = float(g_max[b] - g_max[r]) if sectored else 0.0
-            off = float(diff[0]) + dg - 20.0 * math.log10(fc_ghz[b] / fc_ghz[r])
+            if model[b] == MODEL_UMA or pl0_db is None:
+                dpl = 20.0 * math.log10(fc_ghz[b] / fc_ghz[r])
+            else:
+                dpl = float(pl0_db[b] - pl0_db[r])
+            off = float(diff[0]) + dg - dpl
             rep[b] = r
             neff[b] = noise_mw[b] / 10.0 ** (off / 10.0)
             break

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import Field, SerializerFunctionWrapHandler, model_serializer, model_validator
 
 from covpath.city import Frozen
 from covpath.errors import InvalidInput, NotFound
@@ -42,6 +42,27 @@ class BandConfig(Frozen):
     n_los: Annotated[float, Field(gt=0.0, le=10.0)] = 2.1
     n_nlos: Annotated[float, Field(gt=0.0, le=10.0)] = 3.4
     g_max_dbi: Annotated[float, Field(ge=0.0, le=40.0, description="sector3 boresight gain")] = 17.0
+    pl0_los_db: Annotated[float, Field(ge=0.0, le=200.0, description="log_distance: LoS dB at 1 m")] | None = None
+    pl0_nlos_db: Annotated[float, Field(ge=0.0, le=200.0, description="log_distance: NLoS dB at 1 m")] | None = None
+
+    @model_validator(mode="after")
+    def _intercepts(self) -> BandConfig:
+        given = (self.pl0_los_db is not None, self.pl0_nlos_db is not None)
+        if self.model == "log_distance" and not all(given):
+            raise ValueError("the log_distance model needs pl0_los_db and pl0_nlos_db")
+        if self.model != "log_distance" and any(given):
+            raise ValueError(f"pl0_los_db and pl0_nlos_db belong to the log_distance model, not {self.model}")
+        return self
+
+    @model_serializer(mode="wrap")
+    def _omit_unused(self, handler: SerializerFunctionWrapHandler) -> dict:
+        # the intercepts only exist for log_distance: other bands (and the ids of their maps) stay as
+        # they were before the fields existed
+        out = handler(self)
+        for key in ("pl0_los_db", "pl0_nlos_db"):
+            if out.get(key, 0.0) is None:
+                del out[key]
+        return out
 
     @property
     def noise_dbm(self) -> float:

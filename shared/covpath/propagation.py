@@ -23,6 +23,12 @@ All distances in metres, ``fc`` in GHz, heights above ground in metres, results 
 IEEE Trans. Commun. 2015): ``PL = 20 log10(4 pi fc 1e9 / c) + 10 n log10(d3D / 1 m)``, ``n`` = 2.1 (LoS)
 or 3.4 (NLoS).
 
+``log_distance`` bands (calibrated, :mod:`covpath.raytrace.calibrate`): the same family with fitted
+intercepts, at every height: ``PL_LoS = PL0_LoS + 10 n_LoS log10(d3D)``, ``PL_NLoS = max(PL_LoS, PL0_NLoS
++ 10 n_NLoS log10(d3D))`` (``BandConfig.pl0_los_db``, ``n_los``, ``pl0_nlos_db``, ``n_nlos``). In the
+log-distance family (``close_in`` included) NLoS is never stronger than LoS; with close_in's defaults
+(equal intercepts, ``n_NLoS > n_LoS``) that bound never applies.
+
 ``d3D`` is clamped to >= 1 m everywhere. The LoS state comes from the horizon maps (:mod:`covpath.los`),
 never from LoS-probability formulas. No shadow fading: maps are deterministic.
 
@@ -79,11 +85,26 @@ def _uma(band: BandConfig, d2: np.ndarray, dz: np.ndarray, h: np.ndarray, hb: np
     return np.where(h > UMA_AV_MIN_H, aerial, ground)
 
 
-def _close_in(band: BandConfig, d2: np.ndarray, dz: np.ndarray, h: np.ndarray, hb: np.ndarray,
-              los: np.ndarray, d3: np.ndarray) -> np.ndarray:
-    fspl = 20.0 * np.log10(4.0 * np.pi * band.fc_ghz * 1e9 / C_LIGHT)
-    n = np.where(los, band.n_los, band.n_nlos)
-    return fspl + 10.0 * n * np.log10(d3)
+def fspl_1m_db(fc_ghz: float) -> float:
+    """Free-space path loss at 1 m, ``20 log10(4 pi fc / c)`` (dB)."""
+    return 20.0 * float(np.log10(4.0 * np.pi * fc_ghz * 1e9 / C_LIGHT))
+
+
+def intercepts_db(band: BandConfig) -> tuple[float, float]:
+    """LoS and NLoS intercepts ``PL0`` (dB at 1 m) of a log-distance-family band (NaN for ``uma``)."""
+    if band.model == "close_in":
+        return fspl_1m_db(band.fc_ghz), fspl_1m_db(band.fc_ghz)
+    if band.model == "log_distance":
+        return float(band.pl0_los_db), float(band.pl0_nlos_db)
+    return float("nan"), float("nan")
+
+
+def _log_distance(band: BandConfig, d2: np.ndarray, dz: np.ndarray, h: np.ndarray, hb: np.ndarray,
+                  los: np.ndarray, d3: np.ndarray) -> np.ndarray:
+    a_los, a_nlos = intercepts_db(band)
+    lg = np.log10(d3)
+    pl_los = a_los + 10.0 * band.n_los * lg
+    return np.where(los, pl_los, np.maximum(pl_los, a_nlos + 10.0 * band.n_nlos * lg))
 
 
 @dataclass(frozen=True)
@@ -104,11 +125,14 @@ MODELS: dict[str, PropagationModel] = {
     for m in (
         PropagationModel("uma", 0, ("fc_ghz",), _uma,
                          "3GPP TR 36.777 Annex B UMa-AV above 22.5 m, TR 38.901 UMa below"),
-        PropagationModel("close_in", 1, ("fc_ghz", "n_los", "n_nlos"), _close_in,
+        PropagationModel("close_in", 1, ("fc_ghz", "n_los", "n_nlos"), _log_distance,
                          "close-in free-space reference distance (MacCartney, Rappaport et al. 2015)"),
+        PropagationModel("log_distance", 1, ("pl0_los_db", "n_los", "pl0_nlos_db", "n_nlos"), _log_distance,
+                         "log-distance model fitted to ray-traced planes (covpath.raytrace.calibrate)"),
     )
 }
 """The path-loss models by name. Kernel ids are :data:`covpath._kernels.MODEL_UMA` and ``MODEL_CLOSE_IN``
+(the log-distance family, ``close_in`` and ``log_distance``)
 (written as numbers so that the band models do not import numba; ``tests/core/test_propagation.py``
 checks that they agree)."""
 

@@ -43,7 +43,7 @@ from covpath.antennas import AntennaModel, sector_gain_db
 from covpath.bands import BandConfig
 from covpath.city import CONTENT_ID, Area, City, Frozen
 from covpath.errors import InputTooLarge
-from covpath.propagation import MODELS, path_loss_db
+from covpath.propagation import MODELS, intercepts_db, path_loss_db
 
 MODEL_VERSION = "4"
 """Bumped whenever a change alters computed values; part of every map id. 4: the SINR kernels without
@@ -291,19 +291,22 @@ class TileContext:
         self.site_tx = site_tx
         self.noise = np.array([noise_mw(b) for b in bands], np.float64)
         self.band_model = np.array([MODELS[b.model].kernel_id for b in bands], np.int64)
+        pl0 = np.array([intercepts_db(b) for b in bands], np.float64)
         self.rep, self.noise_eff = _kernels.shared_bands(
             self.band_model,
             np.array([b.fc_ghz for b in bands]),
-            np.array([[b.n_los, b.n_nlos] for b in bands]),
+            np.array([[b.n_los, b.n_nlos, p[1] - p[0]] for b, p in zip(bands, pl0, strict=True)]),
             np.array([b.g_max_dbi for b in bands]),
             tx_dbm,
             self.noise,
             self.sectored,
+            pl0[:, 0],
         )
         ant = spec.antenna
         self.ant = np.array([ant.phi3db_deg, ant.a_m_db, ant.theta3db_deg, ant.sla_v_db], np.float64)
         self.band_fc = np.array([b.fc_ghz for b in bands], np.float64)
-        self.band_par = np.array([[b.n_los, b.n_nlos, b.g_max_dbi, 0.0] for b in bands], np.float64)
+        self.band_par = np.array(
+            [[b.n_los, b.n_nlos, b.g_max_dbi, 0.0, *p] for b, p in zip(bands, pl0, strict=True)], np.float64)
         self._coarse: np.ndarray | None = None  # block-maximum DSM of the coarse tier, made on first use
         self.res = spec.resolution_m
         self.dsm, self.ground = coarse_rasters(city, self.res)
@@ -542,6 +545,44 @@ def compute_tile(
     return TileContext(city, spec, grid).compute(tile)
 
 
+def cell_powers_dbm(
+    city: City, spec: MapSpec, band: BandConfig, rows: np.ndarray, cols: np.ndarray, z: np.ndarray,
+    horizon: np.ndarray,
+) -> np.ndarray:
+    """Float64 received power (dBm) of every cell at DSM pixels ``(rows, cols)`` and altitudes ``z`` (m).
+
+    ``rows``, ``cols`` (integer, absolute in the DSM) and ``z`` broadcast to one shape ``S``; ``horizon``
+    ``(n_sites, *S)`` holds each site's horizon height there. Returns ``(n_cells, *S)``: ``P_tx + G - PL``
+    (the module docstring), ``-inf`` for cells off in ``band``."""
+    rr, cc, zz = np.broadcast_arrays(np.asarray(rows), np.asarray(cols), np.asarray(z, dtype=np.float64))
+    g = city.ground[rr, cc].astype(np.float64)
+    sites, hbs = _site_arrays(city)
+    cells = cells_of(city, spec.antenna)
+    eirp = cell_tx_power(city, cells, (band,))[0]
+    out = np.empty((len(cells.site), *zz.shape))
+    for k, s in enumerate(cells.site):
+        sc, sr, zs = sites[s]
+        d2 = np.hypot(cc - sc, rr - sr)
+        los = zz >= horizon[s]
+        pl = path_loss_db(band, d2, zs - zz, zz - g, hbs[s], los)
+        gain = 0.0
+        if spec.antenna.kind == "sector3":
+            bearing = np.degrees(np.arctan2(cc - sc, -(rr - sr)))
+            theta = np.degrees(np.arctan2(zs - zz, d2))
+            gain = sector_gain_db(spec.antenna, band.g_max_dbi, bearing - cells.azimuth[k], theta,
+                                  cells.tilt[k])
+        out[k] = eirp[k] + gain - pl
+    return out
+
+
+def sinr_of(power_dbm: np.ndarray, band: BandConfig) -> tuple[np.ndarray, np.ndarray]:
+    """SINR (dB) and serving cell (index of the strongest) from per-cell powers ``(n_cells, ...)``."""
+    p = 10.0 ** (power_dbm / 10.0)
+    best = p.max(axis=0)
+    sinr = 10.0 * np.log10(best / (p.sum(axis=0) - best + noise_mw(band)))
+    return sinr, p.argmax(axis=0)
+
+
 def sinr_reference(
     city: City, spec: MapSpec, grid: VolumeGrid, horizon: np.ndarray, rows: np.ndarray, cols: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -551,34 +592,17 @@ def sinr_reference(
     ``(n_bands, nz, n_points)``. Slow; for tests and for documentation of the model.
     """
     a = grid.area
-    rr = np.asarray(rows) + a.row0
-    cc = np.asarray(cols) + a.col0
+    rows, cols = np.asarray(rows), np.asarray(cols)
+    rr = (rows + a.row0)[None]
+    cc = (cols + a.col0)[None]
     z = grid.z.astype(np.float64)[:, None]
-    g = city.ground[rr, cc].astype(np.float64)[None]
-    top = city.dsm[rr, cc].astype(np.float64)[None]
-    sites, hbs = _site_arrays(city)
-    cells = cells_of(city, spec.antenna)
-    eirp = cell_tx_power(city, cells, spec.bands)
-    sinr = np.empty((len(spec.bands), grid.nz, len(rr)))
-    serv = np.empty((len(spec.bands), grid.nz, len(rr)), np.int16)
+    hor = np.broadcast_to(horizon[:, rows, cols].astype(np.float64)[:, None, :],
+                          (horizon.shape[0], grid.nz, len(rows)))
+    inside = z < city.dsm[rr, cc].astype(np.float64)
+    sinr = np.empty((len(spec.bands), grid.nz, len(rows)))
+    serv = np.empty((len(spec.bands), grid.nz, len(rows)), np.int16)
     for b, band in enumerate(spec.bands):
-        p = np.empty((len(cells.site), grid.nz, len(rr)))
-        for k, s in enumerate(cells.site):
-            sc, sr, zs = sites[s]
-            d2 = np.hypot(cc - sc, rr - sr)[None]
-            los = z >= horizon[s][np.asarray(rows), np.asarray(cols)].astype(np.float64)[None]
-            pl = path_loss_db(band, d2, zs - z, z - g, hbs[s], los)
-            gain = 0.0
-            if spec.antenna.kind == "sector3":
-                bearing = np.degrees(np.arctan2(cc - sc, -(rr - sr)))[None]
-                theta = np.degrees(np.arctan2(zs - z, d2))
-                gain = sector_gain_db(spec.antenna, band.g_max_dbi, bearing - cells.azimuth[k], theta,
-                                      cells.tilt[k])
-            p[k] = 10.0 ** ((eirp[b, k] + gain - pl) / 10.0)
-        best = p.max(axis=0)
-        serv[b] = p.argmax(axis=0)
-        sinr[b] = 10.0 * np.log10(best / (p.sum(axis=0) - best + noise_mw(band)))
-        inside = z < top
+        sinr[b], serv[b] = sinr_of(cell_powers_dbm(city, spec, band, rr, cc, z, hor), band)
         sinr[b][inside] = np.nan
         serv[b][inside] = -1
     return sinr, serv

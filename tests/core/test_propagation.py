@@ -111,10 +111,26 @@ def test_models_are_one_registry() -> None:
     from covpath.bands import BandConfig
     from covpath.propagation import MODELS
 
-    assert list(MODELS) == ["uma", "close_in"]
+    assert list(MODELS) == ["uma", "close_in", "log_distance"]
     assert MODELS["uma"].kernel_id == _kernels.MODEL_UMA
-    assert MODELS["close_in"].kernel_id == _kernels.MODEL_CLOSE_IN
+    assert MODELS["close_in"].kernel_id == MODELS["log_distance"].kernel_id == _kernels.MODEL_CLOSE_IN
     for m in MODELS.values():
         assert all(p in BandConfig.model_fields for p in m.params) and m.source
     with pytest.raises(pydantic.ValidationError, match="uma"):  # the choices are the registry's
         BandConfig(id="x", fc_ghz=2.0, bandwidth_mhz=20.0, tx_power_dbm=40.0, model="cost231")
+
+
+def test_log_distance_is_the_fitted_family() -> None:
+    b = BandConfig(id="cal", fc_ghz=3.5, bandwidth_mhz=100, tx_power_dbm=53, model="log_distance",
+                   pl0_los_db=40.0, n_los=2.0, pl0_nlos_db=30.0, n_nlos=3.5)
+    # 40 + 20 log10(100) in LoS; NLoS 30 + 35 log10(d) but never below the LoS loss
+    assert pl(b, 100.0, 0.0, 50.0, 25.0, True) == pytest.approx(80.0, abs=1e-9)
+    assert pl(b, 100.0, 0.0, 50.0, 25.0, False) == pytest.approx(100.0, abs=1e-9)
+    assert pl(b, 2.0, 0.0, 50.0, 25.0, False) == pytest.approx(40.0 + 20 * math.log10(2.0), abs=1e-9)
+    assert BandConfig.model_validate_json(b.model_dump_json()) == b
+    with pytest.raises(ValueError, match="pl0_los_db"):
+        BandConfig(id="cal", fc_ghz=3.5, bandwidth_mhz=100, tx_power_dbm=53, model="log_distance")
+    with pytest.raises(ValueError, match="log_distance"):
+        BandConfig(id="x", fc_ghz=3.5, bandwidth_mhz=100, tx_power_dbm=53, model="uma", pl0_los_db=40.0)
+    # the other models' JSON (and so their map ids) has no intercepts
+    assert "pl0_los_db" not in DEFAULT_BANDS["nr3500"].model_dump(mode="json")

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from covpath.antennas import AntennaModel
-from covpath.bands import DEFAULT_BANDS
+from covpath.bands import DEFAULT_BANDS, BandConfig
 from covpath.city import Area, City, CityMeta, Site
 from covpath.demo import demo_city
 from covpath.los import horizon_heights
-from covpath.propagation import MODELS, path_loss_db
+from covpath.propagation import path_loss_db
 from covpath.volume import FarField, MapSpec, TileContext, VolumeGrid, compute_tile, noise_mw, sinr_reference
 
 BANDS = tuple(DEFAULT_BANDS.values())
@@ -126,8 +126,6 @@ def test_partial_tiles_of_odd_size_match_float64(city: City) -> None:
 
 
 def test_band_sharing_rules(city: City) -> None:
-    from covpath import _kernels
-
     bands = list(BANDS)
 
     def rep_of(bs: list, c: City = city) -> list[int]:
@@ -142,22 +140,20 @@ def test_band_sharing_rules(city: City) -> None:
         got = sinr[:, :, rr - r0, cc - c0]
         ok = np.isfinite(ref)
         assert np.abs(ref[ok] - got[ok]).max() <= 1e-3
-        rep, _ = _kernels.shared_bands(
-            np.array([MODELS[b.model].kernel_id for b in bs]),
-            np.array([b.fc_ghz for b in bs]),
-            np.array([[b.n_los, b.n_nlos] for b in bs]),
-            np.array([b.g_max_dbi for b in bs]),
-            np.array([b.tx_power_dbm for b in bs]),
-            np.array([noise_mw(b) for b in bs]),
-            False,
-        )
-        return list(rep)
+        return list(TileContext(c, spec, grid).rep)
 
     # nr3500 is lte1800 times a constant: derived from its sums; mmw28 has its own exponents
     assert rep_of(bands) == [0, 0, 2]
     # another close-in band with other exponents is not shared either
     other = bands[2].model_copy(update={"id": "mmw39", "fc_ghz": 39.0, "n_nlos": 3.0})
     assert rep_of([*bands, other]) == [0, 0, 2, 3]
+    # calibrated bands: shared when the exponents and the NLoS - LoS intercept agree (the kernel still
+    # matches the float64 model, NLoS bound included: 38 + 35 log10 d is below the LoS loss up to 4.6 m)
+    cal = BandConfig(id="cal35", fc_ghz=3.5, bandwidth_mhz=100, tx_power_dbm=53, model="log_distance",
+                     pl0_los_db=45.0, n_los=2.0, pl0_nlos_db=38.0, n_nlos=3.0)
+    cal2 = cal.model_copy(update={"id": "cal18", "fc_ghz": 1.8, "pl0_los_db": 40.0, "pl0_nlos_db": 33.0})
+    cal3 = cal2.model_copy(update={"id": "cal19", "pl0_nlos_db": 34.0})
+    assert rep_of([cal, cal2, cal3]) == [0, 0, 2]
 
 
 def test_breakpoint_region_near_the_ground() -> None:
