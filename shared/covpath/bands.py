@@ -27,6 +27,7 @@ from covpath.errors import InvalidInput, NotFound
 from covpath.propagation import MODELS
 
 THERMAL_NOISE_DBM_HZ = -174.0
+Intercept = Annotated[float, Field(ge=0.0, le=200.0, description="log_distance only: path loss at 1 m, dB")]
 
 
 class BandConfig(Frozen):
@@ -42,8 +43,8 @@ class BandConfig(Frozen):
     n_los: Annotated[float, Field(gt=0.0, le=10.0)] = 2.1
     n_nlos: Annotated[float, Field(gt=0.0, le=10.0)] = 3.4
     g_max_dbi: Annotated[float, Field(ge=0.0, le=40.0, description="sector3 boresight gain")] = 17.0
-    pl0_los_db: Annotated[float, Field(ge=0.0, le=200.0, description="log_distance: LoS dB at 1 m")] | None = None
-    pl0_nlos_db: Annotated[float, Field(ge=0.0, le=200.0, description="log_distance: NLoS dB at 1 m")] | None = None
+    pl0_los_db: Intercept | None = None
+    pl0_nlos_db: Intercept | None = None
 
     @model_validator(mode="after")
     def _intercepts(self) -> BandConfig:
