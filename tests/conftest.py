@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from geoid_support import find_egm96
+from debian_support import find_egm96, find_llvm19
 
 from covpath.bands import DEFAULT_BANDS
 from covpath.city import City
@@ -59,3 +59,19 @@ def without_geoid(monkeypatch: pytest.MonkeyPatch) -> None:
 
     monkeypatch.delenv("COVPATH_GEOID_DIR", raising=False)
     monkeypatch.setattr(geoid, "_candidates", lambda: [])
+
+
+@pytest.fixture(scope="session")
+def llvm19(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """libLLVM 19 for Sionna RT's CPU backend (``DRJIT_LIBLLVM_PATH`` set for the session), or a skip
+    saying why. The ``raytrace`` extra is installed by ``make test``."""
+    import importlib.util
+    import os
+
+    if importlib.util.find_spec("sionna") is None or importlib.util.find_spec("mitsuba") is None:
+        pytest.skip("the raytrace extra (sionna-rt) is not installed: pip install 'covpath[raytrace]'")
+    found = find_llvm19(tmp_path_factory.getbasetemp() / "libllvm19")
+    if found is None:
+        pytest.skip("no libLLVM 19: Debian's libllvm19 is not installed and cannot be downloaded here")
+    os.environ["DRJIT_LIBLLVM_PATH"] = found
+    return found

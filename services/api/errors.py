@@ -32,6 +32,7 @@ from covpath.errors import (
     NoFeasiblePath,
     NotFound,
     OutsideArea,
+    Unavailable,
 )
 
 log = logging.getLogger("covpath.api")
@@ -104,6 +105,7 @@ ERROR_STATUS: dict[type[BaseException], int] = {
     NoFeasiblePath: 422,
     NotFound: 404,
     MapNotReady: 409,
+    Unavailable: 501,
     CovpathError: 400,
     # the service's own
     MissingApiKey: 401,
@@ -136,6 +138,7 @@ _TITLES: dict[type[BaseException], str] = {
     NoFeasiblePath: "No feasible path",
     NotFound: "Not found",
     MapNotReady: "Map not ready",
+    Unavailable: "Not available on this server",
     CovpathError: "Bad request",
     RequestValidationError: "Invalid request",
     pydantic.ValidationError: "Invalid request",

@@ -72,3 +72,9 @@ class NoFeasiblePath(CovpathError):
     """No path through feasible voxels connects the start and the goal."""
 
     code = "no-feasible-path"
+
+
+class Unavailable(CovpathError):
+    """An optional part this request needs is not installed (the ``raytrace`` extra, libLLVM 19)."""
+
+    code = "unavailable"

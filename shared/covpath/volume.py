@@ -545,34 +545,68 @@ def compute_tile(
     return TileContext(city, spec, grid).compute(tile)
 
 
-def cell_powers_dbm(
+@dataclass(frozen=True)
+class Links:
+    """The model's geometry of every (cell, point) link, independent of the path-loss parameters: arrays
+    ``(n_cells, *S)`` of horizontal distance ``d2`` and altitude difference ``dz`` (antenna minus point,
+    m), the point's height above its ground ``h_ut``, the antenna's ``h_bs`` (m), the LoS state and
+    ``base_dbm``, tx power plus antenna gain (dBm; ``-inf`` for cells off)."""
+
+    d2: np.ndarray
+    dz: np.ndarray
+    h_ut: np.ndarray
+    h_bs: np.ndarray
+    los: np.ndarray
+    base_dbm: np.ndarray
+
+    @property
+    def d3(self) -> np.ndarray:
+        """3D distance (m), at least 1 m (as every path-loss model takes it)."""
+        return np.maximum(np.sqrt(self.d2**2 + self.dz**2), 1.0)
+
+    def power_dbm(self, band: BandConfig) -> np.ndarray:
+        """Received power ``P_tx + G - PL`` (dBm) of every link under ``band``'s path-loss model."""
+        return self.base_dbm - path_loss_db(band, self.d2, self.dz, self.h_ut, self.h_bs, self.los)
+
+
+def links_at(
     city: City, spec: MapSpec, band: BandConfig, rows: np.ndarray, cols: np.ndarray, z: np.ndarray,
     horizon: np.ndarray,
-) -> np.ndarray:
-    """Float64 received power (dBm) of every cell at DSM pixels ``(rows, cols)`` and altitudes ``z`` (m).
+) -> Links:
+    """The :class:`Links` of every cell to DSM pixels ``(rows, cols)`` at altitudes ``z`` (m).
 
     ``rows``, ``cols`` (integer, absolute in the DSM) and ``z`` broadcast to one shape ``S``; ``horizon``
-    ``(n_sites, *S)`` holds each site's horizon height there. Returns ``(n_cells, *S)``: ``P_tx + G - PL``
-    (the module docstring), ``-inf`` for cells off in ``band``."""
+    ``(n_sites, *S)`` holds each site's horizon height there."""
     rr, cc, zz = np.broadcast_arrays(np.asarray(rows), np.asarray(cols), np.asarray(z, dtype=np.float64))
     g = city.ground[rr, cc].astype(np.float64)
     sites, hbs = _site_arrays(city)
     cells = cells_of(city, spec.antenna)
     eirp = cell_tx_power(city, cells, (band,))[0]
-    out = np.empty((len(cells.site), *zz.shape))
+    shape = (len(cells.site), *zz.shape)
+    d2, dz, los, base = np.empty(shape), np.empty(shape), np.empty(shape, bool), np.empty(shape)
     for k, s in enumerate(cells.site):
         sc, sr, zs = sites[s]
-        d2 = np.hypot(cc - sc, rr - sr)
-        los = zz >= horizon[s]
-        pl = path_loss_db(band, d2, zs - zz, zz - g, hbs[s], los)
+        d2[k] = np.hypot(cc - sc, rr - sr)
+        dz[k] = zs - zz
+        los[k] = zz >= horizon[s]
         gain = 0.0
         if spec.antenna.kind == "sector3":
             bearing = np.degrees(np.arctan2(cc - sc, -(rr - sr)))
-            theta = np.degrees(np.arctan2(zs - zz, d2))
+            theta = np.degrees(np.arctan2(dz[k], d2[k]))
             gain = sector_gain_db(spec.antenna, band.g_max_dbi, bearing - cells.azimuth[k], theta,
                                   cells.tilt[k])
-        out[k] = eirp[k] + gain - pl
-    return out
+        base[k] = eirp[k] + gain
+    h_bs = np.broadcast_to(hbs[cells.site].reshape((-1,) + (1,) * zz.ndim), shape)
+    return Links(d2, dz, np.broadcast_to(zz - g, shape), h_bs, los, base)
+
+
+def cell_powers_dbm(
+    city: City, spec: MapSpec, band: BandConfig, rows: np.ndarray, cols: np.ndarray, z: np.ndarray,
+    horizon: np.ndarray,
+) -> np.ndarray:
+    """Float64 received power (dBm) of every cell at DSM pixels ``(rows, cols)`` and altitudes ``z`` (m)
+    (arguments as :func:`links_at`): ``(n_cells, *S)``, ``P_tx + G - PL`` (the module docstring)."""
+    return links_at(city, spec, band, rows, cols, z, horizon).power_dbm(band)
 
 
 def sinr_of(power_dbm: np.ndarray, band: BandConfig) -> tuple[np.ndarray, np.ndarray]:

@@ -19,7 +19,7 @@ from services.procs import Stack
 
 @pytest.fixture(scope="session")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
-    from geoid_support import find_egm96
+    from debian_support import find_egm96
 
     geoid_dir = find_egm96(tmp_path_factory.getbasetemp() / "proj-data")  # intents need it; else they 422
     with session_stack(tmp_path_factory.mktemp("stack"), geoid_dir) as s:
