@@ -105,7 +105,8 @@ def _start(t: _Terms) -> np.ndarray:
         if ok.sum() < 10:
             out += [40.0, 2.0] if sel is t.los_c else [40.0, 3.0]
             continue
-        slope, icpt = np.polyfit(t.lg_mean[ok], t.rt_pl[ok], 1)
+        x = t.lg_mean[ok].astype(np.float64)
+        (slope, icpt), *_ = np.linalg.lstsq(np.stack((x, np.ones_like(x)), axis=1), t.rt_pl[ok], rcond=None)
         out += [float(icpt), float(np.clip(slope / 10.0, 1.0, 6.0))]
     return np.array(out)
 
