@@ -17,6 +17,8 @@ plane cells (:mod:`covpath.raytrace.planes`:
 covpath's the linear mean over the cell's sample points). Start: least-squares lines through the
 ray-traced path loss of the links some ray reached, LoS and NLoS apart (against log10 of the mean
 distance); then Nelder-Mead on ``J`` (scipy), bounded to ``1 <= n <= 6`` and ``0 <= PL0 <= 200`` dB.
+Over more than :data:`MAX_FIT_LINKS` link samples (cells x plane cells x heights x samples) the fit
+takes every ``k``-th plane cell; the held-out check always takes all of them.
 The fit evaluates the model from precomputed link terms (log10 d3D, LoS, tx power + antenna gain);
 the held-out check goes through the reference path loss (:func:`covpath.propagation.path_loss_db`), so
 the two agree or the check shows it.
@@ -41,6 +43,8 @@ from covpath.raytrace.planes import RaytracedPlanes, model_links, model_powers_d
 from covpath.volume import MapSpec, noise_mw
 
 _LN10 = float(np.log(10.0))
+MAX_FIT_LINKS = 30_000_000
+"""Link samples the fit holds (about 300 MB); larger areas fit on a regular subset of the plane cells."""
 BOUNDS = ((0.0, 200.0), (1.0, 6.0), (0.0, 200.0), (1.0, 6.0))
 """Bounds of ``(PL0_LoS, n_LoS, PL0_NLoS, n_NLoS)``."""
 
@@ -67,10 +71,14 @@ def _terms(city: City, spec: MapSpec, planes: RaytracedPlanes, heights: tuple[fl
     parts: dict[str, list[np.ndarray]] = {
         k: [] for k in ("lg", "los", "base", "target", "best", "rt_pl", "lg_mean", "los_c")}
     idx = [planes.settings.heights.index(h) for h in heights]
+    g = planes.grid
+    n_links = len(planes.cell_ids) * g.ny * g.nx * len(heights) * samples * samples
+    stride = max(1, -(-n_links // MAX_FIT_LINKS))  # every stride-th plane cell (row-major) on large areas
+    take = (np.arange(g.ny * g.nx).reshape(g.ny, g.nx) % stride) == 0
     for h, sl, links, los_c in model_links(city, spec, band, planes.grid, tuple(planes.settings.heights[i]
                                                                                  for i in idx), samples):
         hp = idx[h]
-        ok = planes.valid[hp][sl] & np.isfinite(s_rt[hp][sl])
+        ok = planes.valid[hp][sl] & np.isfinite(s_rt[hp][sl]) & take[sl]
         lg = np.log10(links.d3)[:, ok].astype(np.float32)
         base = links.base_dbm[:, ok]
         parts["lg"].append(lg)

@@ -40,6 +40,8 @@ from covpath.errors import InvalidInput, NotFound
 from covpath.volume import Links, MapSpec, cell_tx_power, cells_of, links_at, noise_mw
 
 MAX_HEIGHTS = 8
+MAX_VALUES = 200_000_000
+"""Largest ``heights x cells x plane cells`` of one solve (800 MB of float32 path gains)."""
 
 
 class RaytraceSettings(Frozen):
@@ -218,16 +220,22 @@ def _horizon_at(city: City, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     return hor[:, rows - r0, cols - c0]
 
 
+HORIZON_FLOATS = 50_000_000
+"""Horizon heights held at once while evaluating the model on the planes (200 MB)."""
+
+
 def model_links(
     city: City, spec: MapSpec, band: BandConfig, grid: PlaneGrid, heights: tuple[float, ...],
-    samples: int = 3, strip: int = 32,
+    samples: int = 3,
 ) -> Iterator[tuple[int, slice, Links, np.ndarray]]:
-    """covpath's links on the planes, ``strip`` cell rows at a time (so only one strip's horizons are
-    held): yields ``(height index, cell-row slice, links (K, rows, nx, samples^2), LoS at the cell
-    centres (K, rows, nx))``."""
+    """covpath's links on the planes (the exact model at 1 m: no far field, whatever the map's
+    ``resolution_m``), a strip of cell rows at a time so that the horizons held stay under
+    :data:`HORIZON_FLOATS`: yields ``(height index, cell-row slice, links (K, rows, nx, samples^2), LoS at
+    the cell centres (K, rows, nx))``."""
     rs, cs = grid.samples(samples)
     rc, cc = grid.centres()
     sites = cells_of(city, spec.antenna).site
+    strip = max(1, HORIZON_FLOATS // (len(city.meta.sites) * grid.cell_m * grid.cell_m * grid.nx))
     for i0 in range(0, grid.ny, strip):
         sl = slice(i0, min(i0 + strip, grid.ny))
         r, c = rs[sl], cs[sl]

@@ -34,9 +34,9 @@ import numpy as np
 from covpath.antennas import AntennaModel
 from covpath.bands import BandConfig
 from covpath.city import City
-from covpath.errors import InvalidInput, Unavailable
+from covpath.errors import InputTooLarge, InvalidInput, Unavailable
 from covpath.raytrace.mesh import CityMesh, city_mesh
-from covpath.raytrace.planes import PlaneGrid, RaytracedPlanes, RaytraceSettings, cell_tx_dbm
+from covpath.raytrace.planes import MAX_VALUES, PlaneGrid, RaytracedPlanes, RaytraceSettings, cell_tx_dbm
 from covpath.volume import MapSpec, cells_of
 
 MATERIALS = {"terrain": "asphalt_concrete", "roof": "concrete", "wall": "brick"}
@@ -193,6 +193,13 @@ def raytrace(
     top = max(settings.heights)
     if top > spec.top_agl:
         raise InvalidInput(f"{top:g} m is above the map's top ({spec.top_agl:g} m above ground)", "heights")
+    grid = PlaneGrid.of_map(spec, settings.cell_m)
+    cells = cells_of(city, spec.antenna)
+    n_values = len(settings.heights) * len(cells.site) * grid.ny * grid.nx
+    if n_values > MAX_VALUES:
+        raise InputTooLarge(f"{len(settings.heights)} heights x {len(cells.site)} cells x {grid.ny} x "
+                            f"{grid.nx} plane cells = {n_values:.3g} path gains; the limit is "
+                            f"{MAX_VALUES:.3g}: larger cells or fewer heights", "cell_m")
     say = progress or (lambda _msg: None)
     mi, dr, rt = _sionna()
     t0 = time.perf_counter()
@@ -201,10 +208,8 @@ def raytrace(
     scene = _scene(mi, rt, mesh, band)
     t_mesh = time.perf_counter() - t0
     say(f"mesh: {mesh.n_triangles} triangles ({t_mesh:.1f} s)")
-    grid = PlaneGrid.of_map(spec, settings.cell_m)
     verts, faces = measurement_surface(city, grid, settings.heights)
     surface = _mi_mesh(mi, "planes", verts, faces)
-    cells = cells_of(city, spec.antenna)
     sites = city.site_grid()
     tx_dbm = cell_tx_dbm(city, spec, band)
     pos = np.stack((sites[cells.site, 0], -sites[cells.site, 1], sites[cells.site, 2]), axis=1)
