@@ -55,6 +55,8 @@ def main() -> int:
     ap.add_argument("--store", default="data/store")
     ap.add_argument("--rays", type=float, default=1e8)
     ap.add_argument("--pairs", type=int, default=3000)
+    ap.add_argument("--sector3-rays", type=float, default=1e7,
+                    help="rays of the sector3 check (nr3500 only, no calibration); 0 skips it")
     ap.add_argument("--write", action="store_true", help="write bench/RESULTS.md")
     args = ap.parse_args()
     store = Store(args.store)
@@ -112,6 +114,18 @@ def main() -> int:
                 cells.append("-" if val is None else fmt.format(val * scale))
             md.append(f"| {v.name} | " + " | ".join(cells) + " |")
         md.append("")
+    if args.sector3_rays:
+        from covpath.cli._common import map_spec
+
+        spec3 = map_spec(cmap.city, antenna="sector3")
+        store.build_map(cmap.city, spec3)
+        m3 = store.open_map(spec3.map_id)
+        st3 = RaytraceSettings(heights=HEIGHTS, rays=int(args.sector3_rays))
+        planes, how = _planes(store, m3, "nr3500", st3)
+        res = compare(m3.city, m3.spec, planes)
+        md += [f"### nr3500 with `sector3` antennas (57 cells; map `{spec3.map_id}`), {st3.rays:.0e} rays",
+               "", f"Ray tracing ({how}): {planes.info['total_s']:.0f} s. covpath's sector pattern is "
+               "registered with Sionna RT, so both sides use the same antennas.", "", table(res["rows"]), ""]
     return publish(SECTION, "\n".join(md), args.write)
 
 
