@@ -1137,7 +1137,7 @@ def shared_bands(
     tx_dbm: np.ndarray,
     noise_mw: np.ndarray,
     sectored: bool,
-    pl0_db: np.ndarray | None = None,
+    pl0_db: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which bands :func:`sinr_tile` may derive from an earlier band's sums, and with which noise.
 
@@ -1167,7 +1167,7 @@ def shared_bands(
             if np.ptp(diff) > 1e-9:
                 continue
             dg = float(g_max[b] - g_max[r]) if sectored else 0.0
-            if model[b] == MODEL_UMA or pl0_db is None:
+            if model[b] == MODEL_UMA:
                 dpl = 20.0 * math.log10(fc_ghz[b] / fc_ghz[r])
             else:
                 dpl = float(pl0_db[b] - pl0_db[r])

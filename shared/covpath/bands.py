@@ -53,6 +53,8 @@ class BandConfig(Frozen):
             raise ValueError("the log_distance model needs pl0_los_db and pl0_nlos_db")
         if self.model != "log_distance" and any(given):
             raise ValueError(f"pl0_los_db and pl0_nlos_db belong to the log_distance model, not {self.model}")
+        if self.model == "close_in" and self.n_nlos < self.n_los:
+            raise ValueError("close_in needs n_nlos >= n_los (NLoS never stronger than LoS)")
         return self
 
     @model_serializer(mode="wrap")

@@ -609,12 +609,14 @@ def cell_powers_dbm(
     return links_at(city, spec, band, rows, cols, z, horizon).power_dbm(band)
 
 
-def sinr_of(power_dbm: np.ndarray, band: BandConfig) -> tuple[np.ndarray, np.ndarray]:
-    """SINR (dB) and serving cell (index of the strongest) from per-cell powers ``(n_cells, ...)``."""
+def sinr_of(power_dbm: np.ndarray, band: BandConfig, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """SINR (dB) and serving cell (index of the strongest) over the cell axis ``axis`` of per-cell powers
+    (dBm; ``-inf``: no power; SINR ``-inf`` where no cell has any)."""
     p = 10.0 ** (power_dbm / 10.0)
-    best = p.max(axis=0)
-    sinr = 10.0 * np.log10(best / (p.sum(axis=0) - best + noise_mw(band)))
-    return sinr, p.argmax(axis=0)
+    best = p.max(axis=axis)
+    with np.errstate(divide="ignore"):
+        sinr = 10.0 * np.log10(best / (p.sum(axis=axis) - best + noise_mw(band)))
+    return sinr, p.argmax(axis=axis)
 
 
 def sinr_reference(

@@ -9,7 +9,7 @@ import pytest
 from covpath.city import City
 from covpath.cli import main
 from covpath.cli._common import map_spec
-from covpath.raytrace.planes import load_planes, stored_bands
+from covpath.raytrace.planes import load_planes
 from covpath.store import Store
 
 
@@ -29,7 +29,6 @@ def test_raytrace_compare_calibrate(llvm19: str, small_city: City, tmp_path: Pat
     m = ["--map", spec.map_id, "--band", "nr3500"]
     code, out, _ = _run(capsys, *s, "raytrace", *m, "--heights", "90,30,60", "--rays", "1e5")
     assert code == 0 and "ray-traced 3 plane(s) of 40 x 40 cells, 4 transmitters" in out
-    assert stored_bands(store, spec) == ["nr3500"]
     planes = load_planes(store, spec, "nr3500")
     assert planes.settings.heights == (30.0, 60.0, 90.0) and planes.info["versions"]["sionna-rt"]
     assert planes.path_gain.shape == (3, 4, 40, 40) and (planes.path_gain.max(axis=1) > 0).mean() > 0.99
@@ -44,10 +43,15 @@ def test_raytrace_compare_calibrate(llvm19: str, small_city: City, tmp_path: Pat
     fig = tmp_path / "cmp.png"
     code, out, _ = _run(capsys, *s, "compare", *m, "--figure", str(fig))
     assert code == 0 and "| LoS agreement (%) |" in out and fig.stat().st_size > 10_000
+    code, _, err = _run(capsys, *s, "compare", *m, "--figure", str(tmp_path / "no" / "such" / "x.png"))
+    assert code == 2 and err.startswith("error: figure: ")
+    code, _, err = _run(capsys, *s, "calibrate", *m, "--fit", "30,60", "--test", "60")
+    assert code == 2 and err.startswith("error: test: ")
 
-    code, out, _ = _run(capsys, *s, "calibrate", *m, "--fit", "30,90", "--test", "60")
-    cal_id = out.strip().splitlines()[-1]
-    assert code == 0 and "PL_LoS = " in out and "held out, calibrated:" in out
+    code, out, _ = _run(capsys, *s, "calibrate", *m, "--json")  # fits on 30 and 90 m, checks on 60 m
+    res = json.loads(out)
+    cal_id = res["map_id"]
+    assert code == 0 and res["band"]["model"] == "log_distance" and res["test_rows"][0]["height_m"] == 60.0
     cal = store.open_map(cal_id)
     assert cal_id != spec.map_id and cal.spec.band("nr3500").model == "log_distance"
     # the calibrated map reads its original's planes, under its own model
@@ -62,7 +66,9 @@ def test_bad_input_names_the_field(small_store: Store, small_city: City,
     for args, field in (
         (("raytrace", "--map", spec.map_id, "--band", "nr3500", "--rays", "1.5"), "rays"),
         (("raytrace", "--map", spec.map_id, "--band", "nr3500", "--heights", "30,x"), "heights"),
-        (("raytrace", "--map", spec.map_id, "--band", "nr3500", "--cell", "0"), "cell_m"),
+        (("raytrace", "--map", spec.map_id, "--band", "nr3500", "--cell", "0"), "cell"),
+        (("raytrace", "--map", spec.map_id, "--band", "nr3500", "--seed", "-1"), "seed"),
+        (("raytrace", "--map", spec.map_id, "--band", "nr3500", "--heights", "30,30"), "heights"),
         (("compare", "--map", spec.map_id, "--band", "lte1800"), "band"),
         (("compare", "--map", spec.map_id, "--band", "wifi"), "band"),
         (("calibrate", "--map", spec.map_id, "--band", "mmw28"), "band"),

@@ -57,10 +57,11 @@ def test_the_comparison_of_identical_planes_is_exact(small_city: City) -> None:
     pm, lm = model_powers_dbm(small_city, spec, band, planes.grid, (30.0, 60.0))
     rows = metrics(planes, pm, lm, band)
     for r in rows:
-        assert r["cells"] > 0 and r["same_serving_pct"] == 100.0 and r["los_agree_pct"] == 100.0
+        assert r["cells"] > 0 and r["unreached_cells"] == 0
+        assert r["same_serving_pct"] == 100.0 and r["los_agree_pct"] == 100.0
         assert abs(r["power_median_db"]) < 1e-4 and abs(r["sinr_median_db"]) < 1e-4
         assert r["outage_rt_pct"] == r["outage_model_pct"]
-    assert table(rows).count("\n") == 13 and "| 30 m | 60 m |" in table(rows)
+    assert table(rows).count("\n") == 14 and "| 30 m | 60 m |" in table(rows)
     with pytest.raises(InvalidInput, match="no ray-traced plane") as e:
         calibrate(small_city, spec, planes, fit=(30.0,), test=(45.0,))
     assert e.value.field == "test"

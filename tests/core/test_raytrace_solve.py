@@ -61,7 +61,7 @@ def test_refusals_name_the_field(llvm19: str, small_city: City, monkeypatch: pyt
         raytrace(small_city, spec, "lte1800", RaytraceSettings())
     assert e.value.field == "band"
     far = spec.model_copy(update={"bands": (DEFAULT_BANDS["nr3500"].model_copy(update={"fc_ghz": 60.0}),)})
-    with pytest.raises(InvalidInput, match="materials") as e:
+    with pytest.raises(InvalidInput, match="material") as e:
         raytrace(small_city, far, "nr3500", RaytraceSettings())
     monkeypatch.setenv("DRJIT_LIBLLVM_PATH", "/nonexistent/libLLVM.so")
     with pytest.raises(Unavailable, match="libllvm19") as e:

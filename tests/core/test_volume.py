@@ -147,12 +147,13 @@ def test_band_sharing_rules(city: City) -> None:
     # another close-in band with other exponents is not shared either
     other = bands[2].model_copy(update={"id": "mmw39", "fc_ghz": 39.0, "n_nlos": 3.0})
     assert rep_of([*bands, other]) == [0, 0, 2, 3]
-    # calibrated bands: shared when the exponents and the NLoS - LoS intercept agree (the kernel still
-    # matches the float64 model, NLoS bound included: 38 + 35 log10 d is below the LoS loss up to 4.6 m)
+    # calibrated bands: shared when the exponents and the NLoS - LoS intercept agree; the kernel still
+    # matches the float64 model with the NLoS bound at work (60 + 15 log10 d is below the LoS loss 40 + 25
+    # log10 d beyond 100 m, where NLoS takes the LoS loss)
     cal = BandConfig(id="cal35", fc_ghz=3.5, bandwidth_mhz=100, tx_power_dbm=53, model="log_distance",
-                     pl0_los_db=45.0, n_los=2.0, pl0_nlos_db=38.0, n_nlos=3.0)
-    cal2 = cal.model_copy(update={"id": "cal18", "fc_ghz": 1.8, "pl0_los_db": 40.0, "pl0_nlos_db": 33.0})
-    cal3 = cal2.model_copy(update={"id": "cal19", "pl0_nlos_db": 34.0})
+                     pl0_los_db=40.0, n_los=2.5, pl0_nlos_db=60.0, n_nlos=1.5)
+    cal2 = cal.model_copy(update={"id": "cal18", "fc_ghz": 1.8, "pl0_los_db": 35.0, "pl0_nlos_db": 55.0})
+    cal3 = cal2.model_copy(update={"id": "cal19", "pl0_nlos_db": 56.0})
     assert rep_of([cal, cal2, cal3]) == [0, 0, 2]
 
 

@@ -36,7 +36,7 @@ def _map_options(p: argparse.ArgumentParser) -> None:
 
 def _cfg_raytrace(p: argparse.ArgumentParser) -> None:
     _map_options(p)
-    p.add_argument("--heights", default="30,60", help="plane heights above ground, m, comma-separated")
+    p.add_argument("--heights", default="30,60,90", help="plane heights above ground, m, comma-separated")
     p.add_argument("--rays", default="1e7", help="rays per transmitter")
     p.add_argument("--depth", type=int, default=2, help="specular reflections per path")
     p.add_argument("--cell", type=int, default=5, help="plane cell edge, m")
@@ -64,7 +64,8 @@ def _raytrace(args: argparse.Namespace) -> int:
                                     depth=args.depth, cell_m=args.cell, seed=args.seed)
     except ValidationError as e:
         err = e.errors()[0]
-        raise InvalidInput(err["msg"], ".".join(str(p) for p in err["loc"]) or "settings") from None
+        field = str(err["loc"][0]) if err["loc"] else "settings"
+        raise InvalidInput(err["msg"], {"cell_m": "cell"}.get(field, field)) from None
     planes = raytrace(cmap.city, cmap.spec, args.band, settings,
                       progress=lambda msg: print(msg, file=sys.stderr, flush=True))
     save_planes(store, cmap.spec, planes)
@@ -96,15 +97,18 @@ def _compare(args: argparse.Namespace) -> int:
     planes = load_planes(store, cmap.spec, args.band)
     result = compare(cmap.city, cmap.spec, planes)
     if args.json:
-        say(json.dumps(result["rows"], indent=2))
+        say(json.dumps(result["rows"], indent=2))  # no NaN: empty statistics are null
     else:
         say(f"map {cmap.map_id}, band {args.band} ({result['model']}), ray tracer: "
             f"{planes.settings.rays:.3g} rays, depth {planes.settings.depth}")
         say(table(result["rows"]))
     if args.figure:
         title = f"map {cmap.map_id}, {args.band}: ray tracer vs covpath ({result['model']})"
-        figure(result, args.figure, title)
-        say(args.figure)
+        try:
+            figure(result, args.figure, title)
+        except OSError as e:
+            raise InvalidInput(f"cannot write {args.figure!r}: {e.strerror or e}", "figure") from None
+        print(args.figure, file=sys.stderr if args.json else sys.stdout, flush=True)
     return 0
 
 
@@ -121,8 +125,9 @@ def _calibrate(args: argparse.Namespace) -> int:
     """Fit a band's path loss (log_distance: LoS and NLoS intercept and slope) to the ray-traced planes.
 
     Fits on --fit heights, reports the held-out --test heights before and after, then builds the
-    calibrated map (the same spec with the fitted band; another map id) and prints its id last. Calibrate
-    several bands by calibrating the printed map again with the next band.
+    calibrated map (the same spec with the fitted band; another map id) and prints its id last (--json:
+    the id is in the JSON). Calibrate several bands by calibrating the printed map again with the next
+    band.
     """
     from covpath.cli.maps import _build
     from covpath.raytrace.calibrate import calibrate
@@ -135,17 +140,23 @@ def _calibrate(args: argparse.Namespace) -> int:
     res = calibrate(cmap.city, cmap.spec, planes, _heights(args.fit, "fit"), _heights(args.test, "test"))
     b = res["band"]
     if args.json:
+        if not args.no_build:
+            store.build_map(cmap.city, res["spec"])
         say(json.dumps({k: v for k, v in res.items() if k not in ("band", "spec")} |
                        {"band": b.model_dump(mode="json"), "map_id": res["spec"].map_id}, indent=2))
-    else:
-        say(f"{args.band}: PL_LoS = {b.pl0_los_db:.2f} + {10 * b.n_los:.2f} log10(d3D), "
-            f"PL_NLoS = max(PL_LoS, {b.pl0_nlos_db:.2f} + {10 * b.n_nlos:.2f} log10(d3D)); "
-            f"objective (mean |SINR error| + mean |power error|) on the fit heights "
-            f"{res['objective_db']:.3f} dB ({res['evaluations']} evaluations)")
-        say(f"held out, the map's model ({cmap.spec.band(args.band).model}):")
-        say(table(res["test_rows_before"]))
-        say("held out, calibrated:")
-        say(table(res["test_rows"]))
+        return 0
+    say(f"{args.band}: PL_LoS = {b.pl0_los_db:.2f} + {10 * b.n_los:.2f} log10(d3D), "
+        f"PL_NLoS = max(PL_LoS, {b.pl0_nlos_db:.2f} + {10 * b.n_nlos:.2f} log10(d3D)); "
+        f"objective (mean |SINR error| + mean |power error|) on the fit heights "
+        f"{res['objective_db']:.3f} dB ({res['evaluations']} evaluations)")
+    if not res["converged"]:
+        say(f"note: the fit did not converge ({res['message']})")
+    if res["at_bounds"]:
+        say(f"note: the fit left {', '.join(res['at_bounds'])} on a bound")
+    say(f"held out, the map's model ({cmap.spec.band(args.band).model}):")
+    say(table(res["test_rows_before"]))
+    say("held out, calibrated:")
+    say(table(res["test_rows"]))
     if args.no_build:
         say(res["spec"].map_id)
         return 0

@@ -13,10 +13,11 @@ it only through the noise)
     J(theta) = mean_c | SINR_cov(c; theta) - SINR_rt(c) | + mean_c | P_best,cov(c; theta) - P_best,rt(c) |
 
 over the valid cells ``c`` of the fit heights, where both sides come from per-cell powers on the same
-plane cells (:mod:`covpath.raytrace.planes`:
-covpath's the linear mean over the cell's sample points). Start: least-squares lines through the
-ray-traced path loss of the links some ray reached, LoS and NLoS apart (against log10 of the mean
-distance); then Nelder-Mead on ``J`` (scipy), bounded to ``1 <= n <= 6`` and ``0 <= PL0 <= 200`` dB.
+plane cells (:mod:`covpath.raytrace.planes`; covpath's the linear mean over the cell's sample points).
+Start: least-squares lines through the ray-traced path loss of the links some ray reached, LoS and NLoS
+apart (against the mean of log10 d3D over the cell's samples; the intercept refitted for the slope
+clipped to its bounds); then Nelder-Mead on ``J`` (scipy), bounded to ``1 <= n <= 6`` and ``0 <= PL0 <=
+200`` dB; the result says whether it converged and which parameters it left on a bound.
 Over more than :data:`MAX_FIT_LINKS` link samples (cells x plane cells x heights x samples) the fit
 takes every ``k``-th plane cell; the held-out check always takes all of them.
 The fit evaluates the model from precomputed link terms (log10 d3D, LoS, tx power + antenna gain);
@@ -108,14 +109,17 @@ def _sinr(theta: np.ndarray, t: _Terms, noise: float) -> tuple[np.ndarray, np.nd
 
 def _start(t: _Terms) -> np.ndarray:
     out = []
-    for sel in (t.los_c, ~t.los_c):
+    branches = ((BOUNDS[0], BOUNDS[1], t.los_c), (BOUNDS[2], BOUNDS[3], ~t.los_c))
+    for (a_lo, a_hi), (n_lo, n_hi), sel in branches:
         ok = sel & np.isfinite(t.rt_pl)
         if ok.sum() < 10:
             out += [40.0, 2.0] if sel is t.los_c else [40.0, 3.0]
             continue
         x = t.lg_mean[ok].astype(np.float64)
-        (slope, icpt), *_ = np.linalg.lstsq(np.stack((x, np.ones_like(x)), axis=1), t.rt_pl[ok], rcond=None)
-        out += [float(icpt), float(np.clip(slope / 10.0, 1.0, 6.0))]
+        y = t.rt_pl[ok]
+        (slope, _), *_ = np.linalg.lstsq(np.stack((x, np.ones_like(x)), axis=1), y, rcond=None)
+        n = float(np.clip(slope / 10.0, n_lo, n_hi))
+        out += [float(np.clip(np.mean(y - 10.0 * n * x), a_lo, a_hi)), n]  # the intercept for that slope
     return np.array(out)
 
 
@@ -132,9 +136,12 @@ def calibrate(city: City, spec: MapSpec, planes: RaytracedPlanes, fit: tuple[flo
     """Fit the band of ``planes`` on heights ``fit`` and check it on ``test`` (module docstring).
 
     Returns ``{"band": calibrated BandConfig, "spec": the calibrated MapSpec, "start", "theta",
-    "objective_db", "evaluations", "fit_rows", "test_rows", "test_rows_before"}`` (rows as
+    "objective_db", "evaluations", "converged", "message", "at_bounds" (parameters the fit left on a
+    bound), "fit_rows", "test_rows", "test_rows_before"}`` (rows as
     :func:`covpath.raytrace.compare.metrics`, under the calibrated and the map's own model)."""
     have = planes.settings.heights
+    if set(fit) & set(test):
+        raise InvalidInput(f"heights {sorted(set(fit) & set(test))} are in both the fit and the test", "test")
     for name, hs in (("fit", fit), ("test", test)):
         missing = [h for h in hs if h not in have]
         if not hs or missing:
@@ -150,9 +157,11 @@ def calibrate(city: City, spec: MapSpec, planes: RaytracedPlanes, fit: tuple[flo
         sinr, best = _sinr(theta, t, noise)
         return float(np.mean(np.abs(sinr - t.target)) + np.mean(np.abs(best - t.best)))
 
-    res = minimize(objective, np.clip(start, [b[0] for b in BOUNDS], [b[1] for b in BOUNDS]),
-                   method="Nelder-Mead", bounds=BOUNDS,
-                   options={"xatol": 1e-3, "fatol": 1e-4, "maxfev": 600})
+    res = minimize(objective, start, method="Nelder-Mead", bounds=BOUNDS,
+                   options={"xatol": 1e-3, "fatol": 1e-4, "maxfev": 1000})
+    names = ("pl0_los_db", "n_los", "pl0_nlos_db", "n_nlos")
+    at_bounds = [n for n, v, (lo, hi) in zip(names, res.x, BOUNDS, strict=True)
+                 if min(v - lo, hi - v) < 1e-3 * (hi - lo)]
     cal = calibrated_band(band, res.x)
     cal_spec = spec.model_copy(update={"bands": tuple(cal if b.id == band.id else b for b in spec.bands)})
     cal_spec = MapSpec.model_validate(cal_spec.model_dump())
@@ -162,7 +171,8 @@ def calibrate(city: City, spec: MapSpec, planes: RaytracedPlanes, fit: tuple[flo
     sub = _subset(planes, both)
     return {
         "band": cal, "spec": cal_spec, "start": [float(v) for v in start], "theta": [float(v) for v in res.x],
-        "objective_db": float(res.fun), "evaluations": int(res.nfev),
+        "objective_db": float(res.fun), "evaluations": int(res.nfev), "converged": bool(res.success),
+        "message": str(res.message), "at_bounds": at_bounds,
         "fit_rows": metrics(sub, pm_cal, lm, cal, fit), "test_rows": metrics(sub, pm_cal, lm, cal, test),
         "test_rows_before": metrics(sub, pm_own, lm, band, test),
     }

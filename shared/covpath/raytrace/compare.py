@@ -1,14 +1,14 @@
 """covpath's model against ray-traced planes, on the same cells (docs/raytrace.md).
 
-Per plane height, over the valid cells (:mod:`covpath.raytrace.planes`), differences are ray tracer
-minus covpath:
+Per plane height, over the valid cells (:mod:`covpath.raytrace.planes`) that some ray reached (those no
+ray reached are counted apart: their ray-traced SINR is undefined), differences are ray tracer minus
+covpath (``None`` where nothing is left to compare):
 
-* strongest-cell power: ``max_k P_k`` (dBm), median and standard deviation of the difference (cells
-  that no ray reached are left out and counted);
+* strongest-cell power: ``max_k P_k`` (dBm), median and standard deviation of the difference;
 * SINR: median, standard deviation and median absolute value of the difference;
 * outage share (SINR <= -6 dB, docs/design.md 2.7) of each side, in %;
 * serving cell: share of cells where both pick the same cell, in %;
-* LoS: share of (cell, plane cell) pairs where the mesh's exact line of sight at the cell centre agrees
+* LoS: share of (cell, valid plane cell) pairs where the mesh's exact line of sight at the cell centre agrees
   with covpath's horizon LoS (the DSM at 1 m), in %;
 * per-link path loss, LoS and NLoS links (covpath's state) that some ray reached: median difference of
   the received power, in dB.
@@ -23,12 +23,13 @@ import numpy as np
 from covpath.bands import BandConfig
 from covpath.city import City
 from covpath.metrics import OUTAGE_DB
-from covpath.raytrace.planes import RaytracedPlanes, model_powers_dbm, sinr_and_serving
-from covpath.volume import MapSpec
+from covpath.raytrace.planes import RaytracedPlanes, model_powers_dbm
+from covpath.volume import MapSpec, sinr_of
 
 COLUMNS = (
     ("height_m", "height (m AGL)", "{:g}"),
-    ("cells", "valid cells", "{:d}"),
+    ("cells", "cells compared", "{:d}"),
+    ("unreached_cells", "cells no ray reached", "{:d}"),
     ("power_median_db", "strongest-cell power, median diff (dB)", "{:+.2f}"),
     ("power_std_db", "std (dB)", "{:.2f}"),
     ("sinr_median_db", "SINR, median diff (dB)", "{:+.2f}"),
@@ -44,8 +45,12 @@ COLUMNS = (
 """The comparison table's columns: key, header, format."""
 
 
-def _median(x: np.ndarray) -> float:
-    return float(np.median(x)) if x.size else float("nan")
+def _median(x: np.ndarray) -> float | None:
+    return float(np.median(x)) if x.size else None
+
+
+def _std(x: np.ndarray) -> float | None:
+    return float(np.std(x)) if x.size else None
 
 
 def metrics(planes: RaytracedPlanes, model_dbm: np.ndarray, model_los: np.ndarray, band: BandConfig,
@@ -56,28 +61,25 @@ def metrics(planes: RaytracedPlanes, model_dbm: np.ndarray, model_los: np.ndarra
     same planes (:func:`~covpath.raytrace.planes.model_powers_dbm`) under the band config ``band``."""
     rt_dbm = planes.power_dbm()
     s_rt, v_rt = planes.sinr()
-    s_m, v_m = sinr_and_serving(model_dbm, band, axis=1)
+    s_m, v_m = sinr_of(model_dbm, band, axis=1)
     rows = []
     for h, hh in enumerate(planes.settings.heights):
         if heights is not None and hh not in heights:
             continue
-        ok = planes.valid[h]
-        best_rt, best_m = rt_dbm[h].max(axis=0)[ok], model_dbm[h].max(axis=0)[ok]
-        reached = np.isfinite(best_rt)
-        dp = (best_rt - best_m)[reached]
-        fin = np.isfinite(s_rt[h][ok])
-        ds = (s_rt[h][ok] - s_m[h][ok])[fin]
+        valid = planes.valid[h]
+        ok = valid & np.isfinite(rt_dbm[h].max(axis=0))  # some ray reached the cell
+        dp = (rt_dbm[h].max(axis=0) - model_dbm[h].max(axis=0))[ok]
+        ds = (s_rt[h] - s_m[h])[ok]
         link_ok = ok[None] & np.isfinite(rt_dbm[h])
         dl = rt_dbm[h] - model_dbm[h]
         rows.append({
-            "height_m": float(hh), "cells": int(ok.sum()), "unreached_cells": int((~reached).sum()),
-            "power_median_db": _median(dp), "power_std_db": float(np.std(dp)) if dp.size else float("nan"),
-            "sinr_median_db": _median(ds), "sinr_std_db": float(np.std(ds)) if ds.size else float("nan"),
-            "sinr_median_abs_db": _median(np.abs(ds)),
-            "outage_rt_pct": 100.0 * float(np.mean(s_rt[h][ok] <= OUTAGE_DB)),
-            "outage_model_pct": 100.0 * float(np.mean(s_m[h][ok] <= OUTAGE_DB)),
-            "same_serving_pct": 100.0 * float(np.mean(v_rt[h][ok] == v_m[h][ok])),
-            "los_agree_pct": 100.0 * float(np.mean((planes.los[h] == model_los[h])[:, ok])),
+            "height_m": float(hh), "cells": int(ok.sum()), "unreached_cells": int((valid & ~ok).sum()),
+            "power_median_db": _median(dp), "power_std_db": _std(dp),
+            "sinr_median_db": _median(ds), "sinr_std_db": _std(ds), "sinr_median_abs_db": _median(np.abs(ds)),
+            "outage_rt_pct": 100.0 * float(np.mean(s_rt[h][ok] <= OUTAGE_DB)) if ok.any() else None,
+            "outage_model_pct": 100.0 * float(np.mean(s_m[h][ok] <= OUTAGE_DB)) if ok.any() else None,
+            "same_serving_pct": 100.0 * float(np.mean(v_rt[h][ok] == v_m[h][ok])) if ok.any() else None,
+            "los_agree_pct": 100.0 * float(np.mean((planes.los[h] == model_los[h])[:, valid])),
             "los_link_median_db": _median(dl[link_ok & model_los[h]]),
             "nlos_link_median_db": _median(dl[link_ok & ~model_los[h]]),
         })
@@ -89,7 +91,7 @@ def compare(city: City, spec: MapSpec, planes: RaytracedPlanes, samples: int = 3
     "sinr_model", "valid"}`` (the last three ``(H, ny, nx)``, for figures)."""
     band = spec.band(planes.band.id)
     pm, lm = model_powers_dbm(city, spec, band, planes.grid, planes.settings.heights, samples)
-    s_m, _ = sinr_and_serving(pm, band, axis=1)
+    s_m, _ = sinr_of(pm, band, axis=1)
     s_rt, _ = planes.sinr()
     return {"rows": metrics(planes, pm, lm, band), "sinr_rt": s_rt, "sinr_model": s_m, "valid": planes.valid,
             "model": band.model}
@@ -100,7 +102,8 @@ def table(rows: list[dict[str, Any]]) -> str:
     out = ["| | " + " | ".join(f"{r['height_m']:g} m" for r in rows) + " |",
            "|---|" + "---|" * len(rows)]
     for key, head, fmt in COLUMNS[1:]:
-        out.append(f"| {head} | " + " | ".join(fmt.format(r[key]) for r in rows) + " |")
+        cells = ("-" if r[key] is None else fmt.format(r[key]) for r in rows)
+        out.append(f"| {head} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
 

@@ -37,7 +37,7 @@ from covpath import _kernels
 from covpath.bands import BandConfig
 from covpath.city import City, Frozen
 from covpath.errors import InvalidInput, NotFound
-from covpath.volume import Links, MapSpec, cell_tx_power, cells_of, links_at, noise_mw
+from covpath.volume import Links, MapSpec, cell_tx_power, cells_of, links_at, sinr_of
 
 MAX_HEIGHTS = 8
 MAX_VALUES = 200_000_000
@@ -48,12 +48,12 @@ class RaytraceSettings(Frozen):
     """How the planes are ray traced (docs/raytrace.md)."""
 
     heights: tuple[Annotated[float, Field(ge=1.5, le=500.0)], ...] = Field(
-        default=(30.0, 60.0), min_length=1, max_length=MAX_HEIGHTS,
+        default=(30.0, 60.0, 90.0), min_length=1, max_length=MAX_HEIGHTS,
         description="plane heights above ground, m")
     rays: Annotated[int, Field(ge=1_000, le=10**9, description="rays shot per transmitter")] = 10**7
     depth: Annotated[int, Field(ge=0, le=6, description="reflections per path")] = 2
     cell_m: Annotated[int, Field(ge=1, le=50)] = 5
-    seed: int = 42
+    seed: Annotated[int, Field(ge=0, lt=2**32)] = 42
     min_height_m: Annotated[float, Field(ge=0.0, le=20.0, description="mesh: lowest building")] = 2.0
     step_m: Annotated[float, Field(gt=0.0, le=20.0, description="mesh: roof regions' height step")] = 1.0
     terrain_cell_m: Annotated[int, Field(ge=1, le=100, description="mesh: terrain sample spacing")] = 10
@@ -132,16 +132,7 @@ class RaytracedPlanes:
 
     def sinr(self) -> tuple[np.ndarray, np.ndarray]:
         """``(H, ny, nx)`` SINR (dB) and serving cell from the ray-traced powers."""
-        return sinr_and_serving(self.power_dbm(), self.band, axis=1)
-
-
-def sinr_and_serving(power_dbm: np.ndarray, band: BandConfig, axis: int) -> tuple[np.ndarray, np.ndarray]:
-    """SINR (dB) and serving cell over the cell axis ``axis`` of per-cell powers (dBm; ``-inf``: none)."""
-    p = 10.0 ** (power_dbm / 10.0)
-    best = p.max(axis=axis)
-    with np.errstate(divide="ignore"):
-        sinr = 10.0 * np.log10(best / (p.sum(axis=axis) - best + noise_mw(band)))
-    return sinr, p.argmax(axis=axis)
+        return sinr_of(self.power_dbm(), self.band, axis=1)
 
 
 RADIO_FIELDS = ("fc_ghz", "bandwidth_mhz", "tx_power_dbm", "noise_figure_db", "g_max_dbi")
@@ -202,22 +193,15 @@ def load_planes(store: Any, spec: MapSpec, band_id: str) -> RaytracedPlanes:  # 
     )
 
 
-def stored_bands(store: Any, spec: MapSpec) -> list[str]:  # noqa: ANN401 - Store
-    """The bands of ``spec``'s map that have complete ray-traced planes."""
-    out = []
-    for band in spec.bands:
-        path = f"raytrace/{planes_key(spec, band)}"
-        if path in store.root and store.root[path].attrs.get("complete"):
-            out.append(band.id)
-    return out
-
-
-def _horizon_at(city: City, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """Horizon heights ``(n_sites, *rows.shape)`` at DSM pixels, computed over their bounding box only."""
-    r0, r1 = int(rows.min()), int(rows.max()) + 1
-    c0, c1 = int(cols.min()), int(cols.max()) + 1
+def _horizons_at(city: City, *points: tuple[np.ndarray, np.ndarray]) -> list[np.ndarray]:
+    """Horizon heights ``(n_sites, *rows.shape)`` at each ``(rows, cols)`` of DSM pixels, computed once over
+    the bounding box of all of them."""
+    r0 = min(int(r.min()) for r, _ in points)
+    r1 = max(int(r.max()) for r, _ in points) + 1
+    c0 = min(int(c.min()) for _, c in points)
+    c1 = max(int(c.max()) for _, c in points) + 1
     hor = _kernels.horizon_maps(city.dsm, city.site_grid(), r0, r1, c0, c1)
-    return hor[:, rows - r0, cols - c0]
+    return [hor[:, r - r0, c - c0] for r, c in points]
 
 
 HORIZON_FLOATS = 50_000_000
@@ -239,8 +223,8 @@ def model_links(
     for i0 in range(0, grid.ny, strip):
         sl = slice(i0, min(i0 + strip, grid.ny))
         r, c = rs[sl], cs[sl]
-        hor = _horizon_at(city, r, c)
-        hor_c = _horizon_at(city, rc[sl], cc[sl])[sites]
+        hor, hor_c = _horizons_at(city, (r, c), (rc[sl], cc[sl]))
+        hor_c = hor_c[sites]
         g = city.ground[r, c].astype(np.float64)
         gc = city.ground[rc[sl], cc[sl]].astype(np.float64)
         for h, hh in enumerate(heights):

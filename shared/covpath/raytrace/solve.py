@@ -13,7 +13,8 @@ following the terrain ``h`` m above it (corner altitude: the mean ground of the 
 corner, plus ``h``). Sionna's ``RadioMapSolver`` shoots ``rays`` rays per transmitter (Fibonacci
 lattice), follows the line of sight and ``depth`` specular reflections (no diffuse scattering, no
 refraction, no diffraction) and accumulates each cell's path gain: the incoherent mean over the cell's
-area (no fast fading). A cell's path gain is the mean of its two triangles. The mesh's line of sight of
+area (no fast fading). One solver call takes at most :data:`MAX_RAYS_PER_SOLVE` rays: transmitters go in
+batches. A cell's path gain is the mean of its two triangles. The mesh's line of sight of
 each cell centre to each transmitter is an exact ray-mesh test (Mitsuba ``ray_test``).
 
 Sionna's LLVM backend (the CPU) needs libLLVM >= 19: ``DRJIT_LIBLLVM_PATH``, else Debian's
@@ -40,9 +41,11 @@ from covpath.raytrace.planes import MAX_VALUES, PlaneGrid, RaytracedPlanes, Rayt
 from covpath.volume import MapSpec, cells_of
 
 MATERIALS = {"terrain": "asphalt_concrete", "roof": "concrete", "wall": "brick"}
-"""ITU-R P.2040 material of each mesh part (Sionna RT's ``ITURadioMaterial`` types)."""
-MATERIAL_GHZ = {"asphalt_concrete": (1.0, 40.0), "concrete": (1.0, 100.0), "brick": (1.0, 40.0)}
-"""Frequency range (GHz) in which Sionna RT defines each material."""
+"""ITU-R P.2040 material of each mesh part (Sionna RT's ``ITURadioMaterial`` types; the frequency range of
+each comes from Sionna's own table)."""
+MAX_RAYS_PER_SOLVE = 2**31
+"""Rays of one solver call (all its transmitters together): Dr.Jit arrays hold fewer than 2^32 entries,
+so larger solves go in batches of transmitters."""
 LLVM_PLACES = ("/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1", "/usr/lib/x86_64-linux-gnu/libLLVM-19.so",
                "/usr/lib/llvm-19/lib/libLLVM.so.19.1", "/usr/lib/aarch64-linux-gnu/libLLVM.so.19.1")
 VARIANT = "llvm_ad_mono_polarized"
@@ -151,10 +154,18 @@ def _sector_pattern(rt: Any, dr: Any, mi: Any, ant: AntennaModel, g_max_dbi: flo
     return name
 
 
+def _check_materials(band: BandConfig) -> None:
+    """Refuse a band outside the range in which Sionna RT defines every material of :data:`MATERIALS`."""
+    from sionna.rt.radio_materials.itu import ITU_MATERIALS_PROPERTIES
+
+    for part, name in MATERIALS.items():
+        if not any(lo <= band.fc_ghz <= hi for lo, hi in ITU_MATERIALS_PROPERTIES[name]):
+            ranges = ", ".join(f"{lo:g}-{hi:g} GHz" for lo, hi in ITU_MATERIALS_PROPERTIES[name])
+            raise InvalidInput(f"{band.fc_ghz:g} GHz is outside the range of the {part} material {name!r} "
+                               f"({ranges})", "band")
+
+
 def _scene(mi: Any, rt: Any, mesh: CityMesh, band: BandConfig) -> Any:  # noqa: ANN401
-    lo, hi = min(r[0] for r in MATERIAL_GHZ.values()), min(r[1] for r in MATERIAL_GHZ.values())
-    if not lo <= band.fc_ghz <= hi:
-        raise InvalidInput(f"{band.fc_ghz:g} GHz is outside the materials' range ({lo:g}-{hi:g} GHz)", "band")
     scene = rt.load_scene()
     objs = [rt.SceneObject(mi_mesh=_mi_mesh(mi, f"mesh-{part}", mesh.vertices[part], mesh.faces[part]),
                            name=f"city-{part}",
@@ -166,7 +177,7 @@ def _scene(mi: Any, rt: Any, mesh: CityMesh, band: BandConfig) -> Any:  # noqa: 
     return scene
 
 
-def _mesh_los(mi: Any, dr: Any, scene: Any, points: np.ndarray, tx: np.ndarray) -> np.ndarray:  # noqa: ANN401
+def _mesh_los(mi: Any, scene: Any, points: np.ndarray, tx: np.ndarray) -> np.ndarray:  # noqa: ANN401
     """``(K, n)``: the segment from each point to each transmitter misses the mesh."""
     out = np.empty((len(tx), len(points)), bool)
     o = mi.Point3f(*[mi.Float(points[:, i].astype(np.float32)) for i in range(3)])
@@ -202,6 +213,7 @@ def raytrace(
                             f"{MAX_VALUES:.3g}: larger cells or fewer heights", "cell_m")
     say = progress or (lambda _msg: None)
     mi, dr, rt = _sionna()
+    _check_materials(band)
     t0 = time.perf_counter()
     mesh = city_mesh(city, min_height_m=settings.min_height_m, step_m=settings.step_m,
                      terrain_cell_m=settings.terrain_cell_m)
@@ -225,27 +237,34 @@ def raytrace(
             continue
         pattern = "iso" if tilt is None else _sector_pattern(rt, dr, mi, spec.antenna, band.g_max_dbi, tilt)
         scene.tx_array = rt.PlanarArray(num_rows=1, num_cols=1, pattern=pattern, polarization="V")
-        for name in list(scene.transmitters):
-            scene.remove(name)
-        for k in ks:
-            yaw = np.radians(90.0 - cells.azimuth[k]) if tilt is not None else 0.0
-            scene.add(rt.Transmitter(f"cell{k}", position=mi.Point3f(*pos[k].tolist()),
-                                     orientation=mi.Point3f(float(yaw), 0.0, 0.0),
-                                     power_dbm=float(tx_dbm[k])))
-        rm = solver(scene, measurement_surface=surface, samples_per_tx=settings.rays,
-                    max_depth=settings.depth, los=True, specular_reflection=settings.depth > 0,
-                    diffuse_reflection=False, refraction=False, seed=settings.seed)
-        pg = np.asarray(rm.path_gain.numpy(), np.float64).reshape(len(ks), n_h, 2, n_c)
-        gain[:, ks] = (pg.mean(axis=2).reshape(len(ks), n_h, grid.ny, grid.nx)).transpose(1, 0, 2, 3)
-        say(f"solved {len(ks)} transmitter(s), {settings.rays:.3g} rays each "
-            f"({time.perf_counter() - t1:.1f} s)")
+        per = max(1, MAX_RAYS_PER_SOLVE // settings.rays)
+        for b0 in range(0, len(ks), per):
+            batch = ks[b0 : b0 + per]
+            for name in list(scene.transmitters):
+                scene.remove(name)
+            for k in batch:
+                yaw = np.radians(90.0 - cells.azimuth[k]) if tilt is not None else 0.0
+                scene.add(rt.Transmitter(f"cell{k}", position=mi.Point3f(*pos[k].tolist()),
+                                         orientation=mi.Point3f(float(yaw), 0.0, 0.0),
+                                         power_dbm=float(tx_dbm[k])))
+            rm = solver(scene, measurement_surface=surface, samples_per_tx=settings.rays,
+                        max_depth=settings.depth, los=True, specular_reflection=settings.depth > 0,
+                        diffuse_reflection=False, refraction=False, seed=settings.seed)
+            pg = np.asarray(rm.path_gain.numpy(), np.float32).reshape(len(batch), n_h, 2, n_c)
+            half = pg[:, :, 0]
+            half += pg[:, :, 1]
+            half *= np.float32(0.5)
+            gain[:, batch] = half.reshape(len(batch), n_h, grid.ny, grid.nx).transpose(1, 0, 2, 3)
+            del rm, pg, half
+            say(f"solved {b0 + len(batch)} of {len(ks)} transmitter(s), {settings.rays:.3g} rays each "
+                f"({time.perf_counter() - t1:.1f} s)")
     t_solve = time.perf_counter() - t1
     rc, cc = grid.centres()
     los = np.empty((n_h, len(cells.site), grid.ny, grid.nx), bool)
     g = city.ground[rc, cc].astype(np.float64).ravel()
     for h, hh in enumerate(settings.heights):
         pts = np.stack((cc.ravel().astype(np.float64), -rc.ravel().astype(np.float64), g + hh), axis=1)
-        los[h] = _mesh_los(mi, dr, scene, pts, pos).reshape(len(cells.site), grid.ny, grid.nx)
+        los[h] = _mesh_los(mi, scene, pts, pos).reshape(len(cells.site), grid.ny, grid.nx)
     info = {"versions": versions(), "variant": mi.variant(), "triangles": int(mesh.n_triangles),
             "materials": MATERIALS, "mesh_s": round(t_mesh, 2), "solve_s": round(t_solve, 2),
             "total_s": round(time.perf_counter() - t0, 2)}
