@@ -32,8 +32,6 @@ from scipy import ndimage
 
 from covpath.city import City
 
-PARTS = ("terrain", "roof", "wall")
-
 
 @dataclass(frozen=True)
 class CityMesh:
@@ -82,12 +80,8 @@ def _regions(city: City, min_height_m: float, step_m: float) -> tuple[np.ndarray
     return labels, roof, low
 
 
-def _quad(out: list[np.ndarray], corners: np.ndarray) -> None:
-    """Append a quad ``(4, 3)`` (counter-clockwise seen from its front) as its corners."""
-    out.append(corners)
-
-
 def _triangulate(quads: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and faces of quads ``(4, 3)`` given counter-clockwise as seen from their front."""
     if not quads:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int32)
     q = np.stack(quads)
@@ -107,7 +101,7 @@ def _roofs(labels: np.ndarray, roof: np.ndarray) -> list[np.ndarray]:
         lab, c0, c1 = key
         z = roof[lab]
         x0, x1, y0, y1 = c0 - 0.5, c1 - 0.5, -r1 + 0.5, -r0 + 0.5
-        _quad(quads, np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]]))
+        quads.append(np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]]))
 
     for r in range(rows + 1):
         now: set[tuple[int, int, int]] = set()
@@ -148,7 +142,7 @@ def _wall_line(quads: list[np.ndarray], lo: np.ndarray, hi: np.ndarray, flip: np
             # this winding faces south (-Y); ``flip`` turns it north
             if f:
                 pts = pts[::-1]
-        _quad(quads, pts)
+        quads.append(pts)
 
 
 def _walls(labels: np.ndarray, roof: np.ndarray, low: np.ndarray, base_m: float) -> list[np.ndarray]:
