@@ -89,13 +89,17 @@ def main() -> int:
                    f"| | {TEST[0]:g} m, 3GPP | {TEST[0]:g} m, calibrated |"),
                ""]
         spec = cal["spec"]
-    t_default = _build_s(cmap.city, cmap.spec)
-    t_cal = _build_s(cmap.city, spec)
+    times = {"default": [], "calibrated": []}
+    for _ in range(2):  # alternating, the faster of two each
+        times["default"].append(_build_s(cmap.city, cmap.spec))
+        times["calibrated"].append(_build_s(cmap.city, spec))
+    t_default, t_cal = min(times["default"]), min(times["calibrated"])
     store.build_map(cmap.city, spec)
     cal_map = store.open_map(spec.map_id)
     md += ["### The calibrated map", "",
            f"Map `{spec.map_id}` (all three bands calibrated). Build, 3 bands, in process, one after the "
-           f"other in this run: default model {t_default:.1f} s, calibrated {t_cal:.1f} s.", ""]
+           f"other in this run, alternating, the faster of two each: default model {t_default:.1f} s, "
+           f"calibrated {t_cal:.1f} s.", ""]
     evs = {}
     for name, m in (("3GPP", cmap), ("calibrated", cal_map)):
         evs[name] = evaluate(m, args.pairs, 0, variants=tuple(v for v in VARIANTS))
@@ -126,6 +130,12 @@ def main() -> int:
         md += [f"### nr3500 with `sector3` antennas (57 cells; map `{spec3.map_id}`), {st3.rays:.0e} rays",
                "", f"Ray tracing ({how}): {planes.info['total_s']:.0f} s. covpath's sector pattern is "
                "registered with Sionna RT, so both sides use the same antennas.", "", table(res["rows"]), ""]
+        from covpath.raytrace.solve import raytrace
+
+        st0 = st3.model_copy(update={"heights": (60.0,), "depth": 0})
+        los_only = raytrace(m3.city, m3.spec, "nr3500", st0)
+        md += ["The same at 60 m with the line of sight alone (depth 0, not stored): the pattern against "
+               "covpath's.", "", table(compare(m3.city, m3.spec, los_only)["rows"]), ""]
     return publish(SECTION, "\n".join(md), args.write)
 
 
