@@ -13,12 +13,14 @@ from covpath.raytrace.planes import RaytraceSettings
 from covpath.volume import MapSpec, cells_of
 
 
-def _flat_city() -> City:
+def _flat_city(building_m: float = 0.0) -> City:
     n = 200
     meta = CityMeta(name="flat", shape=(n, n), area=Area(row0=0, row1=n, col0=0, col1=n),
                     sites=(Site(id="s", x=100.5, y=-100.5, height_agl=30.0),))
     z = np.zeros((n, n), np.float32)
-    return City(meta, z, z.copy())
+    dsm = z.copy()
+    dsm[90:110, 90:110] = building_m  # around the site
+    return City(meta, dsm, z)
 
 
 @pytest.mark.parametrize("kind", ["omni", "sector3"])
@@ -52,6 +54,12 @@ def test_line_of_sight_is_free_space_with_the_antenna_pattern(llvm19: str, kind:
 
 def test_refusals_name_the_field(llvm19: str, small_city: City, monkeypatch: pytest.MonkeyPatch) -> None:
     from covpath.raytrace.solve import raytrace
+
+    inside = _flat_city(building_m=29.8)  # the antenna 0.2 m above the roof: it would start inside it
+    with pytest.raises(InvalidInput, match="inside it") as e:
+        spec_in = MapSpec(city_id=inside.city_id, bands=(DEFAULT_BANDS["nr3500"],), area=inside.meta.area)
+        raytrace(inside, spec_in, "nr3500", RaytraceSettings())
+    assert e.value.field == "city"
 
     spec = MapSpec(city_id=small_city.city_id, bands=(DEFAULT_BANDS["nr3500"],), area=small_city.meta.area)
     with pytest.raises(InvalidInput) as e:

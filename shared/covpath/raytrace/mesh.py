@@ -12,7 +12,8 @@ The mesh has three parts, each one material:
   row-run merge finds (two triangles each);
 * **walls**: vertical quads along every pixel edge where the mesh height changes: between two regions,
   from the lower roof to the higher; between a region and open ground, from ``base_m`` (1 m) below the
-  region's lowest ground up to its roof, so that no gap opens above the coarse terrain. Edges with the
+  city's lowest ground up to its roof, so that no gap can open between a wall's foot and the coarse
+  terrain (the part below the terrain is hidden). Edges with the
   same bottom and top along one grid line are merged into one quad;
 * **terrain**: the ground raster sampled every ``terrain_cell_m`` (10 m) on the pixel grid, two
   triangles per cell.
@@ -59,9 +60,9 @@ def _runs(values: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), stops.tolist(), strict=True))
 
 
-def _regions(city: City, min_height_m: float, step_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Region label per pixel (0: open ground), each region's roof altitude and lowest ground
-    (indexed by label; entry 0 unused)."""
+def _regions(city: City, min_height_m: float, step_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Region label per pixel (0: open ground) and each region's roof altitude (indexed by label; entry 0
+    unused)."""
     dsm = city.dsm.astype(np.float64)
     built = dsm - city.ground > min_height_m
     level = np.where(built, np.rint(dsm / step_m), np.nan)
@@ -73,11 +74,9 @@ def _regions(city: City, min_height_m: float, step_m: float) -> tuple[np.ndarray
         n += k
     idx = np.arange(1, n + 1)
     roof = np.zeros(n + 1)
-    low = np.zeros(n + 1)
     if n:
         roof[1:] = ndimage.mean(dsm, labels, idx)
-        low[1:] = ndimage.minimum(city.ground, labels, idx)
-    return labels, roof, low
+    return labels, roof
 
 
 def _triangulate(quads: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -145,10 +144,10 @@ def _wall_line(quads: list[np.ndarray], lo: np.ndarray, hi: np.ndarray, flip: np
         quads.append(pts)
 
 
-def _walls(labels: np.ndarray, roof: np.ndarray, low: np.ndarray, base_m: float) -> list[np.ndarray]:
+def _walls(labels: np.ndarray, roof: np.ndarray, base: float) -> list[np.ndarray]:
     """Walls between neighbouring pixels of different mesh heights (see the module docstring)."""
     top = np.where(labels > 0, roof[labels], -np.inf)
-    bottom = np.where(labels > 0, low[labels] - base_m, np.inf)
+    bottom = np.where(labels > 0, base, np.inf)
     quads: list[np.ndarray] = []
 
     def edges(a_top: np.ndarray, b_top: np.ndarray, a_bot: np.ndarray, b_bot: np.ndarray, a_lab: np.ndarray,
@@ -223,9 +222,9 @@ def city_mesh(city: City, *, min_height_m: float = 2.0, step_m: float = 1.0, bas
     >>> len(m.faces["roof"]), len(m.faces["wall"]), float(m.vertices["roof"][:, 2].max())
     (2, 8, 10.0)
     """
-    labels, roof, low = _regions(city, min_height_m, step_m)
+    labels, roof = _regions(city, min_height_m, step_m)
     rv, rf = _triangulate(_roofs(labels, roof))
-    wv, wf = _triangulate(_walls(labels, roof, low, base_m))
+    wv, wf = _triangulate(_walls(labels, roof, float(city.ground.min()) - base_m))
     tv, tf = _terrain(city, terrain_cell_m)
     return CityMesh(
         vertices={"terrain": tv, "roof": rv, "wall": wv},

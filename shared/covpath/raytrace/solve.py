@@ -154,6 +154,22 @@ def _sector_pattern(rt: Any, dr: Any, mi: Any, ant: AntennaModel, g_max_dbi: flo
     return name
 
 
+ANTENNA_CLEARANCE_M = 0.5
+"""Least height of an antenna above the mesh roof of the pixel it stands on."""
+
+
+def _check_antennas(city: City, mesh: CityMesh) -> None:
+    """Refuse a site whose antenna is not above the mesh's (flat, region-mean) roof at its pixel: the ray
+    tracer would start inside the building."""
+    rows, cols = mesh.roof_height.shape
+    for site, (c, r, z) in zip(city.meta.sites, city.site_grid(), strict=True):
+        roof = mesh.roof_height[int(np.clip(round(r), 0, rows - 1)), int(np.clip(round(c), 0, cols - 1))]
+        if np.isfinite(roof) and z < roof + ANTENNA_CLEARANCE_M:
+            raise InvalidInput(f"site {site.id!r}: its antenna ({z:.1f} m) is not {ANTENNA_CLEARANCE_M:g} m "
+                               f"above the mesh roof of its building ({roof:.1f} m), so the ray tracer would "
+                               "start inside it", "city")
+
+
 def _check_materials(band: BandConfig) -> None:
     """Refuse a band outside the range in which Sionna RT defines every material of :data:`MATERIALS`."""
     from sionna.rt.radio_materials.itu import ITU_MATERIALS_PROPERTIES
@@ -212,13 +228,14 @@ def raytrace(
                             f"{grid.nx} plane cells = {n_values:.3g} path gains; the limit is "
                             f"{MAX_VALUES:.3g}: larger cells or fewer heights", "cell_m")
     say = progress or (lambda _msg: None)
-    mi, dr, rt = _sionna()
-    _check_materials(band)
     t0 = time.perf_counter()
     mesh = city_mesh(city, min_height_m=settings.min_height_m, step_m=settings.step_m,
                      terrain_cell_m=settings.terrain_cell_m)
-    scene = _scene(mi, rt, mesh, band)
+    _check_antennas(city, mesh)
     t_mesh = time.perf_counter() - t0
+    mi, dr, rt = _sionna()
+    _check_materials(band)
+    scene = _scene(mi, rt, mesh, band)
     say(f"mesh: {mesh.n_triangles} triangles ({t_mesh:.1f} s)")
     verts, faces = measurement_surface(city, grid, settings.heights)
     surface = _mi_mesh(mi, "planes", verts, faces)
