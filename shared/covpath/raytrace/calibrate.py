@@ -41,7 +41,7 @@ from covpath.city import City
 from covpath.errors import InvalidInput
 from covpath.raytrace.compare import metrics
 from covpath.raytrace.planes import RaytracedPlanes, model_links, model_powers_dbm
-from covpath.volume import MapSpec, noise_mw
+from covpath.volume import MapSpec, noise_mw, sinr_of
 
 _LN10 = float(np.log(10.0))
 MAX_FIT_LINKS = 30_000_000
@@ -67,8 +67,8 @@ class _Terms:
 def _terms(city: City, spec: MapSpec, planes: RaytracedPlanes, heights: tuple[float, ...],
            samples: int) -> _Terms:
     band = spec.band(planes.band.id)
-    s_rt, _ = planes.sinr()
     rt_dbm = planes.power_dbm()
+    s_rt, _ = sinr_of(rt_dbm, planes.band, axis=1)
     parts: dict[str, list[np.ndarray]] = {
         k: [] for k in ("lg", "los", "base", "target", "best", "rt_pl", "lg_mean", "los_c")}
     idx = [planes.settings.heights.index(h) for h in heights]
@@ -167,14 +167,14 @@ def calibrate(city: City, spec: MapSpec, planes: RaytracedPlanes, fit: tuple[flo
     cal_spec = MapSpec.model_validate(cal_spec.model_dump())
     both = tuple(sorted(set(fit) | set(test)))
     pm_cal, lm = model_powers_dbm(city, cal_spec, cal, planes.grid, both, samples)
-    pm_own, _ = model_powers_dbm(city, spec, band, planes.grid, both, samples)
+    pm_own, lm_test = model_powers_dbm(city, spec, band, planes.grid, test, samples)  # held-out only
     sub = _subset(planes, both)
     return {
         "band": cal, "spec": cal_spec, "start": [float(v) for v in start], "theta": [float(v) for v in res.x],
         "objective_db": float(res.fun), "evaluations": int(res.nfev), "converged": bool(res.success),
         "message": str(res.message), "at_bounds": at_bounds,
         "fit_rows": metrics(sub, pm_cal, lm, cal, fit), "test_rows": metrics(sub, pm_cal, lm, cal, test),
-        "test_rows_before": metrics(sub, pm_own, lm, band, test),
+        "test_rows_before": metrics(_subset(planes, test), pm_own, lm_test, band),
     }
 
 

@@ -60,7 +60,7 @@ def metrics(planes: RaytracedPlanes, model_dbm: np.ndarray, model_los: np.ndarra
     ``model_dbm``, ``model_los``: covpath's ``(H, K, ny, nx)`` per-cell powers and centre LoS on the
     same planes (:func:`~covpath.raytrace.planes.model_powers_dbm`) under the band config ``band``."""
     rt_dbm = planes.power_dbm()
-    s_rt, v_rt = planes.sinr()
+    s_rt, v_rt = sinr_of(rt_dbm, planes.band, axis=1)
     s_m, v_m = sinr_of(model_dbm, band, axis=1)
     rows = []
     for h, hh in enumerate(planes.settings.heights):
