@@ -130,23 +130,41 @@ class CoverageMap:
         """SINR and serving cell ``(n, nz)`` at area-local pixels ``(ri, ci)`` (1 m), from their chunks.
 
         With ``resolution_m`` > 1 a pixel reads the voxel column that covers it."""
+        return self._gather(band, ri, ci, None)
+
+    def voxels(self, band: str, ri: np.ndarray, ci: np.ndarray,
+               k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """SINR and serving cell ``(n,)`` of the voxels at area-local pixels ``(ri, ci)`` and levels ``k``
+        (one value per point: a path's samples read no whole columns)."""
+        return self._gather(band, ri, ci, np.asarray(k, np.int64))
+
+    def _gather(self, band: str, ri: np.ndarray, ci: np.ndarray,
+                k: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         band = self._band(band)
         ri = np.asarray(ri, np.int64) // self.res
         ci = np.asarray(ci, np.int64) // self.res
         if band in self._vol:
             s, v = self._vol[band]
-            return s[ri, ci], v[ri, ci]
+            return (s[ri, ci], v[ri, ci]) if k is None else (s[ri, ci, k], v[ri, ci, k])
         c = self.chunk
         arr = self.group[f"{band}/serving"]
-        sinr = np.empty((ri.shape[0], self.nz), np.float16)
-        serv = np.empty((ri.shape[0], self.nz), arr.dtype)
+        shape = (ri.shape[0], self.nz) if k is None else (ri.shape[0],)
+        sinr = np.empty(shape, np.float16)
+        serv = np.empty(shape, arr.dtype)
         key = (ri // c) * (1 << 20) + ci // c
-        for k in np.unique(key):
-            at = np.flatnonzero(key == k)
-            s, v = self._chunk(band, int(k >> 20), int(k & ((1 << 20) - 1)))
+        order = np.argsort(key, kind="stable")  # the points chunk by chunk: each chunk is read once
+        ks = key[order]
+        cut = np.flatnonzero(np.diff(ks)) + 1
+        for at in np.split(order, cut) if order.shape[0] else ():
+            q = int(key[at[0]])
+            s, v = self._chunk(band, q >> 20, q & ((1 << 20) - 1))
             lr, lc = ri[at] % c, ci[at] % c
-            sinr[at] = s[lr, lc]
-            serv[at] = v[lr, lc]
+            if k is None:
+                sinr[at] = s[lr, lc]
+                serv[at] = v[lr, lc]
+            else:
+                sinr[at] = s[lr, lc, k[at]]
+                serv[at] = v[lr, lc, k[at]]
         return sinr, serv
 
     @property

@@ -102,9 +102,9 @@ class _Legs:
         ny, nx = a.shape
         ri = np.clip(np.rint(mid[:, 1]).astype(np.int64) - a.row0, 0, ny - 1)
         ci = np.clip(np.rint(mid[:, 0]).astype(np.int64) - a.col0, 0, nx - 1)
-        sinr, _serv = cm.columns(self.band, ri, ci)
         lv = np.clip(np.rint(mid[:, -1] - cm.z0).astype(np.int64), 0, cm.nz - 1)
-        return floor, ceiling, sinr[np.arange(len(lv)), lv].astype(np.float64)
+        sinr, _serv = cm.voxels(self.band, ri, ci, lv)
+        return floor, ceiling, sinr.astype(np.float64)
 
     def per_leg(self, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Per straight leg ``p[k] -> q[k]``: feasible at every sample, length (m), SINR-dB x metres and
