@@ -51,6 +51,9 @@ reassociation and contraction (:data:`covpath._kernels._FAST`), so a map's bits 
 JIT cache."""
 CHUNK = 128
 """Largest chunk edge (columns): reads of a path, point or slice touch chunks of at most this width."""
+TILE = 512
+"""Default tile edge (columns) of a build's tasks: a wider tile shares each far site's wedge of horizon
+rays among more columns (docs/scale.md)."""
 
 
 class FarField(Frozen):
@@ -80,7 +83,7 @@ class MapSpec(Frozen):
     antenna: AntennaModel = AntennaModel()
     area: Area
     top_agl: Annotated[float, Field(gt=10.0, le=500.0)] = 120.0
-    tile: Annotated[int, Field(ge=8, le=1024)] = 512
+    tile: Annotated[int, Field(ge=8, le=1024)] = TILE
     far_field: FarField | None = FarField()
     resolution_m: Literal[1, 2, 5] = 1
     model_version: str = MODEL_VERSION
@@ -96,8 +99,17 @@ class MapSpec(Frozen):
 
     @property
     def map_id(self) -> str:
-        """Content address of the map (16 hex digits)."""
-        blob = json.dumps(self.model_dump(mode="json"), sort_keys=True).encode()
+        """Content address of the map (16 hex digits): what it contains, not how the build was fanned out.
+
+        A tile of 128 columns or a multiple of it changes only the build's tasks: every 128-column chunk
+        chooses its near and far cells and sums them alone, and horizons do not depend on the box they are
+        computed over, so every such tile gives the same bits (tested) and is hashed as the default
+        (512: the ids of maps built before stay). A tile under 128 is also the chunk edge, which changes
+        the near and far cells of its voxels, so it names another map."""
+        d = self.model_dump(mode="json")
+        if self.tile % CHUNK == 0:
+            d["tile"] = TILE
+        blob = json.dumps(d, sort_keys=True).encode()
         return hashlib.sha256(b"covpath-map-v1" + blob).hexdigest()[:16]
 
     def band(self, band_id: str) -> BandConfig:
@@ -141,6 +153,18 @@ def snap_area(area: Area, resolution_m: int) -> Area:
     r = int(resolution_m)
     return Area(row0=area.row0 - area.row0 % r, row1=area.row1, col0=area.col0 - area.col0 % r,
                 col1=area.col1)
+
+
+def fan_out_tile(area: Area, resolution_m: int = 1, min_tiles: int = 16) -> int:
+    """The widest tile of 512, 256 or 128 columns that splits ``area`` into at least ``min_tiles`` tasks
+    (128 when none does). All three name the same map (:attr:`MapSpec.map_id`): a service picks the
+    tile for its workers (more tasks balance them; a wider tile shares far sites' horizon rays among
+    more columns)."""
+    ny, nx = (-(-n // int(resolution_m)) for n in area.shape)
+    for t in (TILE, TILE // 2, CHUNK):
+        if -(-ny // t) * -(-nx // t) >= min_tiles:
+            return t
+    return CHUNK
 
 
 def coarse_rasters(city: City, resolution_m: int) -> tuple[np.ndarray, np.ndarray]:

@@ -11,7 +11,16 @@ from covpath.city import Area, City, CityMeta, Site
 from covpath.demo import demo_city
 from covpath.los import horizon_heights
 from covpath.propagation import path_loss_db
-from covpath.volume import FarField, MapSpec, TileContext, VolumeGrid, compute_tile, noise_mw, sinr_reference
+from covpath.volume import (
+    FarField,
+    MapSpec,
+    TileContext,
+    VolumeGrid,
+    compute_tile,
+    fan_out_tile,
+    noise_mw,
+    sinr_reference,
+)
 
 BANDS = tuple(DEFAULT_BANDS.values())
 
@@ -106,6 +115,40 @@ def test_map_id_is_content_addressed(city: City) -> None:
         city_id=city.city_id, bands=(BANDS[0].model_copy(update={"tx_power_dbm": 43.0}),), area=a.area
     )
     assert c.map_id != a.map_id
+
+
+def _assembled(c: City, spec: MapSpec) -> tuple[np.ndarray, np.ndarray]:
+    grid = VolumeGrid.for_city(c, spec)
+    ctx = TileContext(c, spec, grid)
+    sinr = np.empty((len(spec.bands), *grid.shape), np.float32)
+    serv = np.empty(sinr.shape, np.int16)
+    for tile in grid.tiles():
+        r0, r1, c0, c1 = grid.tile_bounds(tile)
+        sinr[:, :, r0:r1, c0:c1], serv[:, :, r0:r1, c0:c1] = ctx.compute(tile)
+    return sinr, serv
+
+
+def test_tiles_of_whole_chunks_name_one_map_of_the_same_bits(spread: City) -> None:
+    # a tile of 128 columns or a multiple only changes the build's tasks: same bits, same id; a tile
+    # under 128 is also the chunk edge (other near / far cells): another map
+    ff = FarField(radius_m=100.0, min_near=2)  # far cells in every chunk
+    specs = [MapSpec(city_id=spread.city_id, bands=BANDS, area=spread.meta.area, tile=t, far_field=ff)
+             for t in (128, 256)]
+    grids = [VolumeGrid.for_city(spread, s) for s in specs]
+    ctx = TileContext(spread, specs[0], grids[0])
+    assert all(len(ctx.split_sites(ctx._tile_pixels(t))[1]) for t in grids[0].tiles())
+    assert specs[0].map_id == specs[1].map_id == specs[0].model_copy(update={"tile": 512}).map_id
+    assert specs[0].model_copy(update={"tile": 64}).map_id != specs[0].map_id
+    assert len(grids[0].tiles()) > len(grids[1].tiles())
+    (sa, va), (sb, vb) = (_assembled(spread, s) for s in specs)
+    assert np.array_equal(sa.view(np.uint32), sb.view(np.uint32)) and np.array_equal(va, vb)
+
+
+def test_fan_out_tile_is_the_widest_with_enough_tasks() -> None:
+    assert fan_out_tile(Area(row0=0, row1=1000, col0=0, col1=1000)) == 256  # the demo: 16 tiles, not 4
+    assert fan_out_tile(Area(row0=0, row1=2500, col0=0, col1=2500)) == 512  # 25 tiles
+    assert fan_out_tile(Area(row0=0, row1=200, col0=0, col1=200)) == 128
+    assert fan_out_tile(Area(row0=0, row1=2500, col0=0, col1=2500), resolution_m=5) == 128  # 500 columns
 
 
 def test_partial_tiles_of_odd_size_match_float64(city: City) -> None:
