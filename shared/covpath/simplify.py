@@ -135,29 +135,41 @@ class _Legs:
         return bool(ok.all()), float(length.sum()), float(ss.sum()), float(out.sum())
 
 
-def _rdp(xyz: np.ndarray, tol: float, leg_ok) -> np.ndarray:  # noqa: ANN001 - callable(i, j) -> bool
+def _rdp(xyz: np.ndarray, tol: float, legs_ok) -> np.ndarray:  # noqa: ANN001 - (I, J) -> bool array
+    """RDP nodes of ``xyz`` (first and last kept): a leg ``i -> j`` stands when every node between is
+    within ``tol`` of it and ``legs_ok``, else it splits at its farthest node. Each segment's outcome is
+    its own, so the segments are taken a generation at a time and ``legs_ok`` checks a whole generation's
+    candidate legs in one call (the same nodes as one segment at a time)."""
     keep = np.zeros(len(xyz), bool)
     keep[[0, -1]] = True
-    stack = [(0, len(xyz) - 1)]
-    while stack:
-        i, j = stack.pop()
-        if j - i < 2:
-            continue
-        a, b = xyz[i], xyz[j]
-        ab = b - a
-        L2 = float(ab @ ab)
-        pts = xyz[i + 1 : j] - a
-        if L2 > 0:
-            t = np.clip(pts @ ab / L2, 0.0, 1.0)
-            dist = np.linalg.norm(pts - t[:, None] * ab, axis=1)
-        else:
-            dist = np.linalg.norm(pts, axis=1)
-        k = int(np.argmax(dist))
-        if dist[k] <= tol and leg_ok(i, j):
-            continue
-        m = i + 1 + k
-        keep[m] = True
-        stack += [(i, m), (m, j)]
+    todo = [(0, len(xyz) - 1)]
+    while todo:
+        cand = []
+        for i, j in todo:
+            if j - i < 2:
+                continue
+            a, b = xyz[i], xyz[j]
+            ab = b - a
+            L2 = float(ab @ ab)
+            pts = xyz[i + 1 : j] - a
+            if L2 > 0:
+                t = np.clip(pts @ ab / L2, 0.0, 1.0)
+                dist = np.linalg.norm(pts - t[:, None] * ab, axis=1)
+            else:
+                dist = np.linalg.norm(pts, axis=1)
+            k = int(np.argmax(dist))
+            cand.append((i, j, i + 1 + k, bool(dist[k] <= tol)))
+        if not cand:
+            break
+        near = [c for c in cand if c[3]]
+        ok = legs_ok(np.array([c[0] for c in near], np.int64), np.array([c[1] for c in near], np.int64))
+        stands = dict(zip(((c[0], c[1]) for c in near), ok.tolist(), strict=True))
+        todo = []
+        for i, j, m, _ in cand:
+            if stands.get((i, j), False):
+                continue
+            keep[m] = True
+            todo += [(i, m), (m, j)]
     return np.flatnonzero(keep)
 
 
@@ -185,14 +197,17 @@ def simplify(cmap: CoverageMap, path: PlannedPath, profile: Profile | None = Non
     L0, S0, O0 = cum[-1]
     notes: list[str] = []
 
-    def leg_ok(i: int, j: int) -> bool:
-        ok, L, ss, out = legs.measure(g[i : i + 1], g[j : j + 1])
-        Lo, So, Oo = cum[j] - cum[i]
-        return ok and out <= Oo + 1e-6 and ss / max(L, 1e-9) >= So / max(Lo, 1e-9) - MAX_SINR_DROP_DB
+    def legs_ok(i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        if i.shape[0] == 0:
+            return np.zeros(0, bool)
+        ok, L, ss, out = legs.per_leg(g[i], g[j])
+        Lo, So, Oo = (cum[j] - cum[i]).T
+        mean, mean_o = ss / np.maximum(L, 1e-9), So / np.maximum(Lo, 1e-9)
+        return ok & (out <= Oo + 1e-6) & (mean >= mean_o - MAX_SINR_DROP_DB)
 
     tol = float(tolerance_m)
     while True:  # halve the tolerance while the whole mission's mean drifts (rare); 0 keeps every turn
-        nodes = _rdp(xyz, tol, leg_ok)
+        nodes = _rdp(xyz, tol, legs_ok)
         _ok, L1, S1, O1 = legs.measure(g[nodes[:-1]], g[nodes[1:]])
         if abs(S1 / L1 - S0 / L0) <= MAX_SINR_DROP_DB or tol == 0.0:
             break
@@ -202,7 +217,7 @@ def simplify(cmap: CoverageMap, path: PlannedPath, profile: Profile | None = Non
         first = tol
         while len(nodes) > max_items and tol < 1000.0:
             tol *= 2
-            nodes = _rdp(xyz, tol, leg_ok)
+            nodes = _rdp(xyz, tol, legs_ok)
         if len(nodes) > max_items:
             raise InvalidInput(f"the flight constraints and the coverage need {len(nodes)} waypoints; "
                                f"max_items is {max_items}", "mission.max_items")
