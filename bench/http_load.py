@@ -270,8 +270,9 @@ def report(res: dict[str, Any]) -> str:
         "latency targets are for the offered load of the throughput target. p99 and the 2-worker speed-up "
         "are sensitive to anything else on the two cores (the load average before the run is above). A "
         "build's first step -- `Store.create_map`: the city rasters and empty arrays (~0.2 s for the "
-        "demo) -- runs on one worker while the others wait; with 512-column tiles the demo has 4 tiles, "
-        "whose uneven sizes also bound the 2-worker speed-up below 2x.",
+        "demo) -- runs on one worker while the others wait. The service fans a build out in the widest "
+        "tiles (512, 256 or 128 columns) that give at least 16 tasks (`covpath.volume.fan_out_tile`; all "
+        "name the same map): the demo's 1000 x 1000 columns in 16 tiles of 256.",
         "New-path answers other than 200 are requests the planner refuses (e.g. a start in the guard zone "
         "of a building): 422 problem+json, by design.",
         "",

@@ -7,10 +7,12 @@
 - Accuracy of the default far field against exact mode on the 3 km city: every voxel of randomly chosen
   128 x 128 chunks (both computed in float32, so the stored float16 rounding is not counted), all voxels
   and flight levels (10 m AGL and up), serving cell, per-height outage share.
-- Planning on the 5 km map with warm chunks: a 4 km ``caastar`` and ``caa3d`` plan; a cold
+- Planning on the 5 km map: 4 km ``caastar`` and ``caa3d`` plans, with the default chunk cache and with
+  one that holds the corridor (chunks warm); a cold
   ``covpath plan`` on the demo map (a new process: wall time and peak RSS).
 
-Run: ``.venv/bin/python bench/scale.py [--quick]`` (``--quick``: no 5 km city, 4 accuracy chunks).
+Run: ``.venv/bin/python bench/scale.py [--quick]`` (``--quick``: no 5 km city, 4 accuracy chunks);
+``--plans STORE MAP_ID``: only the 4 km plans, on a 5 km map built before.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from _results import machine, write_section  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "## City scale (bench/scale.py)"
 SECTION_RES = "## City scale, coarser voxels (bench/scale.py --resolutions)"
+SECTION_PLANS = "## Long paths on a city map (bench/scale.py --plans)"
 BAND = "nr3500"
 
 
@@ -118,29 +121,53 @@ def accuracy(n_chunks: int) -> dict:
             "exact_s_per_chunk": t_e / n_chunks, "far_s_per_chunk": t_a / n_chunks}
 
 
+WARM_CACHE = 3 * 2**30
+"""Chunk cache of the warm runs: a 4 km x 300 m caa3d corridor touches ~140 chunks (~1.2 GB decoded), more
+than the 512 MiB default of a CoverageMap (or the worker's 1 GiB), which would decode them again each plan."""
+
+
 def plans(store: str, map_id: str, length: float = 4000.0) -> dict:
-    """``length`` m caastar and caa3d plans on a built map, chunks warm (each run twice, the second timed)."""
+    """``length`` m caastar and caa3d plans on a built map (3 lines, each planned twice, the second timed):
+    with the default chunk cache and with one that holds the corridor (:data:`WARM_CACHE`)."""
     from covpath.planning import plan
     from covpath.request import PlanRequest, Position
     from covpath.store import Store
 
-    cmap = Store(store).open_map(map_id)
-    a = cmap.area
     out: dict = {}
-    for planner in ("caastar", "caa3d"):
-        ts = []
-        for k in range(3):
-            r = a.row0 + int(length / 12) + int(length / 25) * k
-            x0, y0 = (float(v) for v in cmap.city.grid_to_xy(a.col0 + length / 20, r))
-            x1, y1 = x0 + length * math.cos(0.1 * k), y0 - length * math.sin(0.1 * k)
-            req = PlanRequest(band=BAND, planner=planner, start=Position(x=x0, y=y0),
-                              goal=Position(x=x1, y=y1))
-            plan(cmap, req)
-            t0 = time.perf_counter()
-            plan(cmap, req)
-            ts.append(time.perf_counter() - t0)
-        out[planner] = float(np.median(ts))
+    for cache in ("default", "warm"):
+        cmap = Store(store).open_map(map_id)
+        if cache == "warm":
+            cmap.cache_bytes = WARM_CACHE
+        a = cmap.area
+        for planner in ("caastar", "caa3d"):
+            ts, loads = [], []
+            for k in range(3):
+                r = a.row0 + int(length / 12) + int(length / 25) * k
+                x0, y0 = (float(v) for v in cmap.city.grid_to_xy(a.col0 + length / 20, r))
+                x1, y1 = x0 + length * math.cos(0.1 * k), y0 - length * math.sin(0.1 * k)
+                req = PlanRequest(band=BAND, planner=planner, start=Position(x=x0, y=y0),
+                                  goal=Position(x=x1, y=y1))
+                plan(cmap, req)
+                n0 = cmap.loads
+                t0 = time.perf_counter()
+                plan(cmap, req)
+                ts.append(time.perf_counter() - t0)
+                loads.append(cmap.loads - n0)
+            out[f"{planner}_{cache}"] = {"median": float(np.median(ts)), "each": ts, "loads": loads}
     return out
+
+
+def say_plans(say, p: dict) -> None:  # noqa: ANN001
+    """The lines of :func:`plans`' figures."""
+    def each(r: dict) -> str:
+        return " / ".join(f"{t * 1e3:.0f}" for t in r["each"])
+    for cache, what in (("warm", f"chunks warm (cache {WARM_CACHE / 2**30:g} GiB)"),
+                        ("default", "default chunk cache (512 MiB)")):
+        ca, c3 = p[f"caastar_{cache}"], p[f"caa3d_{cache}"]
+        say(f"4 km paths on the 5 km map, {what}, `plan()` median of 3: caastar {ca['median'] * 1e3:.0f} ms "
+            f"({each(ca)}), caa3d {c3['median'] * 1e3:.0f} ms ({each(c3)}); chunks decoded by the timed "
+            f"caa3d plans: {' / '.join(str(n) for n in c3['loads'])}.")
+        say()
 
 
 def cold_plan(store: Path) -> dict:
@@ -162,6 +189,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--resolutions", action="store_true", help="only the 5 km city at 2 m and 5 m voxels")
+    ap.add_argument("--plans", nargs=2, metavar=("STORE", "MAP_ID"),
+                    help="only the 4 km plans, on a 5 km map already built in STORE")
     ap.add_argument("--one", nargs=4, metavar=("SIZE", "SITES", "STORE", "MODE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
@@ -175,6 +204,13 @@ def main() -> int:
 
     say(f"Machine: {machine()}")
     say()
+    if args.plans:
+        say(f"Map `{args.plans[1]}` (`covpath demo-city --size 5000 --sites 210`, `nr3500`, default far "
+            "field).")
+        say()
+        say_plans(say, plans(*args.plans))
+        write_section(SECTION_PLANS, "\n".join(lines))
+        return 0
     if args.resolutions:
         with tempfile.TemporaryDirectory(prefix="covpath-scale-") as tmp:
             child_build(300, 4, Path(tmp) / "warm", "res2")
@@ -224,10 +260,8 @@ def main() -> int:
             f"(SINR <= -6 dB) differs by at most {acc['outage_share_pts']:.3f} points. Per chunk: exact "
             f"{acc['exact_s_per_chunk']:.2f} s, default {acc['far_s_per_chunk']:.2f} s.")
         if not args.quick:
-            p = plans(str(root / "s5000"), runs[2]["map_id"])
             say()
-            say(f"4 km path on the 5 km map, chunks warm, `plan()` median of 3: caastar "
-                f"{p['caastar'] * 1e3:.0f} ms, caa3d {p['caa3d'] * 1e3:.0f} ms.")
+            say_plans(say, plans(str(root / "s5000"), runs[2]["map_id"]))
         c = cold_plan(root / "demo")
         say()
         say(f"Cold `covpath plan` (caastar, 1.3 km, a new process) on the demo map: {c['wall_s']:.2f} s "
