@@ -53,10 +53,13 @@ def http(method: str, url: str, body: Any = None, timeout: float = 600) -> tuple
         return e.code, json.loads(e.read() or b"null")
 
 
-def build_demo(base: str, bands: list[str]) -> tuple[str, float]:
-    """Build the demo map through the API; ``(map_id, wall seconds)``."""
+def build_demo(base: str, bands: list[str], tile: int | None = None) -> tuple[str, float]:
+    """Build the demo map through the API (``tile``: the service's choice when None); ``(map_id, s)``."""
     t0 = time.perf_counter()
-    status, doc = http("POST", f"{base}/v1/maps", {"city": "demo", "bands": bands})
+    body: dict[str, Any] = {"city": "demo", "bands": bands}
+    if tile is not None:
+        body["tile"] = tile
+    status, doc = http("POST", f"{base}/v1/maps", body)
     if status == 200:
         return doc["map_id"], 0.0
     assert status == 201, doc
@@ -189,6 +192,7 @@ def main() -> int:
     ap.add_argument("--new", type=int, default=200, help="new path requests")
     ap.add_argument("--skip-scaling", action="store_true", help="build once with 2 workers, no 1-worker run")
     ap.add_argument("--builds-only", action="store_true", help="only the 1- and 2-worker builds")
+    ap.add_argument("--tile", type=int, default=None, help="tile of the builds (default: the service's)")
     ap.add_argument("--write", action="store_true", help="update bench/RESULTS.md")
     args = ap.parse_args()
     bands = args.bands.split(",")
@@ -202,7 +206,7 @@ def main() -> int:
             stack = Stack(root / f"build{n}", workers=n, **settings)
             try:
                 stack.start()
-                map_id, secs = build_demo(stack.base_url, bands)
+                map_id, secs = build_demo(stack.base_url, bands, args.tile)
                 builds[n] = secs
                 print(f"demo map built with {n} worker(s): {secs:.1f} s", flush=True)
             finally:
@@ -270,9 +274,11 @@ def report(res: dict[str, Any]) -> str:
         "latency targets are for the offered load of the throughput target. p99 and the 2-worker speed-up "
         "are sensitive to anything else on the two cores (the load average before the run is above). A "
         "build's first step -- `Store.create_map`: the city rasters and empty arrays (~0.2 s for the "
-        "demo) -- runs on one worker while the others wait. The service fans a build out in the widest "
-        "tiles (512, 256 or 128 columns) that give at least 16 tasks (`covpath.volume.fan_out_tile`; all "
-        "name the same map): the demo's 1000 x 1000 columns in 16 tiles of 256.",
+        "demo) -- runs on one worker while the others wait; with 512-column tiles the demo has 4 tiles, "
+        "whose uneven sizes also bound the 2-worker speed-up below 2x. Smaller tiles (`--tile 256`: 16, "
+        "the same map) balance the workers but cost more each (a far site's wedge of horizon rays is "
+        "shared by fewer columns): measured 2026-12-17 on the AMD EPYC, 1 / 2 workers 29.0 / 17.5 s with "
+        "256, 23.5 / 16.6 s with 512.",
         "New-path answers other than 200 are requests the planner refuses (e.g. a start in the guard zone "
         "of a building): 422 problem+json, by design.",
         "",

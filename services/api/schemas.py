@@ -83,11 +83,10 @@ class MapRequest(BaseModel):
     )
     top_agl: float = Field(120.0, gt=10.0, le=500.0, allow_inf_nan=False,
                            description="volume top above the highest ground, m")
-    tile: int | None = Field(None, ge=8, le=1024, description="tile edge (columns) of the build's fan-out: "
-                             "at most 128 or a multiple of 128 (chunks are at most 128 columns). Every "
-                             "multiple of 128 gives the same voxels and names the same map; a tile under "
-                             "128 is also the chunk edge and names another map. Default: the widest of 512, "
-                             "256 and 128 that gives at least 16 tiles (tasks for the workers)")
+    tile: int = Field(512, ge=8, le=1024, description="tile edge (columns) of the build's fan-out: at most "
+                      "128 or a multiple of 128 (chunks are at most 128 columns). Every multiple of 128 "
+                      "gives the same voxels and names the same map; a tile under 128 is also the chunk "
+                      "edge and names another map")
     exact: bool = Field(False, description="every cell computed exactly at every voxel (no far-field "
                         "aggregation beyond 500 m): the reference mode, for small cities")
     resolution_m: Literal[1, 2, 5] = Field(1, description="horizontal voxel size, m; a voxel column keeps "

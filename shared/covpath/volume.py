@@ -155,18 +155,6 @@ def snap_area(area: Area, resolution_m: int) -> Area:
                 col1=area.col1)
 
 
-def fan_out_tile(area: Area, resolution_m: int = 1, min_tiles: int = 16) -> int:
-    """The widest tile of 512, 256 or 128 columns that splits ``area`` into at least ``min_tiles`` tasks
-    (128 when none does). All three name the same map (:attr:`MapSpec.map_id`): a service picks the
-    tile for its workers (more tasks balance them; a wider tile shares far sites' horizon rays among
-    more columns)."""
-    ny, nx = (-(-n // int(resolution_m)) for n in area.shape)
-    for t in (TILE, TILE // 2, CHUNK):
-        if -(-ny // t) * -(-nx // t) >= min_tiles:
-            return t
-    return CHUNK
-
-
 def coarse_rasters(city: City, resolution_m: int) -> tuple[np.ndarray, np.ndarray]:
     """Surface and ground of ``resolution_m`` x ``resolution_m`` m columns over the whole city grid.
 

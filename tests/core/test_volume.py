@@ -17,7 +17,6 @@ from covpath.volume import (
     TileContext,
     VolumeGrid,
     compute_tile,
-    fan_out_tile,
     noise_mw,
     sinr_reference,
 )
@@ -142,13 +141,6 @@ def test_tiles_of_whole_chunks_name_one_map_of_the_same_bits(spread: City) -> No
     assert len(grids[0].tiles()) > len(grids[1].tiles())
     (sa, va), (sb, vb) = (_assembled(spread, s) for s in specs)
     assert np.array_equal(sa.view(np.uint32), sb.view(np.uint32)) and np.array_equal(va, vb)
-
-
-def test_fan_out_tile_is_the_widest_with_enough_tasks() -> None:
-    assert fan_out_tile(Area(row0=0, row1=1000, col0=0, col1=1000)) == 256  # the demo: 16 tiles, not 4
-    assert fan_out_tile(Area(row0=0, row1=2500, col0=0, col1=2500)) == 512  # 25 tiles
-    assert fan_out_tile(Area(row0=0, row1=200, col0=0, col1=200)) == 128
-    assert fan_out_tile(Area(row0=0, row1=2500, col0=0, col1=2500), resolution_m=5) == 128  # 500 columns
 
 
 def test_partial_tiles_of_odd_size_match_float64(city: City) -> None:

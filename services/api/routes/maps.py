@@ -17,7 +17,7 @@ from covpath.crs import map_bbox
 from covpath.errors import InvalidInput, NotFound
 from covpath.request import Position
 from covpath.tiles import MAX_ZOOM, Layer, check_tile
-from covpath.volume import FarField, MapSpec, check_map_cost, fan_out_tile, snap_area
+from covpath.volume import FarField, MapSpec, check_map_cost, snap_area
 from services import keys, queue
 from services.api.deps import CallerDep, Services, ServicesDep
 from services.api.errors import ServiceUnavailable, problem_from_record
@@ -51,8 +51,7 @@ async def build_map(body: MapRequest, svc: ServicesDep, caller: CallerDep) -> JS
                                                              "area_lonlat" if body.area is None else "area")
     area = snap_area(area, body.resolution_m)
     spec = MapSpec(city_id=cid, bands=resolve_bands(body.bands), antenna=AntennaModel(kind=body.antenna),
-                   area=area, top_agl=body.top_agl,
-                   tile=fan_out_tile(area, body.resolution_m) if body.tile is None else body.tile,
+                   area=area, top_agl=body.top_agl, tile=body.tile,
                    far_field=None if body.exact else FarField(), resolution_m=body.resolution_m)
     check_map_cost(spec, len(meta.sites), svc.settings.max_cells, svc.settings.max_map_voxels)
     map_id = spec.map_id
