@@ -11,15 +11,7 @@ from covpath.city import Area, City, CityMeta, Site
 from covpath.demo import demo_city
 from covpath.los import horizon_heights
 from covpath.propagation import path_loss_db
-from covpath.volume import (
-    FarField,
-    MapSpec,
-    TileContext,
-    VolumeGrid,
-    compute_tile,
-    noise_mw,
-    sinr_reference,
-)
+from covpath.volume import FarField, MapSpec, TileContext, VolumeGrid, compute_tile, noise_mw, sinr_reference
 
 BANDS = tuple(DEFAULT_BANDS.values())
 
