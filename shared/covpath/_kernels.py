@@ -942,9 +942,10 @@ def far_tile(
     every voxel's LoS state is exact); the tile's pixels form blocks, block row ``a`` being the pixel rows
     ``row_start[a] .. row_start[a + 1] - 1`` and block column ``b`` the columns ``col_start[b] ..``;
     blk_r, blk_c: grid coordinates of the block centres; blk_ground: (nbr, nbc) ground there; ground:
-    (ty, tx) the pixels' own ground: at the levels where a block's columns lie on both sides of the
-    22.5 m switch between TR 38.901 and TR 36.777 (a metre or two), each column takes the formula of its
-    own height above ground, with the block centre's distance. Each far
+    (ty, tx) the pixels' own ground: at the levels where a block's columns (and its centre) lie on both
+    sides of the 22.5 m switch between TR 38.901 and TR 36.777 (none on flat ground; about one where the
+    ground spans a metre), each column takes the formula of its own height above ground, with the block
+    centre's distance. Each far
     cell's LoS and NLoS received powers (the model of :func:`sinr_tile`, TR 38.901 breakpoint and d2D
     clamp included: :func:`_q_exact`; close-in: :func:`_q_close`; sector gain at the block centre) are
     evaluated once per block and level; the voxel takes the LoS or NLoS one by its own horizon. Levels
@@ -976,14 +977,21 @@ def far_tile(
         sw0 = np.empty(nbc, np.int64)  # levels sw0 .. sw1 - 1 of a block straddle the 22.5 m switch
         sw1 = np.empty(nbc, np.int64)
         for bc in range(nbc):
-            gmin = np.inf
-            gmax = -np.inf
+            # the levels where h = z - ground (float32, as the formulas compute it) is above 22.5 m at some
+            # column and not at another, the block centre counted as a column: h is monotone in the
+            # ground, so those are the levels with z - gmin > 22.5 >= z - gmax (a contiguous range)
+            gmin = f32(blk_ground[a, bc])
+            gmax = gmin
             for i in range(i0, i1):
                 for j in range(col_start[bc], col_start[bc + 1]):
-                    gmin = min(gmin, np.float64(ground[i, j]))
-                    gmax = max(gmax, np.float64(ground[i, j]))
-            sw0[bc] = min(max(np.int64(math.floor(gmin + 22.5 - z0)), 0), nz)
-            sw1[bc] = min(max(np.int64(math.floor(gmax + 22.5 - z0)) + 2, 0), nz)
+                    gmin = min(gmin, ground[i, j])
+                    gmax = max(gmax, ground[i, j])
+            sw0[bc] = nz
+            sw1[bc] = 0
+            for k in range(nz):
+                if (z[k] - gmin > f32(22.5)) and not (z[k] - gmax > f32(22.5)):
+                    sw0[bc] = min(sw0[bc], k)
+                    sw1[bc] = k + 1
         bb = np.zeros((nb_, nz, nbc), np.float32)  # per block: strongest certain power, others, its cell
         bo = np.zeros((nb_, nz, nbc), np.float32)
         ba = np.full((nb_, nz, nbc), -1, np.int32)

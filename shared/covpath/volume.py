@@ -45,10 +45,12 @@ from covpath.city import CONTENT_ID, Area, City, Frozen
 from covpath.errors import InputTooLarge
 from covpath.propagation import MODELS, intercepts_db, path_loss_db
 
-MODEL_VERSION = "4"
+MODEL_VERSION = "5"
 """Bumped whenever a change alters computed values; part of every map id. 4: the SINR kernels without
 reassociation and contraction (:data:`covpath._kernels._FAST`), so a map's bits no longer depend on the
-JIT cache."""
+JIT cache. 5: a far block evaluates each column's own model only at the levels where its columns (block
+centre included) really lie on both sides of the 22.5 m switch, no longer at two or more levels around
+it everywhere (the other levels take the block centre's height, as all far levels do)."""
 CHUNK = 128
 """Largest chunk edge (columns): reads of a path, point or slice touch chunks of at most this width."""
 TILE = 512

@@ -266,6 +266,26 @@ def test_far_field_error_against_the_exact_model(spread: City) -> None:
     assert np.mean(np.concatenate(same)) >= 0.999
 
 
+def test_far_blocks_on_a_slope_take_each_columns_model_at_the_22_5_m_switch(spread: City) -> None:
+    # ground rising 0.1 m per m: an 8 m block spans 0.8 m of ground, so most blocks have columns on both
+    # sides of the switch between TR 38.901 and TR 36.777 (a step of ~6 dB in NLoS) at some level; there
+    # each column must take its own model (evaluated with the block centre's, it was off by 2.3 dB here)
+    ramp = (np.arange(spread.dsm.shape[1], dtype=np.float32) * np.float32(0.1))[None, :]
+    city = City(spread.meta, spread.dsm + ramp, spread.ground + ramp)
+    ex, ap, grid = _pair(city, FarField(radius_m=200.0, block_m=8, min_near=2), bands=BANDS[1:2])
+    errs = []
+    for tile in grid.tiles():
+        se, _ = ex.compute(tile)
+        sa, _ = ap.compute(tile)
+        r0, r1, c0, c1 = ap._tile_pixels(tile)
+        agl = grid.z[:, None, None] - city.ground[r0:r1, c0:c1][None]
+        at = np.isfinite(se[0]) & (np.abs(agl - 22.5) <= 1.5)
+        errs.append(np.abs(se[0] - sa[0])[at])
+    err = np.concatenate(errs)
+    assert len(err) > 10**5
+    assert np.percentile(err, 99) <= 0.1 and err.max() <= 1.0
+
+
 def test_coarse_tier_is_close_above_the_roofs(spread: City) -> None:
     ex, ap, grid = _pair(spread, FarField(radius_m=60.0, block_m=4, min_near=1, coarse_radius_m=150.0),
                          bands=BANDS[1:2])
