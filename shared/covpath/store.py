@@ -280,8 +280,11 @@ class Store:
             city = city if city is not None else self._city_of_map(g)
             grid = VolumeGrid(area=spec.area, z0=g.attrs["z0"], nz=g.attrs["nz"], tile=spec.tile,
                               res=spec.resolution_m)
+            # an array's config is not stored with it: without write_empty_chunks, every chunk write would
+            # first compare the chunk with the fill value (numpy's float16 isnan: ~8 ms of a chunk's ~18 ms)
             arrays = {
-                (b.id, name): g[f"{b.id}/{name}"] for b in spec.bands for name in ("sinr", "serving", "stats")
+                (b.id, name): g[f"{b.id}/{name}"].with_config(_ARRAY_CONFIG)
+                for b in spec.bands for name in ("sinr", "serving", "stats")
             }
             ctx = (g, spec, grid, city, arrays, grid.tiles(), TileContext(city, spec, grid))
             self._build_ctx = {map_id: ctx}
@@ -322,9 +325,10 @@ class Store:
         writes = []
         stats = []
         for b, band in enumerate(spec.bands):
-            stats.append(_kernels.tile_stats(sinr[b], offsets, OUTAGE_DB))
+            bits, sums = _kernels.encode_sinr(sinr[b], offsets, OUTAGE_DB)
+            stats.append(sums)
             sel = (slice(None), slice(r0, r1), slice(c0, c1))
-            writes.append((arrays[(band.id, "sinr")], sel, sinr[b].astype(np.float16)))
+            writes.append((arrays[(band.id, "sinr")], sel, bits.view(np.float16)))
             writes.append((arrays[(band.id, "serving")], sel, serv[b]))
         _write_concurrently(writes)
         return np.stack(stats)

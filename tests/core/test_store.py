@@ -4,13 +4,15 @@ import numpy as np
 import pytest
 import zarr
 
+from covpath import _kernels
 from covpath.bands import DEFAULT_BANDS
 from covpath.city import City
 from covpath.demo import demo_city
 from covpath.errors import MapNotReady, NotFound, OutsideArea
 from covpath.los import horizon_heights
+from covpath.metrics import OUTAGE_DB
 from covpath.store import Store
-from covpath.volume import MapSpec, VolumeGrid, sinr_reference
+from covpath.volume import MapSpec, TileContext, VolumeGrid, sinr_reference
 
 BANDS = tuple(DEFAULT_BANDS.values())
 
@@ -68,6 +70,38 @@ def test_stored_volume_within_0_05_db_of_float64(built, city: City) -> None:
         ok = np.isfinite(ref[b])
         assert np.abs(got[ok] - ref[b][ok]).max() <= 0.05
         assert np.mean(serv[rr, cc].T[ok] == ref_serv[b][ok]) >= 0.999
+
+
+def test_float16_bits_are_numpys_for_every_kind_of_float32() -> None:
+    # the writer converts in numba (_kernels.encode_sinr): normal, subnormal and overflowing halves,
+    # infinities and NaN payloads must come out as numpy's astype gives them (every 251st pattern)
+    pats = np.arange(0, 2**32 - 4096 * 251, 251, dtype=np.uint64).astype(np.uint32)
+    x = pats[: len(pats) // 4096 * 4096].view(np.float32).reshape(-1, 64, 64)
+    bits, _ = _kernels.encode_sinr(x, np.zeros((64, 64), np.int64), -6.0)
+    with np.errstate(over="ignore"):
+        assert np.array_equal(bits, x.astype(np.float16).view(np.uint16))
+
+
+def test_stored_bits_and_height_sums_are_those_of_the_computed_volume(built, city: City) -> None:
+    store, spec = built
+    g = zarr.open_group(store.url + f"/maps/{spec.map_id}", mode="r")
+    grid = VolumeGrid.for_city(city, spec)
+    ctx = TileContext(city, spec, grid)
+    for tile in grid.tiles()[::7]:
+        r0, r1, c0, c1 = grid.tile_bounds(tile)
+        sinr, _ = ctx.compute(tile)
+        agl = np.rint(grid.z[:, None, None] - ctx.area_ground((r0, r1, c0, c1))[None]).astype(np.int64)
+        for b, band in enumerate(BANDS):
+            stored = g[f"{band.id}/sinr"][:, r0:r1, c0:c1]
+            assert np.array_equal(stored.view(np.uint16), sinr[b].astype(np.float16).view(np.uint16))
+            ok = np.isfinite(sinr[b]) & (agl >= 0) & (agl < grid.nz)
+            h = agl[ok]
+            want_n = np.bincount(h, minlength=grid.nz)
+            want_s = np.bincount(h, weights=sinr[b][ok].astype(np.float64), minlength=grid.nz)
+            want_o = np.bincount(h[sinr[b][ok] <= OUTAGE_DB], minlength=grid.nz)
+            st = g[f"{band.id}/stats"][grid.tiles().index(tile)]
+            assert np.array_equal(st[:, 1], want_n) and np.array_equal(st[:, 2], want_o)
+            assert np.allclose(st[:, 0], want_s, rtol=1e-12, atol=1e-9)
 
 
 def test_rebuild_is_a_no_op(built, city: City) -> None:
