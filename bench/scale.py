@@ -225,7 +225,9 @@ def main() -> int:
     cities = [(1500, 19), (3000, 76)] + ([] if args.quick else [(5000, 210)])
     with tempfile.TemporaryDirectory(prefix="covpath-scale-") as tmp:
         root = Path(tmp)
-        child_build(300, 4, root / "warm", "default")  # JIT caches loaded once before timing
+        # JIT caches compiled and loaded once before timing: a city with far cells, so that the far-field
+        # kernel is among them (a 300 m city has none, and the 1.5 km build then paid its compilation)
+        child_build(1200, 12, root / "warm", "default")
         runs = [child_build(s, n, root / f"s{s}", "default") for s, n in cities]
         extra = [child_build(3000, 76, root / "exact3", "exact")]
         if not args.quick:

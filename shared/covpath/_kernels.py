@@ -46,8 +46,8 @@ whole 128 x 128 tiles of the demo city: max |dSINR| 4e-5 dB (omni) and 7e-5 dB (
 0.05 dB; NaN exactly inside the surface; serving cell identical except at near-ties of two cells
 (agreement >= 0.99999). Speed (bench/RESULTS.md, "Map build", the 2-core machine): the full demo
 (1e6 columns x 125 levels, 19 sites, 3 bands, every tile through :func:`covpath.volume.compute_tile`,
-per-tile horizons and the far field included) computes in 10.1 s wall with ``omni``, 11.8 s with
-``sector3``.
+per-tile horizons and the far field included) computes in 12.8 s wall with ``omni``, 17.8 s with
+``sector3`` (AMD EPYC, model version 5; 6.3 s for ``omni`` with nothing written beside it).
 
 Horizon maps (:func:`horizon_maps`)
 -----------------------------------
