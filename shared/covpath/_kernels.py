@@ -1191,7 +1191,7 @@ def _half_bits(f):
     """IEEE binary16 bits of the float32 whose bits are ``f`` (uint32), as numpy's ``astype(float16)``
     (``npy_floatbits_to_halfbits``): rounded to nearest even, subnormal halves, overflow to infinity, a
     NaN's payload kept (and kept a NaN). Identical to numpy for all 2^32 patterns (checked once, and on a
-    sample in tests/core/test_volume.py)."""
+    sample in tests/core/test_store.py)."""
     h_sgn = (f & np.uint32(0x80000000)) >> np.uint32(16)
     f_exp = f & np.uint32(0x7F800000)
     f_sig = f & np.uint32(0x007FFFFF)
