@@ -1108,20 +1108,27 @@ def far_tile(
                                     out_oth[b, k, i0 + i, j] += min(pw, ob)
                                     if pw > ob:
                                         out_arg[b, k, i0 + i, j] = np.int16(kc32)
-        # join the block sums into the voxels: best of both, the other's best joins the others
+        # join the block sums into the voxels: best of both, the other's best joins the others. The block
+        # sums are spread over a row first, so the join is one contiguous vector loop per row (looping
+        # block by block, 8 columns at a time, took ~2/3 of the far field's time)
+        rb = np.empty(tx, np.float32)
+        ro = np.empty(tx, np.float32)
+        ra = np.empty(tx, np.int16)
         for b in range(nb_):
             for k in range(nz):
                 for bc in range(nbc):
-                    vb = bb[b, k, bc]
-                    vo = bo[b, k, bc]
-                    va = np.int16(ba[b, k, bc])
-                    for i in range(i0, i1):
-                        for j in range(col_start[bc], col_start[bc + 1]):
-                            ob = out_best[b, k, i, j]
-                            win = vb > ob
-                            out_oth[b, k, i, j] += vo + min(vb, ob)
-                            out_best[b, k, i, j] = vb if win else ob
-                            out_arg[b, k, i, j] = va if win else out_arg[b, k, i, j]
+                    for j in range(col_start[bc], col_start[bc + 1]):
+                        rb[j] = bb[b, k, bc]
+                        ro[j] = bo[b, k, bc]
+                        ra[j] = np.int16(ba[b, k, bc])
+                for i in range(i0, i1):
+                    for j in range(tx):
+                        vb = rb[j]
+                        ob = out_best[b, k, i, j]
+                        win = vb > ob
+                        out_oth[b, k, i, j] += ro[j] + min(vb, ob)
+                        out_best[b, k, i, j] = vb if win else ob
+                        out_arg[b, k, i, j] = ra[j] if win else out_arg[b, k, i, j]
 
 
 @nb.njit(cache=True)
