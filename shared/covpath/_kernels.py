@@ -1193,33 +1193,31 @@ def shared_bands(
     return rep, neff
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _half_bits(f):
     """IEEE binary16 bits of the float32 whose bits are ``f`` (uint32), as numpy's ``astype(float16)``
     (``npy_floatbits_to_halfbits``): rounded to nearest even, subnormal halves, overflow to infinity, a
     NaN's payload kept (and kept a NaN). Identical to numpy for all 2^32 patterns (checked once, and on a
-    sample in tests/core/test_store.py)."""
-    h_sgn = (f & np.uint32(0x80000000)) >> np.uint32(16)
-    f_exp = f & np.uint32(0x7F800000)
-    f_sig = f & np.uint32(0x007FFFFF)
-    if f_exp >= np.uint32(0x47800000):  # overflow, infinity or NaN
-        if f_exp == np.uint32(0x7F800000) and f_sig != np.uint32(0):
-            ret = np.uint32(0x7C00) + (f_sig >> np.uint32(13))
-            if ret == np.uint32(0x7C00):
-                ret += np.uint32(1)
-            return np.uint16(h_sgn + ret)
-        return np.uint16(h_sgn + np.uint32(0x7C00))
-    if f_exp <= np.uint32(0x38000000):  # a subnormal half or a signed zero
-        if f_exp < np.uint32(0x33000000):
-            return np.uint16(h_sgn)
-        sig = (np.uint32(0x00800000) + f_sig) >> (np.uint32(113) - (f_exp >> np.uint32(23)))
-        if ((sig & np.uint32(0x00003FFF)) != np.uint32(0x00001000)) or ((f & np.uint32(0x000007FF)) != 0):
-            sig += np.uint32(0x00001000)
-        return np.uint16(h_sgn + (sig >> np.uint32(13)))
-    h_exp = (f_exp - np.uint32(0x38000000)) >> np.uint32(13)
-    if (f_sig & np.uint32(0x00003FFF)) != np.uint32(0x00001000):
-        f_sig += np.uint32(0x00001000)
-    return np.uint16(h_sgn + (f_sig >> np.uint32(13)) + h_exp)
+    sample in tests/core/test_store.py). Every case is computed and the right one selected, with no
+    branch, so a loop over a row compiles to vector code (~2 ns per value here, against ~3.3 ns for the
+    same cases as branches)."""
+    u = np.uint32
+    h_sgn = (f & u(0x80000000)) >> u(16)
+    f_exp = f & u(0x7F800000)
+    f_sig = f & u(0x007FFFFF)
+    # a normal half: rebias the exponent; round up unless the dropped bits are a tie to an even half
+    rn = u(0x1000) if (f_sig & u(0x3FFF)) != u(0x1000) else u(0)
+    v_norm = ((f_exp - u(0x38000000)) >> u(13)) + ((f_sig + rn) >> u(13))
+    # a subnormal half (float32 exponents 102 .. 112) or a signed zero (below)
+    sig = (u(0x00800000) + f_sig) >> (u(113) - min(max(f_exp >> u(23), u(102)), u(113)))
+    rs = u(0x1000) if ((sig & u(0x3FFF)) != u(0x1000)) or ((f & u(0x7FF)) != u(0)) else u(0)
+    v_sub = (sig + rs) >> u(13) if f_exp >= u(0x33000000) else u(0)
+    # infinity, or a NaN with its payload's top bits (at least one set), or an overflow to infinity
+    v_inf = u(0x7C00) + max(f_sig >> u(13), u(1) if f_sig != u(0) else u(0))
+    v_inf = v_inf if f_exp == u(0x7F800000) else u(0x7C00)
+    v = v_norm if f_exp > u(0x38000000) else v_sub
+    v = v_inf if f_exp >= u(0x47800000) else v
+    return np.uint16(h_sgn + v)
 
 
 @nb.njit(cache=True)  # not parallel: it runs in the build's writer thread beside sinr_tile
