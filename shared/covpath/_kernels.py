@@ -46,8 +46,9 @@ whole 128 x 128 tiles of the demo city: max |dSINR| 4e-5 dB (omni) and 7e-5 dB (
 0.05 dB; NaN exactly inside the surface; serving cell identical except at near-ties of two cells
 (agreement >= 0.99999). Speed (bench/RESULTS.md, "Map build", the 2-core machine): the full demo
 (1e6 columns x 125 levels, 19 sites, 3 bands, every tile through :func:`covpath.volume.compute_tile`,
-per-tile horizons and the far field included) computes in 12.8 s wall with ``omni``, 17.8 s with
-``sector3`` (AMD EPYC, model version 5; 6.3 s for ``omni`` with nothing written beside it).
+per-tile horizons and the far field included) computes in 10.2-13.5 s wall with ``omni``, 14.5-18.2 s
+with ``sector3`` (AMD EPYC, model version 5, two runs; 16.8 s for ``omni`` in between with the far
+field's join block by block, see :func:`far_tile`).
 
 Horizon maps (:func:`horizon_maps`)
 -----------------------------------
@@ -950,6 +951,9 @@ def far_tile(
     clamp included: :func:`_q_exact`; close-in: :func:`_q_close`; sector gain at the block centre) are
     evaluated once per block and level; the voxel takes the LoS or NLoS one by its own horizon. Levels
     where a site is LoS (or NLoS) at every column of a block are summed once for the block.
+    Loops run over a block row (``prange``), site after site, block after block; the join of the block
+    sums into the voxels spreads a row's block sums first and then runs one contiguous loop per voxel
+    row (joining block by block, 8 columns at a time, was ~2/3 of the far field's time with 3 bands).
     Other parameters as :func:`sinr_tile`. out_best, out_oth: (B, nz, ty, tx) float32 (band units);
     out_arg: int16 cell index (-1: no far cell). ``init``: start from zero; otherwise the sites are added
     to what the outputs hold (sites of another block size, from an earlier call)."""
