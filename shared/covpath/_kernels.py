@@ -319,9 +319,10 @@ def _horizon_one(
             kf = math.floor(_atan2_rad(dy, dx) * (tw0 * (1 << lv)) + 0.5)
             k = np.int64(kf)
             k = k + n if k < 0 else (k - n if k >= n else k)
-            td[t0 + c - c0] = d
-            ti[t0 + c - c0] = it
-            tg[t0 + c - c0] = lv * (1 << 40) + k
+            tu = np.uint64(t0 + c - c0)
+            td[tu] = d
+            ti[tu] = it
+            tg[tu] = lv * (1 << 40) + k
         for c in range(c0, c1):
             t = t0 + c - c0
             it = ti[t]
@@ -352,7 +353,7 @@ def _horizon_one(
                 tg[t] = -1
                 continue
             tg[t] = g
-            cnt[g + 1] += 1
+            cnt[np.uint64(g + 1)] += 1
     for g in range(nloc):
         cnt[g + 1] += cnt[g]
     order = np.empty(cnt[nloc], np.int32)
@@ -360,8 +361,9 @@ def _horizon_one(
     for t in range(nt):
         g = tg[t]
         if g >= 0:
-            order[fill[g]] = t
-            fill[g] += 1
+            ug = np.uint64(g)
+            order[np.uint64(fill[ug])] = t
+            fill[ug] += 1
     endv = np.full(nloc, _NO_HORIZON)  # running max of each ray at the end of its range
     buf = np.empty(hi[nlev - 1] + 1, np.float64)
     inv = np.empty(hi[nlev - 1] + 1, np.float64)
