@@ -135,41 +135,46 @@ class _Legs:
         return bool(ok.all()), float(length.sum()), float(ss.sum()), float(out.sum())
 
 
+def _farthest(xyz: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per segment ``i[k] -> j[k]`` (``j - i >= 2``, disjoint): the node between farthest from the chord
+    (the first of equals) and its distance, all segments in one vectorised pass."""
+    n = j - i - 1
+    start = np.cumsum(n) - n
+    seg = np.repeat(np.arange(len(i)), n)
+    idx = np.arange(int(n.sum())) - start[seg] + i[seg] + 1
+    a = xyz[i]
+    ab = xyz[j] - a
+    L2 = np.einsum("ij,ij->i", ab, ab)
+    pts = xyz[idx] - a[seg]
+    abs_ = ab[seg]
+    t = np.clip(np.einsum("ij,ij->i", pts, abs_) / np.where(L2 > 0, L2, 1.0)[seg], 0.0, 1.0)
+    dist = np.linalg.norm(pts - t[:, None] * abs_, axis=1)
+    top = np.maximum.reduceat(dist, start)
+    _, first = np.unique(seg[dist == top[seg]], return_index=True)
+    return idx[np.flatnonzero(dist == top[seg])[first]], top
+
+
 def _rdp(xyz: np.ndarray, tol: float, legs_ok) -> np.ndarray:  # noqa: ANN001 - (I, J) -> bool array
     """RDP nodes of ``xyz`` (first and last kept): a leg ``i -> j`` stands when every node between is
     within ``tol`` of it and ``legs_ok``, else it splits at its farthest node. Each segment's outcome is
-    its own, so the segments are taken a generation at a time and ``legs_ok`` checks a whole generation's
-    candidate legs in one call (the same nodes as one segment at a time)."""
+    its own, so the segments are taken a generation at a time: one vectorised pass finds every
+    segment's farthest node and ``legs_ok`` checks the generation's candidate legs in one call (the
+    same nodes as one segment at a time)."""
     keep = np.zeros(len(xyz), bool)
     keep[[0, -1]] = True
-    todo = [(0, len(xyz) - 1)]
-    while todo:
-        cand = []
-        for i, j in todo:
-            if j - i < 2:
-                continue
-            a, b = xyz[i], xyz[j]
-            ab = b - a
-            L2 = float(ab @ ab)
-            pts = xyz[i + 1 : j] - a
-            if L2 > 0:
-                t = np.clip(pts @ ab / L2, 0.0, 1.0)
-                dist = np.linalg.norm(pts - t[:, None] * ab, axis=1)
-            else:
-                dist = np.linalg.norm(pts, axis=1)
-            k = int(np.argmax(dist))
-            cand.append((i, j, i + 1 + k, bool(dist[k] <= tol)))
-        if not cand:
+    i, j = np.array([0], np.int64), np.array([len(xyz) - 1], np.int64)
+    while True:
+        wide = j - i >= 2
+        i, j = i[wide], j[wide]
+        if not len(i):
             break
-        near = [c for c in cand if c[3]]
-        ok = legs_ok(np.array([c[0] for c in near], np.int64), np.array([c[1] for c in near], np.int64))
-        stands = dict(zip(((c[0], c[1]) for c in near), ok.tolist(), strict=True))
-        todo = []
-        for i, j, m, _ in cand:
-            if stands.get((i, j), False):
-                continue
-            keep[m] = True
-            todo += [(i, m), (m, j)]
+        m, d = _farthest(xyz, i, j)
+        near = d <= tol
+        stands = np.zeros(len(i), bool)
+        stands[near] = legs_ok(i[near], j[near])
+        m, i, j = m[~stands], i[~stands], j[~stands]
+        keep[m] = True
+        i, j = np.concatenate([i, m]), np.concatenate([m, j])
     return np.flatnonzero(keep)
 
 

@@ -12,7 +12,7 @@ from covpath.errors import InvalidInput
 from covpath.path import PlannedPath
 from covpath.planning import plan
 from covpath.request import PlanRequest
-from covpath.simplify import MAX_SINR_DROP_DB, simplify
+from covpath.simplify import MAX_SINR_DROP_DB, _rdp, simplify
 
 
 def ends(cmap: CoverageMap) -> tuple[dict[str, float], dict[str, float]]:
@@ -90,3 +90,44 @@ def test_the_volume_path_of_a_profile_path_agrees(small_map: CoverageMap) -> Non
     assert a.outage_m_before == pytest.approx(b.outage_m_before, abs=1.0)
     assert a.mean_sinr_db_before == pytest.approx(b.mean_sinr_db_before, abs=0.2)
     assert abs(len(a.nodes) - len(b.nodes)) <= 2
+
+
+def _rdp_one_segment_at_a_time(xyz: np.ndarray, tol: float, ok) -> np.ndarray:  # noqa: ANN001
+    """Textbook recursive RDP with a leg veto: the reference of the generation-at-a-time version."""
+    keep = {0, len(xyz) - 1}
+
+    def split(i: int, j: int) -> None:
+        if j - i < 2:
+            return
+        ab = xyz[j] - xyz[i]
+        pts = xyz[i + 1 : j] - xyz[i]
+        L2 = float(ab @ ab)
+        t = np.clip(pts @ ab / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(pts))
+        d = np.linalg.norm(pts - t[:, None] * ab, axis=1)
+        k = int(np.argmax(d))
+        if d[k] <= tol and ok(i, j):
+            return
+        keep.add(i + 1 + k)
+        split(i, i + 1 + k)
+        split(i + 1 + k, j)
+
+    split(0, len(xyz) - 1)
+    return np.array(sorted(keep))
+
+
+def test_rdp_takes_the_nodes_of_one_segment_at_a_time() -> None:
+    """Integer lattice paths (exact distances, many ties: the first farthest node splits), loops that
+    return to a node (zero-length chords) and a leg veto, against the recursive reference."""
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        n = int(rng.integers(3, 400))
+        xyz = np.cumsum(rng.integers(-2, 3, size=(n, 3)), axis=0).astype(np.float64)
+        if rng.random() < 0.3:
+            xyz[-1] = xyz[0]
+        tol = float(rng.choice([0.0, 1.0, 2.0, 5.0]))
+
+        def ok(i: int, j: int) -> bool:
+            return (i * 7 + j * 3) % 5 != 0
+
+        got = _rdp(xyz, tol, lambda i, j: np.array([ok(a, b) for a, b in zip(i, j, strict=True)], bool))
+        np.testing.assert_array_equal(got, _rdp_one_segment_at_a_time(xyz, tol, ok))
