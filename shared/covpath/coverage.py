@@ -51,6 +51,7 @@ class CoverageMap:
     _vol: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False)
     _chunks: OrderedDict = field(default_factory=OrderedDict, repr=False)
     _chunk_bytes: int = 0
+    _arrays: dict[str, zarr.Array] = field(default_factory=dict, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
     loads: int = 0  # chunks decoded so far
     on_load: Callable[[], None] | None = field(default=None, repr=False)  # called per chunk decoded
@@ -81,12 +82,21 @@ class CoverageMap:
             raise NotFound(f"map {self.map_id} has no band {band!r}; it has {list(self.bands)}", "band")
         return band
 
+    def _array(self, band: str, name: str) -> zarr.Array:
+        """The band's zarr array ``name`` (``sinr``, ``serving``, ``stats``), opened once: opening one
+        reads its metadata from the store (~1.5 ms), which a warm read would otherwise pay per call."""
+        key = f"{band}/{name}"
+        arr = self._arrays.get(key)
+        if arr is None:
+            arr = self._arrays[key] = self.group[key]
+        return arr
+
     def volume(self, band: str) -> tuple[np.ndarray, np.ndarray]:
         """``(sinr, serving)`` of ``band`` as whole in-memory ``(y, x, z)`` arrays (decoded once)."""
         band = self._band(band)
         if band not in self._vol:
-            s = np.ascontiguousarray(np.transpose(self.group[f"{band}/sinr"][...], (1, 2, 0)))
-            v = np.ascontiguousarray(np.transpose(self.group[f"{band}/serving"][...], (1, 2, 0)))
+            s = np.ascontiguousarray(np.transpose(self._array(band, "sinr")[...], (1, 2, 0)))
+            v = np.ascontiguousarray(np.transpose(self._array(band, "serving")[...], (1, 2, 0)))
             s.setflags(write=False)
             v.setflags(write=False)
             self._vol[band] = (s, v)
@@ -100,7 +110,7 @@ class CoverageMap:
     @property
     def chunk(self) -> int:
         """Edge (columns) of the stored chunks."""
-        return int(self.group[f"{self.bands[0]}/sinr"].chunks[1])
+        return int(self._array(self.bands[0], "sinr").chunks[1])
 
     def _chunk(self, band: str, ci: int, cj: int) -> tuple[np.ndarray, np.ndarray]:
         key = (band, ci, cj)
@@ -110,10 +120,10 @@ class CoverageMap:
                 self._chunks.move_to_end(key)
                 return got
         c = self.chunk
-        _nz, ny, nx = self.group[f"{band}/sinr"].shape
+        _nz, ny, nx = self._array(band, "sinr").shape
         sel = (slice(None), slice(ci * c, min(ci * c + c, ny)), slice(cj * c, min(cj * c + c, nx)))
-        s = np.ascontiguousarray(np.transpose(self.group[f"{band}/sinr"][sel], (1, 2, 0)))
-        v = np.ascontiguousarray(np.transpose(self.group[f"{band}/serving"][sel], (1, 2, 0)))
+        s = np.ascontiguousarray(np.transpose(self._array(band, "sinr")[sel], (1, 2, 0)))
+        v = np.ascontiguousarray(np.transpose(self._array(band, "serving")[sel], (1, 2, 0)))
         if self.on_load is not None:
             self.on_load()
         with self._lock:
@@ -147,7 +157,7 @@ class CoverageMap:
             s, v = self._vol[band]
             return (s[ri, ci], v[ri, ci]) if k is None else (s[ri, ci, k], v[ri, ci, k])
         c = self.chunk
-        arr = self.group[f"{band}/serving"]
+        arr = self._array(band, "serving")
         shape = (ri.shape[0], self.nz) if k is None else (ri.shape[0],)
         sinr = np.empty(shape, np.float16)
         serv = np.empty(shape, arr.dtype)
@@ -275,14 +285,14 @@ class CoverageMap:
         if (agl is None) == (amsl is None):
             raise InvalidInput("give a height above ground or an altitude, not both", "agl")
         which = {"sinr": 0, "serving": 1}[array]
-        _nz, ny, nx = self.group[f"{band}/{array}"].shape
+        _nz, ny, nx = self._array(band, array).shape
         if amsl is not None:
             k = np.full((ny, nx), int(np.clip(np.rint(amsl - self.z0), 0, self.nz - 1)), np.int64)
         else:
             k = np.clip(np.rint(self.column_ground + agl - self.z0).astype(np.int64), 0, self.nz - 1)
         if band in self._vol:
             return np.take_along_axis(self._vol[band][which], k[:, :, None], axis=2)[:, :, 0]
-        arr = self.group[f"{band}/{array}"]
+        arr = self._array(band, array)
         out = np.empty(k.shape, arr.dtype)
         c = self.chunk
         for r0 in range(0, k.shape[0], c):  # chunk by chunk, through zarr only (the cache stays as it is)
@@ -294,7 +304,7 @@ class CoverageMap:
 
     def height_summary(self, band: str) -> list[dict[str, float]]:
         """Per height above ground (1 m bins): voxel count, mean SINR (dB) and outage share."""
-        st = self.group[f"{self._band(band)}/stats"][...].sum(axis=0)
+        st = self._array(self._band(band), "stats")[...].sum(axis=0)
         out = []
         for h in range(st.shape[0]):
             n = st[h, 1]
@@ -314,7 +324,7 @@ class CoverageMap:
             "antenna": self.spec.antenna.model_dump(mode="json"),
             "area": self.area.model_dump(),
             "grid": {"z0": self.z0, "nz": self.nz, "dz": 1.0, "resolution_m": self.res,
-                     "shape": list(self.group[f"{self.bands[0]}/sinr"].shape),
+                     "shape": list(self._array(self.bands[0], "sinr").shape),
                      "transform": at["transform"], "crs_epsg": at["crs_epsg"]},
             "cells": at.get("cells", []),
             "model_version": self.spec.model_version,
