@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import zarr
 
+from covpath._path_kernels import zyx_to_yxz
 from covpath.city import City
 from covpath.crs import from_lonlat
 from covpath.errors import InvalidInput, NotFound, OutsideArea
@@ -122,8 +123,8 @@ class CoverageMap:
         c = self.chunk
         _nz, ny, nx = self._array(band, "sinr").shape
         sel = (slice(None), slice(ci * c, min(ci * c + c, ny)), slice(cj * c, min(cj * c + c, nx)))
-        s = np.ascontiguousarray(np.transpose(self._array(band, "sinr")[sel], (1, 2, 0)))
-        v = np.ascontiguousarray(np.transpose(self._array(band, "serving")[sel], (1, 2, 0)))
+        s = zyx_to_yxz(self._array(band, "sinr")[sel].view(np.uint16)).view(np.float16)
+        v = zyx_to_yxz(self._array(band, "serving")[sel])
         if self.on_load is not None:
             self.on_load()
         with self._lock:
