@@ -8,7 +8,8 @@
   128 x 128 chunks (both computed in float32, so the stored float16 rounding is not counted), all voxels
   and flight levels (10 m AGL and up), serving cell, per-height outage share.
 - Planning on the 5 km map: 4 km ``caastar`` and ``caa3d`` plans, with the default chunk cache and with
-  one that holds the corridor (chunks warm); a cold
+  one that holds the corridor (chunks warm), and new 4 km ``caastar`` paths through the service (HTTP
+  p50 / p99 over warm chunks); a cold
   ``covpath plan`` on the demo map (a new process: wall time and peak RSS).
 
 Run: ``.venv/bin/python bench/scale.py [--quick]`` (``--quick``: no 5 km city, 4 accuracy chunks);
@@ -138,13 +139,10 @@ def plans(store: str, map_id: str, length: float = 4000.0) -> dict:
         cmap = Store(store).open_map(map_id)
         if cache == "warm":
             cmap.cache_bytes = WARM_CACHE
-        a = cmap.area
         for planner in ("caastar", "caa3d"):
             ts, loads = [], []
             for k in range(3):
-                r = a.row0 + int(length / 12) + int(length / 25) * k
-                x0, y0 = (float(v) for v in cmap.city.grid_to_xy(a.col0 + length / 20, r))
-                x1, y1 = x0 + length * math.cos(0.1 * k), y0 - length * math.sin(0.1 * k)
+                x0, y0, x1, y1 = lines_on(cmap, k, length)
                 req = PlanRequest(band=BAND, planner=planner, start=Position(x=x0, y=y0),
                                   goal=Position(x=x1, y=y1))
                 plan(cmap, req)
@@ -154,7 +152,53 @@ def plans(store: str, map_id: str, length: float = 4000.0) -> dict:
                 ts.append(time.perf_counter() - t0)
                 loads.append(cmap.loads - n0)
             out[f"{planner}_{cache}"] = {"median": float(np.median(ts)), "each": ts, "loads": loads}
+    out["http"] = http_new_paths(store, map_id)
     return out
+
+
+def lines_on(cmap, k: int, length: float = 4000.0) -> tuple[float, float, float, float]:  # noqa: ANN001
+    """Start and goal (map x, y) of :func:`plans`' ``k``-th line."""
+    a = cmap.area
+    r = a.row0 + int(length / 12) + int(length / 25) * k
+    x0, y0 = (float(v) for v in cmap.city.grid_to_xy(a.col0 + length / 20, r))
+    return x0, y0, x0 + length * math.cos(0.1 * k), y0 - length * math.sin(0.1 * k)
+
+
+def http_new_paths(store: str, map_id: str, per_line: int = 20) -> dict:
+    """New 4 km ``caastar`` paths through the service (API, Redis, one worker with a 3 GiB chunk cache)
+    on a built map: each of :func:`plans`' 3 lines planned once (its chunks decoded), then ``per_line``
+    requests per line with start and goal moved by up to 3 m (new paths, so no cached answer, over warm
+    chunks), one client at a time; p50 / p99 of the whole HTTP round trip, measured in the client."""
+    import asyncio
+    import random
+
+    from http_load import sequential_new
+
+    from covpath.store import Store
+    from services.procs import Stack
+
+    cmap = Store(store).open_map(map_id)
+    rng = random.Random(7)
+
+    def body(k: int, jitter: float) -> bytes:
+        x0, y0, x1, y1 = lines_on(cmap, k)
+        j = [rng.uniform(-jitter, jitter) for _ in range(4)]
+        return json.dumps({"map": map_id, "band": BAND, "planner": "caastar",
+                           "start": {"x": round(x0 + j[0], 2), "y": round(y0 + j[1], 2)},
+                           "goal": {"x": round(x1 + j[2], 2), "y": round(y1 + j[3], 2)}}).encode()
+
+    with tempfile.TemporaryDirectory(prefix="covpath-scale-http-") as tmp:
+        stack = Stack(Path(tmp), workers=1, store=store, worker_cache_bytes=WARM_CACHE, log_level="WARNING",
+                      path_wait_s=60, rate_limit_jobs_per_min=0)
+        try:
+            stack.start()
+            host, port = "127.0.0.1", stack.api_port
+            warm = asyncio.run(sequential_new(host, port, [body(k, 0.0) for k in range(3)]))
+            new = asyncio.run(sequential_new(host, port, [body(k, 3.0) for k in range(3)
+                                                          for _ in range(per_line)]))
+        finally:
+            stack.stop()
+    return {"warm": warm, "new": new}
 
 
 def say_plans(say, p: dict) -> None:  # noqa: ANN001
@@ -168,6 +212,13 @@ def say_plans(say, p: dict) -> None:  # noqa: ANN001
             f"({each(ca)}), caa3d {c3['median'] * 1e3:.0f} ms ({each(c3)}); chunks decoded by the timed "
             f"caa3d plans: {' / '.join(str(n) for n in c3['loads'])}.")
         say()
+    n = p["http"]["new"]
+    say(f"New 4 km caastar paths through the service (API, Redis, one worker with a "
+        f"{WARM_CACHE / 2**30:g} GiB chunk cache; the 3 lines with start and goal moved by up to 3 m, chunks "
+        f"warm, one client): p50 {n['p50_ms']:.0f} ms, p99 {n['p99_ms']:.0f} ms (target p50 <= 100 ms); "
+        f"answers by status {n['statuses']} of {n['requests']}; the 3 first plans, which decoded the "
+        f"chunks: p50 {p['http']['warm']['p50_ms']:.0f} ms.")
+    say()
 
 
 def cold_plan(store: Path) -> dict:
@@ -205,8 +256,10 @@ def main() -> int:
     say(f"Machine: {machine()}")
     say()
     if args.plans:
+        from covpath.store import Store
+        built = Store(args.plans[0]).open_map(args.plans[1]).attrs.get("model_version")
         say(f"Map `{args.plans[1]}` (`covpath demo-city --size 5000 --sites 210`, `nr3500`, default far "
-            "field).")
+            f"field, built by model version {built}; the planners read any version alike).")
         say()
         say_plans(say, plans(*args.plans))
         write_section(SECTION_PLANS, "\n".join(lines))
