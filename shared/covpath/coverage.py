@@ -11,9 +11,11 @@ slice, the per-height summary, and the flight limits of docs/design.md 2.7 at an
 from __future__ import annotations
 
 import functools
+import os
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -29,6 +31,19 @@ from covpath.volume import MapSpec, coarse_rasters
 
 if TYPE_CHECKING:
     from covpath.request import Position
+
+
+_BATCH = 8
+"""Chunks a read decodes side by side at most (a batch's chunks are held until it is copied out)."""
+
+
+@functools.cache
+def _pool() -> ThreadPoolExecutor:
+    """The threads that decode a read's missing chunks side by side (one per core, at most 4)."""
+    return ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1), thread_name_prefix="covpath-chunks")
+
+
+os.register_at_fork(after_in_child=_pool.cache_clear)  # a forked child (a prefork worker) has no threads
 
 
 @dataclass
@@ -113,29 +128,45 @@ class CoverageMap:
         """Edge (columns) of the stored chunks."""
         return int(self._array(self.bands[0], "sinr").chunks[1])
 
-    def _chunk(self, band: str, ci: int, cj: int) -> tuple[np.ndarray, np.ndarray]:
-        key = (band, ci, cj)
+    def _cached(self, key: tuple[str, int, int]) -> tuple[np.ndarray, np.ndarray] | None:
         with self._lock:
             got = self._chunks.get(key)
             if got is not None:
                 self._chunks.move_to_end(key)
-                return got
+            return got
+
+    def _decode(self, key: tuple[str, int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """Chunk ``key`` = (band, chunk row, chunk col) read and decoded, column-major ``(y, x, z)``."""
+        band, ci, cj = key
         c = self.chunk
         _nz, ny, nx = self._array(band, "sinr").shape
         sel = (slice(None), slice(ci * c, min(ci * c + c, ny)), slice(cj * c, min(cj * c + c, nx)))
         s = zyx_to_yxz(self._array(band, "sinr")[sel].view(np.uint16)).view(np.float16)
-        v = zyx_to_yxz(self._array(band, "serving")[sel])
-        if self.on_load is not None:
-            self.on_load()
+        return s, zyx_to_yxz(self._array(band, "serving")[sel])
+
+    def _keep(self, key: tuple[str, int, int], sv: tuple[np.ndarray, np.ndarray]) -> None:
         with self._lock:
             self.loads += 1
             if key not in self._chunks:
-                self._chunks[key] = (s, v)
-                self._chunk_bytes += s.nbytes + v.nbytes
+                self._chunks[key] = sv
+                self._chunk_bytes += sv[0].nbytes + sv[1].nbytes
             while len(self._chunks) > 1 and self._chunk_bytes > self.cache_bytes:
                 _k, (os_, ov) = self._chunks.popitem(last=False)
                 self._chunk_bytes -= os_.nbytes + ov.nbytes
-        return s, v
+        if self.on_load is not None:
+            self.on_load()
+
+    def _chunks_of(self, keys: list[tuple[str, int, int]]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The decoded chunks ``keys``, from the cache or decoded, those missing side by side (the read and
+        the Blosc and layout decoding release the GIL): a 4 km ``caa3d`` corridor decodes ~140."""
+        got = [self._cached(k) for k in keys]
+        missing = [i for i, g in enumerate(got) if g is None]
+        decoded = (_pool().map(self._decode, [keys[i] for i in missing]) if len(missing) > 1
+                   else [self._decode(keys[i]) for i in missing])
+        for i, sv in zip(missing, decoded, strict=True):
+            self._keep(keys[i], sv)
+            got[i] = sv
+        return got  # type: ignore[return-value]
 
     def columns(self, band: str, ri: np.ndarray, ci: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """SINR and serving cell ``(n, nz)`` at area-local pixels ``(ri, ci)`` (1 m), from their chunks.
@@ -166,16 +197,19 @@ class CoverageMap:
         order = np.argsort(key, kind="stable")  # the points chunk by chunk: each chunk is read once
         ks = key[order]
         cut = np.flatnonzero(np.diff(ks)) + 1
-        for at in np.split(order, cut) if order.shape[0] else ():
-            q = int(key[at[0]])
-            s, v = self._chunk(band, q >> 20, q & ((1 << 20) - 1))
-            lr, lc = ri[at] % c, ci[at] % c
-            if k is None:
-                sinr[at] = s[lr, lc]
-                serv[at] = v[lr, lc]
-            else:
-                sinr[at] = s[lr, lc, k[at]]
-                serv[at] = v[lr, lc, k[at]]
+        groups = np.split(order, cut) if order.shape[0] else []
+        for g0 in range(0, len(groups), _BATCH):
+            batch = groups[g0 : g0 + _BATCH]
+            qs = [int(key[at[0]]) for at in batch]
+            for at, (s, v) in zip(batch, self._chunks_of([(band, q >> 20, q & ((1 << 20) - 1)) for q in qs]),
+                                  strict=True):
+                lr, lc = ri[at] % c, ci[at] % c
+                if k is None:
+                    sinr[at] = s[lr, lc]
+                    serv[at] = v[lr, lc]
+                else:
+                    sinr[at] = s[lr, lc, k[at]]
+                    serv[at] = v[lr, lc, k[at]]
         return sinr, serv
 
     @property
