@@ -150,8 +150,9 @@ def _farthest(xyz: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray
     t = np.clip(np.einsum("ij,ij->i", pts, abs_) / np.where(L2 > 0, L2, 1.0)[seg], 0.0, 1.0)
     dist = np.linalg.norm(pts - t[:, None] * abs_, axis=1)
     top = np.maximum.reduceat(dist, start)
-    _, first = np.unique(seg[dist == top[seg]], return_index=True)
-    return idx[np.flatnonzero(dist == top[seg])[first]], top
+    hit = np.flatnonzero(dist == top[seg])  # each segment's farthest nodes, in order
+    _, first = np.unique(seg[hit], return_index=True)
+    return idx[hit[first]], top
 
 
 def _rdp(xyz: np.ndarray, tol: float, legs_ok) -> np.ndarray:  # noqa: ANN001 - (I, J) -> bool array
