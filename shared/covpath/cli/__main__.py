@@ -1,5 +1,5 @@
 """``python -m covpath.cli``: the ``covpath`` command."""
 
-from covpath.cli import main
+from covpath.cli import run
 
-raise SystemExit(main())
+run()
