@@ -16,7 +16,6 @@ import gc
 import inspect
 import os
 import sys
-from importlib.metadata import PackageNotFoundError, version
 
 from covpath.cli import maps as _maps  # noqa: F401 - registers its commands
 from covpath.cli import plan as _plan  # noqa: F401 - registers its commands
@@ -37,11 +36,23 @@ Start with the built-in demo city:
 """
 
 
-def _version() -> str:
-    try:
-        return version("covpath")
-    except PackageNotFoundError:  # a source tree on sys.path, not installed
-        return "unknown"
+class _Version(argparse.Action):
+    """``--version``: the installed package's version, looked up only when asked (importing
+    :mod:`importlib.metadata` costs ~30 ms of every command's start)."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS, **kw: object) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help="show the version and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, *_a: object) -> None:
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            v = version("covpath")
+        except PackageNotFoundError:  # a source tree on sys.path, not installed
+            v = "unknown"
+        print(f"covpath {v}")
+        parser.exit()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--store", default=os.environ.get("COVPATH_STORE", DEFAULT_STORE),
                         help="store root: a folder or an fsspec URL such as s3://bucket/covpath "
                         "(env COVPATH_STORE)")
-    parser.add_argument("--version", action="version", version=f"covpath {_version()}")
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (configure, fn) in COMMANDS.items():
         doc = inspect.cleandoc(fn.__doc__ or "")
