@@ -6,6 +6,7 @@ Everything under ``/v1`` (cities, maps, paths, jobs) needs an API key when keys 
 
 from __future__ import annotations
 
+import gc
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -53,6 +54,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         services = Services(settings)
         app.state.services = services
         await services.start()
+        gc.freeze()  # the app's objects leave the collector's reach: full collections walk only requests'
         try:
             yield
         finally:

@@ -16,6 +16,7 @@ do nothing. Tiles written by an earlier, dismissed or lost build of the same map
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import logging
 import os
@@ -573,6 +574,9 @@ def _child_init(**_: Any) -> None:
     # pool process, never in the parent: a parent that started OpenMP threads cannot fork safely.
     R.reset()
     _limit_threads()
+    # every object imported so far (numba, scipy, zarr, pydantic: ~1e6) leaves the collector's reach, so
+    # a full collection during a plan walks only what the plans made
+    gc.freeze()
 
 
 _beat_stop = threading.Event()
