@@ -575,7 +575,8 @@ def _child_init(**_: Any) -> None:
     R.reset()
     _limit_threads()
     # every object imported so far (numba, scipy, zarr, pydantic: ~1e6) leaves the collector's reach, so
-    # a full collection during a plan walks only what the plans made
+    # a full collection during a plan walks only what the plans made (garbage collected first, not pinned)
+    gc.collect()
     gc.freeze()
 
 

@@ -39,8 +39,10 @@ _BATCH = 8
 
 @functools.cache
 def _pool() -> ThreadPoolExecutor:
-    """The threads that decode a read's missing chunks side by side (one per core, at most 4)."""
-    return ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1), thread_name_prefix="covpath-chunks")
+    """The threads that decode a read's missing chunks side by side: one per core this process may run
+    on, at most 4 (in bursts, beside ``COVPATH_WORKER_THREADS``' numba threads)."""
+    n = min(4, len(os.sched_getaffinity(0)))
+    return ThreadPoolExecutor(max_workers=n, thread_name_prefix="covpath-chunks")
 
 
 os.register_at_fork(after_in_child=_pool.cache_clear)  # a forked child (a prefork worker) has no threads

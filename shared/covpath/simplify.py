@@ -149,6 +149,7 @@ def _farthest(xyz: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray
     abs_ = ab[seg]
     t = np.clip(np.einsum("ij,ij->i", pts, abs_) / np.where(L2 > 0, L2, 1.0)[seg], 0.0, 1.0)
     dist = np.linalg.norm(pts - t[:, None] * abs_, axis=1)
+    dist[np.isnan(dist)] = np.inf  # as argmax did: a NaN node is the farthest, and no leg stands over it
     top = np.maximum.reduceat(dist, start)
     hit = np.flatnonzero(dist == top[seg])  # each segment's farthest nodes, in order
     _, first = np.unique(seg[hit], return_index=True)
@@ -159,8 +160,10 @@ def _rdp(xyz: np.ndarray, tol: float, legs_ok) -> np.ndarray:  # noqa: ANN001 - 
     """RDP nodes of ``xyz`` (first and last kept): a leg ``i -> j`` stands when every node between is
     within ``tol`` of it and ``legs_ok``, else it splits at its farthest node. Each segment's outcome is
     its own, so the segments are taken a generation at a time: one vectorised pass finds every
-    segment's farthest node and ``legs_ok`` checks the generation's candidate legs in one call (the
-    same nodes as one segment at a time)."""
+    segment's farthest node and ``legs_ok`` checks the generation's candidate legs in one call. That
+    gives the nodes of one segment at a time, except where two nodes are equally far up to a rounding:
+    the vectorised dot products round differently from a per-segment ``@`` and may pick the other one
+    (on paths of exact coordinates, e.g. lattice points, the same nodes)."""
     keep = np.zeros(len(xyz), bool)
     keep[[0, -1]] = True
     i, j = np.array([0], np.int64), np.array([len(xyz) - 1], np.int64)
