@@ -113,6 +113,8 @@ class CoverageMap:
         """``(sinr, serving)`` of ``band`` as whole in-memory ``(y, x, z)`` arrays (decoded once)."""
         band = self._band(band)
         if band not in self._vol:
+            # numpy's transposing copy, not zyx_to_yxz: on a whole band (1000 x 1000 columns) it is the
+            # faster one (115 against 273 ms; a row no longer fits in cache), unlike on a 128 x 128 chunk
             s = np.ascontiguousarray(np.transpose(self._array(band, "sinr")[...], (1, 2, 0)))
             v = np.ascontiguousarray(np.transpose(self._array(band, "serving")[...], (1, 2, 0)))
             s.setflags(write=False)
