@@ -1,5 +1,5 @@
 """``covpath`` commands for cities and maps: demo-city, import-city, cities, build-map, maps, info,
-city-figure."""
+city-figure, export-slice, warm-up."""
 
 from __future__ import annotations
 
@@ -243,6 +243,25 @@ def _build(store, city, spec) -> None:  # noqa: ANN001 - Store, City, MapSpec
         t = store.open_map(spec.map_id).info()["timings"]
         say(f"built map {spec.map_id} in {t.get('total_s', 0):.1f} s")
     say(spec.map_id)
+
+
+def _cfg_warm_up(p: argparse.ArgumentParser) -> None:
+    pass
+
+
+@command("warm-up", _cfg_warm_up)
+def _warm_up(args: argparse.Namespace) -> int:
+    """Compile every numba kernel into numba's on-disk cache, so that later processes load them.
+
+    Builds a small map in a temporary store, plans a path with every planner on it and evaluates two
+    pairs: about a minute and a half the first time on 2 cores, a few seconds once the cache holds the
+    kernels. make's setup and the service image run it.
+    """
+    from covpath.jit import warm_up
+
+    t = warm_up()
+    say(f"numba kernels ready: build {t['build_s']:.1f} s, plans {t['plans_s']:.1f} s")
+    return 0
 
 
 def _cfg_info(p: argparse.ArgumentParser) -> None:
