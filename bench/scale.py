@@ -3,7 +3,7 @@
 - Builds of synthetic cities made by the demo generator at the demo's site density (1.5 km / 19 sites,
   3 km / 76, 5 km / 210), one band (``nr3500``), ``omni``, in a fresh process each: wall time, peak RSS
   and store size; the cost exponent in area; the 3 km city also in exact mode (every cell exactly) and the
-  5 km city also with the coarse tier beyond 1.5 km.
+  5 km city also with the coarse tier beyond 1.5 km; the 3 km city through the service with 1 and 2 workers.
 - Accuracy of the default far field against exact mode on the 3 km city: every voxel of randomly chosen
   128 x 128 chunks (both computed in float32, so the stored float16 rounding is not counted), all voxels
   and flight levels (10 m AGL and up), serving cell, per-height outage share.
@@ -201,6 +201,27 @@ def http_new_paths(store: str, map_id: str, per_line: int = 20) -> dict:
     return {"warm": warm, "new": new}
 
 
+def service_builds(size: int = 3000, sites: int = 76) -> dict[int, float]:
+    """The city of ``size`` / ``sites`` built through the service with 1 and then 2 workers (one numba
+    thread each, a fresh stack and store each): seconds from ``POST /v1/maps`` to the job's ``successful``
+    (:func:`http_load.build_demo`)."""
+    from http_load import build_demo
+
+    from services.procs import Stack
+
+    out: dict[int, float] = {}
+    with tempfile.TemporaryDirectory(prefix="covpath-scale-svc-") as tmp:
+        for n in (1, 2):
+            stack = Stack(Path(tmp) / f"w{n}", workers=n, demo_size=size, demo_sites=sites,
+                          log_level="WARNING", rate_limit_jobs_per_min=0)
+            try:
+                stack.start()
+                out[n] = build_demo(stack.base_url, [BAND])[1]
+            finally:
+                stack.stop()
+    return out
+
+
 def say_plans(say, p: dict) -> None:  # noqa: ANN001
     """The lines of :func:`plans`' figures."""
     def each(r: dict) -> str:
@@ -300,6 +321,11 @@ def main() -> int:
         say(f"Cost exponent in area (least squares over {len(runs)} default builds): **{slope:.2f}**.")
         ex, de = extra[0]["total_s"], runs[1]["total_s"]
         say(f"Exact mode / default on the 3 km city: {ex:.1f} s / {de:.1f} s = {ex / de:.2f}x.")
+        svc = service_builds()
+        say()
+        say(f"The 3 km city through the service (API, Redis, workers of one numba thread each, a fresh "
+            f"store each): 1 worker {svc[1]:.1f} s, 2 workers {svc[2]:.1f} s: **{svc[1] / svc[2]:.2f}x** "
+            f"(target >= 1.8x).")
         acc = accuracy(4 if args.quick else 12)
         say()
         say(f"Accuracy of the default far field on the 3 km city against exact mode: every voxel of "
