@@ -20,7 +20,7 @@ RUN pip install --upgrade pip && pip install '.[service]' \
 
 USER covpath
 # numba's cache of the kernels (NUMBA_CACHE_DIR), so that the first build or plan of a container loads them
-# rather than compiling them (~1.5 min on 2 cores); a host with another CPU compiles them again
+# rather than compiling them (~70 s on 2 cores); a host with another CPU compiles them again
 RUN covpath warm-up
 ENV COVPATH_STORE=/data/store \
     COVPATH_HOST=0.0.0.0 \

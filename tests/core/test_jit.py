@@ -1,10 +1,8 @@
 """``covpath warm-up`` (covpath/jit.py) compiles every numba kernel the product runs."""
 
 import json
-import os
 import subprocess
 import sys
-import tempfile
 
 # In a new process (pytest's own has run other kernels already): after warm_up, every public kernel (the
 # ones covpath calls from Python; private helpers are compiled into them) holds a compiled or loaded
@@ -24,8 +22,7 @@ print(json.dumps({"times": t, "missing": missing}))
 
 
 def test_warm_up_compiles_every_kernel() -> None:
-    env = {**os.environ, "COVPATH_STORE": tempfile.gettempdir() + "/covpath-unused"}
-    r = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, env=env, timeout=600)
+    r = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["missing"] == ["covpath._kernels.horizon_raymarch"]

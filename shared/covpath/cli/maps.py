@@ -254,8 +254,8 @@ def _warm_up(args: argparse.Namespace) -> int:
     """Compile every numba kernel into numba's on-disk cache, so that later processes load them.
 
     Builds a small map in a temporary store, plans a path with every planner on it and evaluates two
-    pairs: about a minute and a half the first time on 2 cores, a few seconds once the cache holds the
-    kernels. make's setup and the service image run it.
+    pairs: ~70 s the first time on 2 cores, ~3 s once the cache holds the kernels. make's setup and
+    the service image run it.
     """
     from covpath.jit import warm_up
 
