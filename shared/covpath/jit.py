@@ -2,7 +2,7 @@
 
 Numba compiles a kernel the first time a process calls it and keeps the machine code in its on-disk
 cache (``__pycache__`` beside the source, or ``$NUMBA_CACHE_DIR``); later processes load it from there.
-Compiling all of covpath's kernels took 65-70 s on the 2-core machine. A process that
+Compiling all of covpath's kernels took 62-71 s on the 2-core machine (5 runs). A process that
 compiled a kernel also runs it more slowly than a process that loaded it: the SINR kernel
 (``sinr_tile``) on the demo's central tile, 2 bands, took 0.59 s in the process that compiled it
 and 0.475 s in the next process, which loaded the same code from the cache and gave the same bits
