@@ -25,6 +25,7 @@ from covpath.antennas import AntennaModel
 from covpath.bands import DEFAULT_BANDS
 from covpath.city import City
 from covpath.demo import demo_city
+from covpath.jit import warm_up
 from covpath.los import horizon_heights, horizon_heights_raymarch, los_agreement
 from covpath.store import Store
 from covpath.volume import MapSpec, TileContext, VolumeGrid
@@ -131,21 +132,9 @@ def main() -> int:
 
     say(f"Machine: {machine()}")
     say("")
-    # warm the JIT (compilation is cached on disk, but loading it is not free)
-    small = demo_city(200, n_sites=2)
-    with tempfile.TemporaryDirectory() as d:
-        Store(d).build_map(
-            small,
-            MapSpec(
-                city_id=small.city_id,
-                bands=tuple(DEFAULT_BANDS.values()),
-                area=small.meta.area,
-                antenna=AntennaModel(kind="sector3"),
-            ),
-        )
-        Store(d).build_map(
-            small, MapSpec(city_id=small.city_id, bands=tuple(DEFAULT_BANDS.values()), area=small.meta.area)
-        )
+    # every kernel loaded (or compiled) before timing; the 200 m city of before had no far cells, so the
+    # demo build loaded the far-field kernel inside its timing
+    warm_up()
     t0 = time.perf_counter()
     horizon_heights(city)
     t_hor_area = time.perf_counter() - t0

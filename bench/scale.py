@@ -257,6 +257,11 @@ def cold_plan(store: Path) -> dict:
     return {"wall_s": wall, "rss_mb": int(r.stderr.strip().splitlines()[-1]) / 1024}
 
 
+def warm_up() -> None:
+    """``covpath warm-up`` in a new process: every kernel compiled into numba's cache, none loaded here."""
+    subprocess.run([sys.executable, "-m", "covpath.cli", "warm-up"], check=True, capture_output=True)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
@@ -287,7 +292,7 @@ def main() -> int:
         return 0
     if args.resolutions:
         with tempfile.TemporaryDirectory(prefix="covpath-scale-") as tmp:
-            child_build(300, 4, Path(tmp) / "warm", "res2")
+            warm_up()
             say("| city | sites | voxels | voxel columns | build s | peak RSS GB | store MB (nr3500) |")
             say("|---|---|---|---|---|---|---|")
             for mode in ("res2", "res5"):
@@ -299,9 +304,7 @@ def main() -> int:
     cities = [(1500, 19), (3000, 76)] + ([] if args.quick else [(5000, 210)])
     with tempfile.TemporaryDirectory(prefix="covpath-scale-") as tmp:
         root = Path(tmp)
-        # JIT caches compiled and loaded once before timing: a city with far cells, so that the far-field
-        # kernel is among them (a 300 m city has none, and the 1.5 km build then paid its compilation)
-        child_build(1200, 12, root / "warm", "default")
+        warm_up()  # numba's cache holds every kernel before the timed builds (each in a new process)
         runs = [child_build(s, n, root / f"s{s}", "default") for s, n in cities]
         extra = [child_build(3000, 76, root / "exact3", "exact")]
         if not args.quick:
