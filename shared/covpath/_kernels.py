@@ -68,9 +68,14 @@ full 1500 x 1500 demo (19 sites: 1.95 s wall, 3.24 s CPU on 2 threads); sites ar
 from __future__ import annotations
 
 import math
+import platform
 
+import llvmlite.binding as llb
 import numba as nb
 import numpy as np
+from llvmlite import ir
+from numba.core import config, types
+from numba.extending import intrinsic
 
 MODEL_UMA = 0
 """Kernel id of the ``uma`` path-loss model (:data:`covpath.propagation.MODELS`)."""
@@ -1239,6 +1244,26 @@ def _half_bits(f):
     return np.uint16(h_sgn + v)
 
 
+_HW_HALF = platform.machine().lower() in ("aarch64", "arm64") or (
+    config.CPU_NAME is None and bool(llb.get_host_cpu_features().get("f16c", False))
+)
+"""Whether this machine converts float32 to float16 in hardware (x86 F16C ``vcvtps2ph``, which numba's host
+target has when the CPU does; aarch64's ``fcvt``). Otherwise (or for a portable cache, ``NUMBA_CPU_NAME``
+set) :func:`encode_sinr` uses the integer :func:`_half_bits`."""
+
+
+@intrinsic
+def _half_hw(typingctx, x):  # noqa: ANN001, ANN202, ARG001
+    """IEEE binary16 bits of the float32 ``x`` by LLVM's ``fptrunc`` (F16C ``vcvtps2ph``, 8 values per
+    instruction): rounded to nearest even, as numpy. Identical to numpy's ``astype(float16)`` for all 2^32
+    patterns but the signalling NaNs, which it quietens (a NaN stays a NaN with its sign; the kernels only
+    ever write the quiet ``np.nan``). ~0.14 ns per value against ~1.5 ns for :func:`_half_bits`."""
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
+        return builder.bitcast(builder.fptrunc(args[0], ir.HalfType()), ir.IntType(16))
+
+    return types.uint16(types.float32), codegen
+
+
 @nb.njit(cache=True)  # not parallel: it runs in the build's writer thread beside sinr_tile
 def encode_sinr(sinr: np.ndarray, offsets: np.ndarray, thr: float) -> tuple[np.ndarray, np.ndarray]:
     """One band's chunk as stored: its float16 bits, and per height above ground the (sum of SINR dB,
@@ -1246,19 +1271,76 @@ def encode_sinr(sinr: np.ndarray, offsets: np.ndarray, thr: float) -> tuple[np.n
 
     ``sinr``: (nz, ty, tx) float32, NaN inside the surface; level ``k`` of column ``(i, j)`` lies
     ``k + offsets[i, j]`` metres above its ground (bins outside ``[0, nz)`` are dropped). Returns
-    ``(bits, sums)``: ``bits`` (nz, ty, tx) uint16, ``sinr.astype(float16)``'s bits (:func:`_half_bits`);
-    ``sums`` (nz, 3) float64, the rows' sums added up (bit for bit what one addition per voxel gives).
-    One pass over the chunk, ~3.6 ns per voxel (numpy's float16 conversion alone took ~6); neighbouring
-    voxels of a row mostly share their bin, so its sums stay in registers while they do (adding through
-    memory, voxel after voxel, was a chain of store-to-load latencies)."""
+    ``(bits, sums)``: ``bits`` (nz, ty, tx) uint16, ``sinr.astype(float16)``'s bits (:func:`_half_hw`, or
+    :func:`_half_bits` without hardware conversion); ``sums`` (nz, 3) float64, the rows' sums added up
+    (bit for bit what one addition per voxel gives: along a row, level after level).
+
+    One pass over the chunk, row after row: ~1.6 ns per voxel on the 2-core AMD EPYC, about a memory
+    read of the chunk (3.6 ns with the integer conversion and one chain of sums; numpy's float16
+    conversion alone takes ~3.4). A row's sum in a bin is a chain of dependent float64 additions (its
+    order fixes the bits). Where the row's columns share one ground offset (~90 % of the demo's rows),
+    each level is one bin, so four levels are summed side by side: four independent chains, the same
+    additions in the same order; a voxel that does not count adds ``-0.0``, which leaves every float64
+    as it is (signed zeros included), so those loops have no branch. Other rows keep one bin's sums in
+    registers while neighbouring voxels share it."""
     nz, ty, tx = sinr.shape
     bits = np.empty((nz, ty, tx), np.uint16)
     part = np.zeros((ty, nz, 3))
     src = sinr.view(np.uint32)
     for i in range(ty):
         for k in range(nz):
-            for j in range(tx):
-                bits[k, i, j] = _half_bits(src[k, i, j])
+            if _HW_HALF:
+                for j in range(tx):
+                    bits[k, i, j] = _half_hw(sinr[k, i, j])
+            else:
+                for j in range(tx):
+                    bits[k, i, j] = _half_bits(src[k, i, j])
+        omin = offsets[i, 0]
+        omax = omin
+        for j in range(tx):
+            omin = min(omin, offsets[i, j])
+            omax = max(omax, offsets[i, j])
+        if omin == omax:
+            k = min(max(-omin, 0), nz)  # levels k .. k1 - 1 have their bin k + omin in [0, nz)
+            k1 = min(max(nz - omin, 0), nz)
+            while k + 4 <= k1:
+                s0 = s1 = s2 = s3 = 0.0
+                c0 = c1 = c2 = c3 = u0 = u1 = u2 = u3 = 0
+                for j in range(tx):
+                    a0 = sinr[k, i, j]
+                    a1 = sinr[k + 1, i, j]
+                    a2 = sinr[k + 2, i, j]
+                    a3 = sinr[k + 3, i, j]
+                    s0 += a0 if a0 == a0 else -0.0
+                    s1 += a1 if a1 == a1 else -0.0
+                    s2 += a2 if a2 == a2 else -0.0
+                    s3 += a3 if a3 == a3 else -0.0
+                    c0 += a0 == a0
+                    c1 += a1 == a1
+                    c2 += a2 == a2
+                    c3 += a3 == a3
+                    u0 += a0 <= thr
+                    u1 += a1 <= thr
+                    u2 += a2 <= thr
+                    u3 += a3 <= thr
+                h = k + omin
+                part[i, h, 0], part[i, h, 1], part[i, h, 2] = s0, c0, u0
+                part[i, h + 1, 0], part[i, h + 1, 1], part[i, h + 1, 2] = s1, c1, u1
+                part[i, h + 2, 0], part[i, h + 2, 1], part[i, h + 2, 2] = s2, c2, u2
+                part[i, h + 3, 0], part[i, h + 3, 1], part[i, h + 3, 2] = s3, c3, u3
+                k += 4
+            while k < k1:
+                s = 0.0
+                c = u = 0
+                for j in range(tx):
+                    a = sinr[k, i, j]
+                    s += a if a == a else -0.0
+                    c += a == a
+                    u += a <= thr
+                part[i, k + omin, 0], part[i, k + omin, 1], part[i, k + omin, 2] = s, c, u
+                k += 1
+            continue
+        for k in range(nz):
             h = -1
             s = 0.0
             n = 0.0

@@ -73,13 +73,21 @@ def test_stored_volume_within_0_05_db_of_float64(built, city: City) -> None:
 
 
 def test_float16_bits_are_numpys_for_every_kind_of_float32() -> None:
-    # the writer converts in numba (_kernels.encode_sinr): normal, subnormal and overflowing halves,
-    # infinities and NaN payloads must come out as numpy's astype gives them (every 251st pattern)
+    # the writer converts in numba (_kernels.encode_sinr, by hardware where the CPU can): normal, subnormal
+    # and overflowing halves, infinities and quiet NaN payloads must come out as numpy's astype gives them
+    # (every 251st pattern); a signalling NaN may come out quietened, but a NaN of the same sign
     pats = np.arange(0, 2**32 - 4096 * 251, 251, dtype=np.uint64).astype(np.uint32)
     x = pats[: len(pats) // 4096 * 4096].view(np.float32).reshape(-1, 64, 64)
     bits, _ = _kernels.encode_sinr(x, np.zeros((64, 64), np.int64), -6.0)
     with np.errstate(over="ignore"):
-        assert np.array_equal(bits, x.astype(np.float16).view(np.uint16))
+        want = x.astype(np.float16).view(np.uint16)
+    u = x.view(np.uint32)
+    snan = ((u & 0x7F800000) == 0x7F800000) & ((u & 0x007FFFFF) != 0) & ((u & 0x00400000) == 0)
+    assert snan.sum() > 1000
+    assert np.array_equal(bits[~snan], want[~snan])
+    got = bits[snan]
+    assert np.all(((got & 0x7C00) == 0x7C00) & ((got & 0x03FF) != 0))  # NaN
+    assert np.array_equal(got >> 15, want[snan] >> 15)  # its sign
 
 
 def test_stored_bits_and_height_sums_are_those_of_the_computed_volume(built, city: City) -> None:
