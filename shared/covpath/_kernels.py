@@ -650,6 +650,11 @@ def sinr_tile(
     far_oth: np.ndarray,
     far_arg: np.ndarray,
     has_far: bool,
+    far_rblk: np.ndarray,
+    far_cstart: np.ndarray,
+    blk_best: np.ndarray,
+    blk_oth: np.ndarray,
+    blk_arg: np.ndarray,
     out_sinr: np.ndarray,
     out_serv: np.ndarray,
 ) -> None:
@@ -668,6 +673,11 @@ def sinr_tile(
     far_best, far_oth, far_arg, has_far: where ``has_far``, (B, nz, ty, tx) the far cells' largest power,
     the sum of the others (float32 mW, band ``b``'s own units) and the largest one's cell (int16), from
     :func:`far_tile`: they join the voxel's sums, and a far cell serves where it is the strongest.
+    far_rblk (ty,), far_cstart (nbc + 1,), blk_best, blk_oth, blk_arg: where ``has_far``, the block sums
+    of :func:`far_tile`'s last call (``join=False``), pixel row ``i`` being in its block row
+    ``far_rblk[i]`` and block column ``bc`` the columns ``far_cstart[bc] ..``: joined into far_best,
+    far_oth, far_arg here, as :func:`far_tile` would have (the same float32 operations in the same order,
+    so the same bits).
     out_sinr: (B, nz, ty, tx) float32, NaN inside the surface; out_serv: same shape, int16, -1 there.
     """
     nb_ = band_fc.shape[0]
@@ -710,6 +720,9 @@ def sinr_tile(
         best = np.empty((nb_, tx), np.float32)
         oth = np.empty((nb_, tx), np.float32)
         arg = np.empty((nb_, tx), np.int32)
+        jb = np.empty(tx, np.float32)  # the last far block sums, spread over a voxel row
+        jo = np.empty(tx, np.float32)
+        ja = np.empty(tx, np.int16)
         active = np.empty(nb_, np.bool_)
         ri = rows[i]
         tmin = np.inf
@@ -900,16 +913,27 @@ def sinr_tile(
                 if has_far:
                     # band b's far powers in the units of its source's sums: x_src = x_b / c = x_b N_eff / N_b
                     scale = f32(1.0 if active[b] else noise_eff[b] / noise_mw[b])
+                    # the last far block sums, spread over the row and joined as far_tile joins them
+                    ar = far_rblk[i]
+                    for bc in range(far_cstart.shape[0] - 1):
+                        for j in range(far_cstart[bc], far_cstart[bc + 1]):
+                            jb[j] = blk_best[ar, b, k, bc]
+                            jo[j] = blk_oth[ar, b, k, bc]
+                            ja[j] = np.int16(blk_arg[ar, b, k, bc])
                     for j in range(tx):
-                        fb = far_best[b, k, i, j] * scale
-                        fo = far_oth[b, k, i, j] * scale
+                        vb = jb[j]
+                        ob = far_best[b, k, i, j]
+                        win = vb > ob
+                        fb = (vb if win else ob) * scale
+                        fo = (far_oth[b, k, i, j] + (jo[j] + min(vb, ob))) * scale
+                        fa = ja[j] if win else far_arg[b, k, i, j]
                         nbj = best[src, j]
                         fwin = fb > nbj
                         sig = fb if fwin else nbj
                         ratio = sig / (oth[src, j] + fo + min(fb, nbj) + nse)
                         v = f32(10.0 * math.log10(2.0)) * _log2f(ratio)
                         v = v if ratio > f32(0.0) else -np.inf
-                        a = far_arg[b, k, i, j] if fwin else np.int16(arg[src, j])
+                        a = fa if fwin else np.int16(arg[src, j])
                         out_sinr[b, k, i, j] = v if zk >= top[j] else np.nan
                         out_serv[b, k, i, j] = a if zk >= top[j] else np.int16(-1)
                     continue
@@ -944,9 +968,13 @@ def far_tile(
     band_par: np.ndarray,
     site_eirp: np.ndarray,
     init: bool,
+    join: bool,
     out_best: np.ndarray,
     out_oth: np.ndarray,
     out_arg: np.ndarray,
+    blk_best: np.ndarray,
+    blk_oth: np.ndarray,
+    blk_arg: np.ndarray,
 ) -> None:
     """Far field of a tile: per voxel, the strongest far cell's power, the sum of the others, its cell.
 
@@ -967,7 +995,11 @@ def far_tile(
     row (joining block by block, 8 columns at a time, was ~2/3 of the far field's time with 3 bands).
     Other parameters as :func:`sinr_tile`. out_best, out_oth: (B, nz, ty, tx) float32 (band units);
     out_arg: int16 cell index (-1: no far cell). ``init``: start from zero; otherwise the sites are added
-    to what the outputs hold (sites of another block size, from an earlier call)."""
+    to what the outputs hold (sites of another block size, from an earlier call). ``join``: join the
+    block sums into the outputs; otherwise (the last call of a chunk) leave them in blk_best, blk_oth,
+    blk_arg ((nbr, B, nz, nbc) float32, float32, int32) for :func:`sinr_tile` to join as it reads the
+    voxels, with the same operations (one pass over the far field's voxels less: half the far field's
+    time on a demo tile with 3 bands)."""
     nb_ = band_fc.shape[0]
     nz = z.shape[0]
     nf = sites.shape[0]
@@ -1132,6 +1164,14 @@ def far_tile(
                                     out_oth[b, k, i0 + i, j] += min(pw, ob)
                                     if pw > ob:
                                         out_arg[b, k, i0 + i, j] = np.int16(kc32)
+        if not join:
+            for b in range(nb_):
+                for k in range(nz):
+                    for bc in range(nbc):
+                        blk_best[a, b, k, bc] = bb[b, k, bc]
+                        blk_oth[a, b, k, bc] = bo[b, k, bc]
+                        blk_arg[a, b, k, bc] = ba[b, k, bc]
+            continue
         # join the block sums into the voxels: best of both, the other's best joins the others. The block
         # sums are spread over a row first, so the join is one contiguous vector loop per row (looping
         # block by block, 8 columns at a time, took ~2/3 of the far field's time)

@@ -421,14 +421,19 @@ class TileContext:
 
     def far_field(
         self, sel: np.ndarray, hor: np.ndarray, box: tuple[int, int, int, int]
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, ...]:
         """The far sites' strongest power, the others' sum (mW) and the strongest cell, per band and voxel.
 
         ``hor``: the sites' horizon heights over the box. Each far cell's power is taken at the centre of
         its block (grids of blocks fixed by the city, not the tile) with the LoS state of every voxel's own
         horizon. The block edge grows with the distance: ``block_m`` up to ``2 radius_m``, twice that up
         to ``4 radius_m``, and so on (at most ``max_block_m``), so a block is always about the same small
-        share of the distance (a half diagonal below 1.2 % of it by default)."""
+        share of the distance (a half diagonal below 1.2 % of it by default).
+
+        Returns ``(best, oth, arg, rblk, cstart, blk_best, blk_oth, blk_arg)``: the voxels' sums without
+        the block sums of the largest block size, which :func:`covpath._kernels.sinr_tile` joins as it
+        reads them (``rblk``: each pixel row's block row; ``cstart``: the first column of each block
+        column; ``blk_*``: per block row, band, level and block column)."""
         ff = self.spec.far_field
         assert ff is not None
         d = self._box_distance(box)[sel]
@@ -439,15 +444,16 @@ class TileContext:
         best = np.empty(shape, np.float32)
         oth = np.empty(shape, np.float32)
         arg = np.empty(shape, np.int16)
-        for n, B in enumerate(np.unique(blocks)):
+        sizes = np.unique(blocks)
+        for n, B in enumerate(sizes):
             at = np.flatnonzero(blocks == B)
-            self._far_blocks(int(B), sel[at], hor[at], box, n == 0, best, oth, arg)
-        return best, oth, arg
+            blk = self._far_blocks(int(B), sel[at], hor[at], box, n == 0, n < len(sizes) - 1, best, oth, arg)
+        return (best, oth, arg, *blk)
 
     def _far_blocks(
         self, B_m: int, sel: np.ndarray, hor: np.ndarray, box: tuple[int, int, int, int], init: bool,
-        best: np.ndarray, oth: np.ndarray, arg: np.ndarray,
-    ) -> None:
+        join: bool, best: np.ndarray, oth: np.ndarray, arg: np.ndarray,
+    ) -> tuple[np.ndarray, ...]:
         R0, R1, C0, C1 = box
         B = max(1, B_m // self.res)  # block edge in columns
         rb = np.arange(R0 // B, (R1 - 1) // B + 1)
@@ -463,14 +469,20 @@ class TileContext:
                                np.clip(np.rint(mid_c).astype(np.int64), 0, cols - 1))]
         )
         cell_ptr, order = self._cells_of_sites(sel)
+        nblk = (len(rb), len(self.spec.bands), self.grid.nz, len(cb)) if not join else (1, 1, 1, 1)
+        blk_best, blk_oth = np.empty(nblk, np.float32), np.empty(nblk, np.float32)
+        blk_arg = np.empty(nblk, np.int32)
         _kernels.far_tile(
             np.ascontiguousarray(hor), row_start.astype(np.int64), col_start.astype(np.int64), blk_r, blk_c,
             blk_ground, np.ascontiguousarray(self.ground[R0:R1, C0:C1]), self.grid.z,
             np.ascontiguousarray(self.sites[sel]),
             np.ascontiguousarray(self.hbs[sel]), cell_ptr, order, self.cells.azimuth, self.cells.tilt,
             self.sectored, self.ant, self.band_model, self.band_fc, self.band_par,
-            np.ascontiguousarray(self.site_tx[:, sel]), init, best, oth, arg,
+            np.ascontiguousarray(self.site_tx[:, sel]), init, join, best, oth, arg,
+            blk_best, blk_oth, blk_arg,
         )
+        rblk = np.searchsorted(row_start, np.arange(R1 - R0), side="right") - 1
+        return rblk.astype(np.int64), col_start.astype(np.int64), blk_best, blk_oth, blk_arg
 
     def parts(
         self, tile: tuple[int, int]
@@ -515,10 +527,12 @@ class TileContext:
             far = np.concatenate([far, coarse])
             hor_far = np.concatenate([hor_far, self.coarse_horizon(coarse, box)])
         if len(far):
-            far_best, far_oth, far_arg = self.far_field(far, hor_far, box)
+            far_best, far_oth, far_arg, *blocks = self.far_field(far, hor_far, box)
         else:
             far_best = far_oth = np.zeros((1, 1, 1, 1), np.float32)
             far_arg = np.zeros((1, 1, 1, 1), np.int16)
+            blocks = [np.zeros(1, np.int64), np.zeros(2, np.int64), far_best, far_oth,
+                      np.zeros((1, 1, 1, 1), np.int32)]
         cell_ptr, order = self._cells_of_sites(near)
         nb, nz = len(self.spec.bands), self.grid.nz
         out_sinr = np.empty((nb, nz, R1 - R0, C1 - C0), np.float32)
@@ -531,7 +545,7 @@ class TileContext:
             np.ascontiguousarray(self.sites[near]), np.ascontiguousarray(self.hbs[near]), cell_ptr, order,
             self.cells.azimuth, self.cells.tilt, self.sectored, self.ant, self.band_model, self.band_fc,
             self.band_par, np.ascontiguousarray(self.site_tx[:, near]), self.noise, self.rep, self.noise_eff,
-            far_best, far_oth, far_arg, bool(len(far)), out_sinr, out_serv,
+            far_best, far_oth, far_arg, bool(len(far)), *blocks, out_sinr, out_serv,
         )
         return out_sinr, out_serv
 
