@@ -46,11 +46,12 @@ whole 128 x 128 tiles of the demo city: max |dSINR| 4e-5 dB (omni) and 7e-5 dB (
 0.05 dB; NaN exactly inside the surface; serving cell identical except at near-ties of two cells
 (agreement >= 0.99999). Speed (bench/RESULTS.md, "Map build", the 2-core machine): the full demo
 (1e6 columns x 125 levels, 19 sites, 3 bands, every tile through :func:`covpath.volume.compute_tile`,
-per-tile horizons and the far field included) computes in 9.8-13.5 s wall with ``omni``, 14.5-18.2 s
-with ``sector3`` (AMD EPYC, model version 5, three runs; 16.8 s for ``omni`` in between with the far
-field's join block by block, see :func:`far_tile`). Hot loops index with unsigned ints where numba cannot
-prove an index non-negative: it wraps negative indices around, a compare and a select per access
-(docs/scale.md).
+per-tile horizons, the far field and the writes included) builds in 7.56-8.07 s with ``omni`` on the
+AMD EPYC of 2026-12-18 03:27-03:30, against 9.04-9.48 s for the code of that day's start, interleaved
+(the last far join moved into :func:`sinr_tile`, and the writer's :func:`encode_sinr`); its speed moves
+by up to ~2x within hours, so compare only interleaved runs. Hot loops index with unsigned ints where
+numba cannot prove an index non-negative: it wraps negative indices around, a compare and a select per
+access (docs/scale.md).
 
 Horizon maps (:func:`horizon_maps`)
 -----------------------------------
