@@ -1,5 +1,6 @@
 """The zarr store: ids, idempotent tiles, complete flag, read API (docs/design.md 3)."""
 
+import numba as nb
 import numpy as np
 import pytest
 import zarr
@@ -88,6 +89,22 @@ def test_float16_bits_are_numpys_for_every_kind_of_float32() -> None:
     got = bits[snan]
     assert np.all(((got & 0x7C00) == 0x7C00) & ((got & 0x03FF) != 0))  # NaN
     assert np.array_equal(got >> 15, want[snan] >> 15)  # its sign
+
+
+@nb.njit(cache=False)
+def _integer_halves(u: np.ndarray) -> np.ndarray:
+    out = np.empty(u.shape, np.uint16)
+    for i in range(u.size):
+        out[i] = _kernels._half_bits(u[i])
+    return out
+
+
+def test_the_integer_float16_conversion_is_numpys_for_every_pattern_it_is_given() -> None:
+    # the writer's conversion where the CPU has none (_kernels._HW_HALF false): bit for bit numpy's,
+    # signalling NaNs included (every 251st float32 pattern)
+    u = np.arange(0, 2**32, 251, dtype=np.uint64).astype(np.uint32)
+    with np.errstate(over="ignore"):
+        assert np.array_equal(_integer_halves(u), u.view(np.float32).astype(np.float16).view(np.uint16))
 
 
 def test_stored_bits_and_height_sums_are_those_of_the_computed_volume(built, city: City) -> None:
