@@ -999,8 +999,8 @@ def far_tile(
     to what the outputs hold (sites of another block size, from an earlier call). ``join``: join the
     block sums into the outputs; otherwise (the last call of a chunk) leave them in blk_best, blk_oth,
     blk_arg ((nbr, B, nz, nbc) float32, float32, int32) for :func:`sinr_tile` to join as it reads the
-    voxels, with the same operations (one pass over the far field's voxels less: half the far field's
-    time on a demo tile with 3 bands)."""
+    voxels, with the same operations (one pass over the far arrays less: a 3-band demo tile's far field
+    0.31 -> 0.22 s, and its whole tile 1.20-1.24 -> 1.00-1.07 s)."""
     nb_ = band_fc.shape[0]
     nz = z.shape[0]
     nf = sites.shape[0]
@@ -1316,10 +1316,10 @@ def encode_sinr(sinr: np.ndarray, offsets: np.ndarray, thr: float) -> tuple[np.n
     :func:`_half_bits` without hardware conversion); ``sums`` (nz, 3) float64, the rows' sums added up
     (bit for bit what one addition per voxel gives: along a row, level after level).
 
-    One pass over the chunk, row after row: ~1.6 ns per voxel on the 2-core AMD EPYC, about a memory
-    read of the chunk (3.6 ns with the integer conversion and one chain of sums; numpy's float16
-    conversion alone takes ~3.4). A row's sum in a bin is a chain of dependent float64 additions (its
-    order fixes the bits). Where the row's columns share one ground offset (~90 % of the demo's rows),
+    One pass over the chunk, row after row: ~1.7 ns per voxel on the 2-core AMD EPYC (2.8 ns with the
+    integer conversion and one chain of sums; numpy's float16 conversion alone takes ~3.4). A row's sum
+    in a bin is a chain of dependent float64 additions (its order fixes the bits). Where the row's
+    columns share one ground offset (56 % of a chunk's rows on the demo city, 79 % on the 3 km city),
     each level is one bin, so four levels are summed side by side: four independent chains, the same
     additions in the same order; a voxel that does not count adds ``-0.0``, which leaves every float64
     as it is (signed zeros included), so those loops have no branch. Other rows keep one bin's sums in
