@@ -651,6 +651,7 @@ def sinr_tile(
     far_oth: np.ndarray,
     far_arg: np.ndarray,
     has_far: bool,
+    kshare: np.ndarray,
     far_rblk: np.ndarray,
     far_cstart: np.ndarray,
     blk_best: np.ndarray,
@@ -674,6 +675,10 @@ def sinr_tile(
     far_best, far_oth, far_arg, has_far: where ``has_far``, (B, nz, ty, tx) the far cells' largest power,
     the sum of the others (float32 mW, band ``b``'s own units) and the largest one's cell (int16), from
     :func:`far_tile`: they join the voxel's sums, and a far cell serves where it is the strongest.
+    kshare: (B,) where ``has_far``, the first level from which band ``b``'s far powers are its
+    representative's times a constant (:meth:`covpath.volume.TileContext.far_field`; ``nz``: none): from
+    there :func:`far_tile` left band ``b`` out, and ``b`` takes its representative's sums, near and far,
+    with its own effective noise, in the representative's pass over the row.
     far_rblk (ty,), far_cstart (nbc + 1,), blk_best, blk_oth, blk_arg: where ``has_far``, the block sums
     of :func:`far_tile`'s last call (``join=False``), pixel row ``i`` being in its block row
     ``far_rblk[i]`` and block column ``bc`` the columns ``far_cstart[bc] ..``: joined into far_best,
@@ -724,6 +729,9 @@ def sinr_tile(
         jb = np.empty(tx, np.float32)  # the last far block sums, spread over a voxel row
         jo = np.empty(tx, np.float32)
         ja = np.empty(tx, np.int16)
+        rsig = np.empty(tx, np.float32)  # a band's signal, interference (far included) and serving cell
+        rden = np.empty(tx, np.float32)
+        rarg = np.empty(tx, np.int16)
         active = np.empty(nb_, np.bool_)
         ri = rows[i]
         tmin = np.inf
@@ -909,11 +917,16 @@ def sinr_tile(
                                 pw * gmx[j], pw * grs[j], best[b, j], oth[b, j], arg[b, j], gam[j]
                             )
             for b in range(nb_):
+                if has_far and k >= kshare[b]:
+                    continue  # written with its representative's far sums, below
                 src = b if active[b] else band_rep[b]
                 nse = f32(noise_mw[b] if active[b] else noise_eff[b])
                 if has_far:
                     # band b's far powers in the units of its source's sums: x_src = x_b / c = x_b N_eff / N_b
                     scale = f32(1.0 if active[b] else noise_eff[b] / noise_mw[b])
+                    lead = False  # some band takes b's sums at this level
+                    for b2 in range(b + 1, nb_):
+                        lead |= (band_rep[b2] == b) & (k >= kshare[b2])
                     # the last far block sums, spread over the row and joined as far_tile joins them
                     ar = far_rblk[i]
                     for bc in range(far_cstart.shape[0] - 1):
@@ -931,12 +944,29 @@ def sinr_tile(
                         nbj = best[src, j]
                         fwin = fb > nbj
                         sig = fb if fwin else nbj
-                        ratio = sig / (oth[src, j] + fo + min(fb, nbj) + nse)
+                        den = oth[src, j] + fo + min(fb, nbj)
+                        ratio = sig / (den + nse)
                         v = f32(10.0 * math.log10(2.0)) * _log2f(ratio)
                         v = v if ratio > f32(0.0) else -np.inf
                         a = fa if fwin else np.int16(arg[src, j])
                         out_sinr[b, k, i, j] = v if zk >= top[j] else np.nan
                         out_serv[b, k, i, j] = a if zk >= top[j] else np.int16(-1)
+                        if lead:
+                            rsig[j] = sig
+                            rden[j] = den
+                            rarg[j] = a
+                    # bands whose far powers are b's times a constant at this level (kshare): b's sums with
+                    # their own effective noise
+                    for b2 in range(b + 1, nb_):
+                        if not lead or band_rep[b2] != b or k < kshare[b2]:
+                            continue
+                        nse2 = f32(noise_eff[b2])
+                        for j in range(tx):
+                            ratio = rsig[j] / (rden[j] + nse2)
+                            v = f32(10.0 * math.log10(2.0)) * _log2f(ratio)
+                            v = v if ratio > f32(0.0) else -np.inf
+                            out_sinr[b2, k, i, j] = v if zk >= top[j] else np.nan
+                            out_serv[b2, k, i, j] = rarg[j] if zk >= top[j] else np.int16(-1)
                     continue
                 for j in range(tx):
                     ratio = best[src, j] / (oth[src, j] + nse)
@@ -968,6 +998,7 @@ def far_tile(
     band_fc: np.ndarray,
     band_par: np.ndarray,
     site_eirp: np.ndarray,
+    kshare: np.ndarray,
     init: bool,
     join: bool,
     out_best: np.ndarray,
@@ -994,6 +1025,10 @@ def far_tile(
     Loops run over a block row (``prange``), site after site, block after block; the join of the block
     sums into the voxels spreads a row's block sums first and then runs one contiguous loop per voxel
     row (joining block by block, 8 columns at a time, was ~2/3 of the far field's time with 3 bands).
+    ``kshare``: (B,) band ``b`` is computed at the levels below ``kshare[b]`` only: from there its far
+    powers are its representative's times a constant, and :func:`sinr_tile` takes the representative's
+    (model version 6: ~25 % less far-field time on a 3-band demo tile, where ``nr3500`` shares
+    ``lte1800``'s powers above 22.5 m).
     Other parameters as :func:`sinr_tile`. out_best, out_oth: (B, nz, ty, tx) float32 (band units);
     out_arg: int16 cell index (-1: no far cell). ``init``: start from zero; otherwise the sites are added
     to what the outputs hold (sites of another block size, from an earlier call). ``join``: join the
@@ -1045,7 +1080,7 @@ def far_tile(
         ba = np.full((nb_, nz, nbc), -1, np.int32)
         if init:
             for b in range(nb_):
-                for k in range(nz):
+                for k in range(kshare[b]):
                     for i in range(i0, i1):
                         for j in range(tx):
                             out_best[b, k, i, j] = 0.0
@@ -1093,18 +1128,19 @@ def far_tile(
                         cn = f32(c_nlos[b] + ce)
                         g3 = f32(c_g3[b] + ce)
                         cbp = f32(4.0 * (site_hbs[s] - 1.0) * band_fc[b] * 1e9 / _C_LIGHT)
+                        kt = kshare[b]  # levels from kt up: band_rep's powers times a constant
                         k0 = sw0[bc] if band_model[b] == MODEL_UMA else 0
-                        k1 = sw1[bc] if band_model[b] == MODEL_UMA else 0
+                        k1 = min(sw1[bc], kt) if band_model[b] == MODEL_UMA else 0
                         if band_model[b] == MODEL_CLOSE_IN:
                             sl = s_los[b]
                             sn = s_nlos[b]
-                            for k in range(nz):
+                            for k in range(kt):
                                 dz = zs - z[k]
                                 l2 = max(_log2f(d2sq + dz * dz), f32(0.0))
                                 pl[k] = _exp2f(_q_close(l2, True, cl, cn, sl, sn)) * vg[k]
                                 pn[k] = _exp2f(_q_close(l2, False, cl, cn, sl, sn)) * vg[k]
                         else:
-                            for k in range(nz):
+                            for k in range(kt):
                                 zk = z[k]
                                 dz = zs - zk
                                 h = zk - gb
@@ -1119,17 +1155,17 @@ def far_tile(
                                 qn = _q_exact(l2, lc, sln, h, hterm, False, cl, cn, g3, d2c, cbp, hbs)
                                 pl[k] = _exp2f(ql) * vg[k]
                                 pn[k] = _exp2f(qn) * vg[k]
-                        for k in range(min(kmin, nz)):
+                        for k in range(min(kmin, kt)):
                             if k0 <= k < k1:
                                 continue
                             bb[b, k, bc], bo[b, k, bc], ba[b, k, bc] = _acc(
                                 pn[k], f32(0.0), bb[b, k, bc], bo[b, k, bc], ba[b, k, bc], kc32)
-                        for k in range(kmax, nz):
+                        for k in range(kmax, kt):
                             if k0 <= k < k1:
                                 continue
                             bb[b, k, bc], bo[b, k, bc], ba[b, k, bc] = _acc(
                                 pl[k], f32(0.0), bb[b, k, bc], bo[b, k, bc], ba[b, k, bc], kc32)
-                        for k in range(kmin, kmax):
+                        for k in range(kmin, min(kmax, kt)):
                             if k0 <= k < k1:
                                 continue
                             # unsigned indices: numba adds no negative-index wraparound to them (this loop
@@ -1167,7 +1203,7 @@ def far_tile(
                                         out_arg[b, k, i0 + i, j] = np.int16(kc32)
         if not join:
             for b in range(nb_):
-                for k in range(nz):
+                for k in range(kshare[b]):
                     for bc in range(nbc):
                         blk_best[a, b, k, bc] = bb[b, k, bc]
                         blk_oth[a, b, k, bc] = bo[b, k, bc]
@@ -1180,7 +1216,7 @@ def far_tile(
         ro = np.empty(tx, np.float32)
         ra = np.empty(tx, np.int16)
         for b in range(nb_):
-            for k in range(nz):
+            for k in range(kshare[b]):
                 for bc in range(nbc):
                     for j in range(col_start[bc], col_start[bc + 1]):
                         rb[j] = bb[b, k, bc]

@@ -45,12 +45,16 @@ from covpath.city import CONTENT_ID, Area, City, Frozen
 from covpath.errors import InputTooLarge
 from covpath.propagation import MODELS, intercepts_db, path_loss_db
 
-MODEL_VERSION = "5"
+MODEL_VERSION = "6"
 """Bumped whenever a change alters computed values; part of every map id. 4: the SINR kernels without
 reassociation and contraction (:data:`covpath._kernels._FAST`), so a map's bits no longer depend on the
 JIT cache. 5: a far block evaluates each column's own model only at the levels where its columns (block
 centre included) really lie on both sides of the 22.5 m switch, no longer at two or more levels around
-it everywhere (the other levels take the block centre's height, as all far levels do)."""
+it everywhere (the other levels take the block centre's height, as all far levels do). 6: a band that
+shares a representative's powers (``nr3500`` with ``lte1800``) takes its far sums too where they are a
+constant multiple (every column of the chunk above 22.5 m), not its own (demo, 3 bands: at most 2.8e-5 dB
+apart, serving cells the same, 0.12 % of the stored float16 values one unit apart; other bands' bits
+unchanged)."""
 CHUNK = 128
 """Largest chunk edge (columns): reads of a path, point or slice touch chunks of at most this width."""
 TILE = 512
@@ -445,44 +449,71 @@ class TileContext:
         oth = np.empty(shape, np.float32)
         arg = np.empty(shape, np.int16)
         sizes = np.unique(blocks)
+        grids = [self._block_grid(int(B), box) for B in sizes]
+        gmax = max([float(self.ground[R0:R1, C0:C1].max())] + [float(g[-1].max()) for g in grids])
+        kshare = self._far_share_levels(gmax)
         for n, B in enumerate(sizes):
             at = np.flatnonzero(blocks == B)
-            blk = self._far_blocks(int(B), sel[at], hor[at], box, n == 0, n < len(sizes) - 1, best, oth, arg)
-        return (best, oth, arg, *blk)
+            blk = self._far_blocks(grids[n], sel[at], hor[at], box, kshare, n == 0, n < len(sizes) - 1,
+                                   best, oth, arg)
+        return (best, oth, arg, kshare, *blk)
 
-    def _far_blocks(
-        self, B_m: int, sel: np.ndarray, hor: np.ndarray, box: tuple[int, int, int, int], init: bool,
-        join: bool, best: np.ndarray, oth: np.ndarray, arg: np.ndarray,
-    ) -> tuple[np.ndarray, ...]:
+    def _far_share_levels(self, gmax: float) -> np.ndarray:
+        """Per band, the first level from which its far powers are its representative's times a constant.
+
+        A band that shares a representative's powers (:func:`covpath._kernels.shared_bands`) is not
+        computed in the far field from that level up; :func:`covpath._kernels.sinr_tile` takes the
+        representative's far sums there, with the band's effective noise, as it does for the near field.
+        ``uma``: the levels where every column and block centre of the chunk is above 22.5 m (the float32
+        test of the kernels, ``z - ground > 22.5``, on the highest ground ``gmax``), where both bands take
+        TR 36.777's aerial formulas, whose path losses differ by ``20 log10(fc)`` alone (below, the
+        TR 38.901 breakpoint makes the ratio vary). The log-distance family: every level. Other bands:
+        ``nz`` (never)."""
+        nz = self.grid.nz
+        air = (self.grid.z - np.float32(gmax)) > np.float32(22.5)
+        kair = int(np.argmax(air)) if air.any() else nz
+        follower = self.rep != np.arange(len(self.rep))
+        uma = self.band_model == _kernels.MODEL_UMA
+        return np.where(follower, np.where(uma, kair, 0), nz).astype(np.int64)
+
+    def _block_grid(self, B_m: int, box: tuple[int, int, int, int]) -> tuple[np.ndarray, ...]:
+        """Blocks of ``B_m`` m over a pixel box: ``(row_start, col_start, blk_r, blk_c, blk_ground)``."""
         R0, R1, C0, C1 = box
         B = max(1, B_m // self.res)  # block edge in columns
         rb = np.arange(R0 // B, (R1 - 1) // B + 1)
         cb = np.arange(C0 // B, (C1 - 1) // B + 1)
-        row_start = np.clip(np.concatenate([rb * B, [R1]]), R0, R1) - R0
-        col_start = np.clip(np.concatenate([cb * B, [C1]]), C0, C1) - C0
+        row_start = (np.clip(np.concatenate([rb * B, [R1]]), R0, R1) - R0).astype(np.int64)
+        col_start = (np.clip(np.concatenate([cb * B, [C1]]), C0, C1) - C0).astype(np.int64)
         rows, cols = self.dsm.shape
         mid_r = (np.minimum(rb * B + B, rows) + rb * B - 1) / 2.0  # block centres, in columns
         mid_c = (np.minimum(cb * B + B, cols) + cb * B - 1) / 2.0
-        blk_r, blk_c = self.centre(mid_r), self.centre(mid_c)
         blk_ground = np.ascontiguousarray(
             self.ground[np.ix_(np.clip(np.rint(mid_r).astype(np.int64), 0, rows - 1),
                                np.clip(np.rint(mid_c).astype(np.int64), 0, cols - 1))]
         )
+        return row_start, col_start, self.centre(mid_r), self.centre(mid_c), blk_ground
+
+    def _far_blocks(
+        self, grid: tuple[np.ndarray, ...], sel: np.ndarray, hor: np.ndarray, box: tuple[int, int, int, int],
+        kshare: np.ndarray, init: bool, join: bool, best: np.ndarray, oth: np.ndarray, arg: np.ndarray,
+    ) -> tuple[np.ndarray, ...]:
+        R0, R1, C0, C1 = box
+        row_start, col_start, blk_r, blk_c, blk_ground = grid
         cell_ptr, order = self._cells_of_sites(sel)
-        nblk = (len(rb), len(self.spec.bands), self.grid.nz, len(cb)) if not join else (1, 1, 1, 1)
+        nblk = (len(blk_r), len(self.spec.bands), self.grid.nz, len(blk_c)) if not join else (1, 1, 1, 1)
         blk_best, blk_oth = np.empty(nblk, np.float32), np.empty(nblk, np.float32)
         blk_arg = np.empty(nblk, np.int32)
         _kernels.far_tile(
-            np.ascontiguousarray(hor), row_start.astype(np.int64), col_start.astype(np.int64), blk_r, blk_c,
+            np.ascontiguousarray(hor), row_start, col_start, blk_r, blk_c,
             blk_ground, np.ascontiguousarray(self.ground[R0:R1, C0:C1]), self.grid.z,
             np.ascontiguousarray(self.sites[sel]),
             np.ascontiguousarray(self.hbs[sel]), cell_ptr, order, self.cells.azimuth, self.cells.tilt,
             self.sectored, self.ant, self.band_model, self.band_fc, self.band_par,
-            np.ascontiguousarray(self.site_tx[:, sel]), init, join, best, oth, arg,
+            np.ascontiguousarray(self.site_tx[:, sel]), kshare, init, join, best, oth, arg,
             blk_best, blk_oth, blk_arg,
         )
         rblk = np.searchsorted(row_start, np.arange(R1 - R0), side="right") - 1
-        return rblk.astype(np.int64), col_start.astype(np.int64), blk_best, blk_oth, blk_arg
+        return rblk.astype(np.int64), col_start, blk_best, blk_oth, blk_arg
 
     def parts(
         self, tile: tuple[int, int]
@@ -531,8 +562,8 @@ class TileContext:
         else:
             far_best = far_oth = np.zeros((1, 1, 1, 1), np.float32)
             far_arg = np.zeros((1, 1, 1, 1), np.int16)
-            blocks = [np.zeros(1, np.int64), np.zeros(2, np.int64), far_best, far_oth,
-                      np.zeros((1, 1, 1, 1), np.int32)]
+            blocks = [np.full(len(self.spec.bands), self.grid.nz, np.int64), np.zeros(1, np.int64),
+                      np.zeros(2, np.int64), far_best, far_oth, np.zeros((1, 1, 1, 1), np.int32)]
         cell_ptr, order = self._cells_of_sites(near)
         nb, nz = len(self.spec.bands), self.grid.nz
         out_sinr = np.empty((nb, nz, R1 - R0, C1 - C0), np.float32)

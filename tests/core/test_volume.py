@@ -266,6 +266,29 @@ def test_far_field_error_against_the_exact_model(spread: City) -> None:
     assert np.mean(np.concatenate(same)) >= 0.999
 
 
+def test_a_band_that_takes_its_representatives_far_sums_is_the_band_computed_alone(spread: City) -> None:
+    # nr3500 shares lte1800's powers: where every column of a chunk is above 22.5 m its far field is
+    # lte1800's times a constant and is not computed; it must be nr3500's own far field, computed alone
+    ff = FarField(radius_m=200.0, block_m=8, min_near=2)
+    both = MapSpec(city_id=spread.city_id, bands=BANDS[:2], area=spread.meta.area, tile=64, far_field=ff)
+    grid = VolumeGrid.for_city(spread, both)
+    cb = TileContext(spread, both, grid)
+    ca = TileContext(spread, both.model_copy(update={"bands": BANDS[1:2]}), grid)
+    ks = cb._far_share_levels(float(spread.ground.max()))
+    assert list(cb.rep) == [0, 0] and ks[0] == grid.nz and 0 < ks[1] < grid.nz
+    assert list(ca._far_share_levels(0.0)) == [grid.nz]
+    n_far = 0
+    for tile in grid.tiles()[::3]:
+        n_far += len(cb.split_sites(cb._tile_pixels(tile))[1])
+        sb, vb = cb.compute(tile)
+        sa, va = ca.compute(tile)
+        ok = np.isfinite(sa[0])
+        assert np.array_equal(ok, np.isfinite(sb[1]))
+        assert np.abs(sb[1][ok] - sa[0][ok]).max() <= 1e-3
+        assert np.mean(vb[1][ok] == va[0][ok]) >= 0.9999
+    assert n_far >= 20, "the test must exercise far cells"
+
+
 def test_far_blocks_on_a_slope_take_each_columns_model_at_the_22_5_m_switch(spread: City) -> None:
     # ground rising 0.1 m per m: an 8 m block spans 0.8 m of ground, so most blocks have columns on both
     # sides of the switch between TR 38.901 and TR 36.777 (a step of ~6 dB in NLoS) at some level; there
