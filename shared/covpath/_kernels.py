@@ -951,10 +951,9 @@ def sinr_tile(
                         a = fa if fwin else np.int16(arg[src, j])
                         out_sinr[b, k, i, j] = v if zk >= top[j] else np.nan
                         out_serv[b, k, i, j] = a if zk >= top[j] else np.int16(-1)
-                        if lead:
-                            rsig[j] = sig
-                            rden[j] = den
-                            rarg[j] = a
+                        rsig[j] = sig  # (stored always: a branch here costs more than the stores)
+                        rden[j] = den
+                        rarg[j] = a
                     # bands whose far powers are b's times a constant at this level (kshare): b's sums with
                     # their own effective noise
                     for b2 in range(b + 1, nb_):
