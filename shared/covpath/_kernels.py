@@ -288,15 +288,16 @@ def _horizon_one(
         half = 0.51 * 2.0 * math.pi / n
         for m in range(wid[lv]):
             k = (klo[lv] + m) % n
-            far = _sector_far(sc, sr, 2.0 * math.pi * k / n, half, x0, x1, y0, y1, cang, cdist)
             nd = 0
-            if far > lo[lv]:
-                nd = min(int(math.ceil(far)) + 1, hi[lv])
             if lv + 1 < nlev:
                 for kc in (2 * k, 2 * k + 1):
                     lc = _ray_loc(kc, klo[lv + 1], wid[lv + 1], nray[lv + 1])
                     if lc >= 0 and need[base[lv + 1] + lc] > 0:
                         nd = hi[lv]
+            if nd == 0:  # a ray with a child marched to its level's end; else as far as the box needs
+                far = _sector_far(sc, sr, 2.0 * math.pi * k / n, half, x0, x1, y0, y1, cang, cdist)
+                if far > lo[lv]:
+                    nd = min(int(math.ceil(far)) + 1, hi[lv])
             need[base[lv] + m] = nd
     # each target reads the running max of its nearest ray (at the level of its last sample) at that
     # sample: bucket the targets by ray, then march ray by ray into a small buffer and serve its targets
