@@ -210,7 +210,7 @@ def _ray_loc(k, klo, width, n):
 @nb.njit(cache=True, error_model="numpy")
 def _horizon_one(
     dsm: np.ndarray, sc: float, sr: float, zs: float, r0: int, r1: int, c0: int, c1: int, eps: float,
-    out: np.ndarray,
+    out: np.ndarray, tg: np.ndarray, ti: np.ndarray, td: np.ndarray, order: np.ndarray,
 ) -> int:
     """Horizon heights of one site (grid col ``sc``, row ``sr``, antenna altitude ``zs``) into ``out``.
 
@@ -226,8 +226,9 @@ def _horizon_one(
     so a target's value does not depend on the box it is computed in (a tile gives the same bits as the
     whole area). Only the rays in the box's angular window (plus two on each side) are visited, so a
     box far from the site costs its wedge (about ``2.3 w D`` samples for a box ``w`` wide at distance
-    ``D``), not the whole tree. Returns the number of targets that fell back to exact marching (none by
-    construction; a guard).
+    ``D``), not the whole tree. ``tg``, ``ti``, ``td``, ``order``: scratch of at least the box's size
+    (int64, int32, float32, int32), reused from site to site. Returns the number of targets that fell
+    back to exact marching (none by construction; a guard).
     """
     rows, cols = dsm.shape
     d0 = _HZ_D0
@@ -304,34 +305,35 @@ def _horizon_one(
     w = c1 - c0
     nt = (r1 - r0) * w
     of = out.reshape(nt)
-    tg = np.empty(nt, np.int64)
-    ti = np.empty(nt, np.int32)
-    td = np.empty(nt, np.float32)
     cnt = np.zeros(nloc + 1, np.int64)
     nfb = 0
     tw0 = n0 / (2.0 * math.pi)
+    one = np.int32(1)
+    n032 = np.int32(n0)
     for r in range(r0, r1):
         dy = r - sr
         t0 = (r - r0) * w
-        # vector loop: distance, last sample outside the target's cell, level and nearest ray
+        # vector loop: distance, last sample outside the target's cell, level and nearest ray; its integer
+        # conversions are int32 (AVX2 has none between int64 and float64: they were scalar code)
         for c in range(c0, c1):
-            dx = c - sc
+            dx = np.float64(np.int32(c)) - sc
             d = math.sqrt(dx * dx + dy * dy)
             # the reference's samples i < d - 0.5 d / max(|dx|, |dy|) lie outside the target's cell
             x = d - 0.5 * d / max(max(abs(dx), abs(dy)), 1e-300)
             cx = math.ceil(x)
-            it = np.int64(cx) - 1
+            it = np.int32(cx) - one
             edge = (cx - x < 1e-9) | (x - math.floor(x) < 1e-9)  # a sample on a cell edge: redo exactly
-            it = -1 if edge else it
-            lv = max(np.int64((np.float32(max(it - 1, 1)).view(np.int32) >> 23) - 127) - 2, 0)
-            n = n0 << lv
-            kf = math.floor(_atan2_rad(dy, dx) * (tw0 * (1 << lv)) + 0.5)
-            k = np.int64(kf)
-            k = k + n if k < 0 else (k - n if k >= n else k)
+            it = -one if edge else it
+            lv = max(((np.float32(max(it - one, one)).view(np.int32) >> np.int32(23)) - np.int32(127))
+                     - np.int32(2), np.int32(0))
+            n = n032 << lv
+            kf = math.floor(_atan2_rad(dy, dx) * (tw0 * np.float64(one << lv)) + 0.5)
+            k = np.int32(kf)
+            k = k + n if k < np.int32(0) else (k - n if k >= n else k)
             tu = np.uint64(t0 + c - c0)
             td[tu] = d
             ti[tu] = it
-            tg[tu] = lv * (1 << 40) + k
+            tg[tu] = np.int64(lv) * (1 << 40) + np.int64(k)
         for c in range(c0, c1):
             t = t0 + c - c0
             it = ti[t]
@@ -365,7 +367,6 @@ def _horizon_one(
             cnt[np.uint64(g + 1)] += 1
     for g in range(nloc):
         cnt[g + 1] += cnt[g]
-    order = np.empty(cnt[nloc], np.int32)
     fill = cnt[:-1].copy()
     for t in range(nt):
         g = tg[t]
@@ -420,18 +421,36 @@ def _horizon_one(
     return nfb
 
 
-@nb.njit(cache=True, parallel=True)
 def horizon_maps(
     dsm: np.ndarray, sites: np.ndarray, r0: int, r1: int, c0: int, c1: int, eps: float = HORIZON_EPS
 ) -> np.ndarray:
     """Horizon heights ``H[s, r - r0, c - c0]`` (float32) for every site ``(col, row, z)``.
 
     ``H = zs + D * max_i (dsm(sample_i) - zs) / i`` over the 1 m samples of the ray to the cell
-    (:func:`_horizon_one`); ``-1e30`` where there is none (the site's own cell and its neighbours)."""
+    (:func:`_horizon_one`); ``-1e30`` where there is none (the site's own cell and its neighbours).
+    Sites are shared round-robin among numba's threads."""
+    return _horizon_maps(dsm, sites, r0, r1, c0, c1, eps, nb.get_num_threads())
+
+
+@nb.njit(cache=True, parallel=True)
+def _horizon_maps(
+    dsm: np.ndarray, sites: np.ndarray, r0: int, r1: int, c0: int, c1: int, eps: float, nthreads: int
+) -> np.ndarray:
     n = sites.shape[0]
     out = np.empty((n, r1 - r0, c1 - c0), dtype=np.float32)
-    for k in nb.prange(n):
-        _horizon_one(dsm, sites[k, 0], sites[k, 1], sites[k, 2], r0, r1, c0, c1, eps, out[k])
+    nt = (r1 - r0) * (c1 - c0)
+    nw = max(min(nthreads, n), 1)
+    # one set of per-target scratch arrays per thread, reused site after site: allocated per site, those
+    # of a whole-area map (36 MB a site on the demo) were fresh pages every time, 20 % of its CPU in
+    # page faults
+    for w in nb.prange(nw):
+        tg = np.empty(nt, np.int64)
+        ti = np.empty(nt, np.int32)
+        td = np.empty(nt, np.float32)
+        order = np.empty(nt, np.int32)
+        for k in range(w, n, nw):
+            _horizon_one(dsm, sites[k, 0], sites[k, 1], sites[k, 2], r0, r1, c0, c1, eps, out[k], tg, ti, td,
+                         order)
     return out
 
 
