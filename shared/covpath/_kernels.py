@@ -62,8 +62,9 @@ tree ray stays within ~``HORIZON_EPS`` m sideways of the exact rays it stands fo
 land in the same cells. Measured agreement with the reference on (site, above-surface voxel) LoS states:
 99.94-99.98 % on ``demo_city(260..500, 3..8 sites, seeds 1-13)``, 99.976 % for 3 sites of the full demo
 over its 1000 x 1000 area (bar 99.5 %; the previous ring recurrence, XDraw-style interpolation between
-the two cells of the previous ring, gave 99.15-99.76 %). Cost (bench/RESULTS.md): 0.10 s per site over the
-full 1500 x 1500 demo (19 sites: 1.95 s wall, 3.24 s CPU on 2 threads); sites are processed in parallel.
+the two cells of the previous ring, gave 99.15-99.76 %). Cost (bench/RESULTS.md): 0.069 s per site over
+the full 1500 x 1500 demo (19 sites: 1.31 s wall, 2.56 s CPU on 2 threads, AMD EPYC 2026-12-18, a slow
+phase of the machine); sites are shared round-robin among the threads, each reusing its scratch.
 """
 
 from __future__ import annotations
