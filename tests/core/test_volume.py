@@ -14,6 +14,10 @@ from covpath.propagation import path_loss_db
 from covpath.volume import FarField, MapSpec, TileContext, VolumeGrid, compute_tile, noise_mw, sinr_reference
 
 BANDS = tuple(DEFAULT_BANDS.values())
+# calibrated bands of the log-distance family that share powers (the same exponents and NLoS - LoS intercept)
+_CAL35 = BandConfig(id="cal35", fc_ghz=3.5, bandwidth_mhz=100, tx_power_dbm=53, model="log_distance",
+                    pl0_los_db=40.0, n_los=2.5, pl0_nlos_db=60.0, n_nlos=1.5)
+_CAL18 = _CAL35.model_copy(update={"id": "cal18", "fc_ghz": 1.8, "pl0_los_db": 35.0, "pl0_nlos_db": 55.0})
 
 
 @pytest.fixture(scope="module")
@@ -177,9 +181,7 @@ def test_band_sharing_rules(city: City) -> None:
     # calibrated bands: shared when the exponents and the NLoS - LoS intercept agree; the kernel still
     # matches the float64 model with the NLoS bound at work (60 + 15 log10 d is below the LoS loss 40 + 25
     # log10 d beyond 100 m, where NLoS takes the LoS loss)
-    cal = BandConfig(id="cal35", fc_ghz=3.5, bandwidth_mhz=100, tx_power_dbm=53, model="log_distance",
-                     pl0_los_db=40.0, n_los=2.5, pl0_nlos_db=60.0, n_nlos=1.5)
-    cal2 = cal.model_copy(update={"id": "cal18", "fc_ghz": 1.8, "pl0_los_db": 35.0, "pl0_nlos_db": 55.0})
+    cal, cal2 = _CAL35, _CAL18
     cal3 = cal2.model_copy(update={"id": "cal19", "pl0_nlos_db": 56.0})
     assert rep_of([cal, cal2, cal3]) == [0, 0, 2]
 
@@ -266,16 +268,21 @@ def test_far_field_error_against_the_exact_model(spread: City) -> None:
     assert np.mean(np.concatenate(same)) >= 0.999
 
 
-def test_a_band_that_takes_its_representatives_far_sums_is_the_band_computed_alone(spread: City) -> None:
+@pytest.mark.parametrize("pair", ["uma", "log_distance"])
+def test_a_band_that_takes_its_representatives_far_sums_is_the_band_computed_alone(spread: City,
+                                                                                  pair: str) -> None:
     # nr3500 shares lte1800's powers: where every column of a chunk is above 22.5 m its far field is
-    # lte1800's times a constant and is not computed; it must be nr3500's own far field, computed alone
+    # lte1800's times a constant and is not computed (a shared log-distance band: at every level); it
+    # must be the band's own far field, computed alone
+    bands = BANDS[:2] if pair == "uma" else (_CAL35, _CAL18)
     ff = FarField(radius_m=200.0, block_m=8, min_near=2)
-    both = MapSpec(city_id=spread.city_id, bands=BANDS[:2], area=spread.meta.area, tile=64, far_field=ff)
+    both = MapSpec(city_id=spread.city_id, bands=bands, area=spread.meta.area, tile=64, far_field=ff)
     grid = VolumeGrid.for_city(spread, both)
     cb = TileContext(spread, both, grid)
-    ca = TileContext(spread, both.model_copy(update={"bands": BANDS[1:2]}), grid)
+    ca = TileContext(spread, both.model_copy(update={"bands": bands[1:]}), grid)
     ks = cb._far_share_levels(float(spread.ground.max()))
-    assert list(cb.rep) == [0, 0] and ks[0] == grid.nz and 0 < ks[1] < grid.nz
+    assert list(cb.rep) == [0, 0] and ks[0] == grid.nz
+    assert (0 < ks[1] < grid.nz) if pair == "uma" else ks[1] == 0
     assert list(ca._far_share_levels(0.0)) == [grid.nz]
     n_far = 0
     for tile in grid.tiles()[::3]:
