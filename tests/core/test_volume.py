@@ -273,8 +273,10 @@ def test_a_band_that_takes_its_representatives_far_sums_is_the_band_computed_alo
                                                                                   pair: str) -> None:
     # nr3500 shares lte1800's powers: where every column of a chunk is above 22.5 m its far field is
     # lte1800's times a constant and is not computed (a shared log-distance band: at every level); it
-    # must be the band's own far field, computed alone
-    bands = BANDS[:2] if pair == "uma" else (_CAL35, _CAL18)
+    # must be the band's own far field, computed alone. 10 dBm per cell, so that the noise weighs in the
+    # SINR as much as the interference does (each band's own noise, not its representative's)
+    bands = tuple(b.model_copy(update={"tx_power_dbm": 10.0})
+                  for b in (BANDS[:2] if pair == "uma" else (_CAL35, _CAL18)))
     ff = FarField(radius_m=200.0, block_m=8, min_near=2)
     both = MapSpec(city_id=spread.city_id, bands=bands, area=spread.meta.area, tile=64, far_field=ff)
     grid = VolumeGrid.for_city(spread, both)
