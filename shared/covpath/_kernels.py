@@ -945,9 +945,6 @@ def sinr_tile(
                 if has_far:
                     # band b's far powers in the units of its source's sums: x_src = x_b / c = x_b N_eff / N_b
                     scale = f32(1.0 if active[b] else noise_eff[b] / noise_mw[b])
-                    lead = False  # some band takes b's sums at this level
-                    for b2 in range(b + 1, nb_):
-                        lead |= (band_rep[b2] == b) & (k >= kshare[b2])
                     # the last far block sums, spread over the row and joined as far_tile joins them
                     ar = far_rblk[i]
                     for bc in range(far_cstart.shape[0] - 1):
@@ -978,7 +975,7 @@ def sinr_tile(
                     # bands whose far powers are b's times a constant at this level (kshare): b's sums with
                     # their own effective noise
                     for b2 in range(b + 1, nb_):
-                        if not lead or band_rep[b2] != b or k < kshare[b2]:
+                        if band_rep[b2] != b or k < kshare[b2]:
                             continue
                         nse2 = f32(noise_eff[b2])
                         for j in range(tx):
