@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _results import machine, write_section  # noqa: E402
+from _results import machine, run_label, write_section  # noqa: E402
 
 from covpath.antennas import AntennaModel
 from covpath.bands import DEFAULT_BANDS
@@ -32,6 +32,8 @@ from covpath.volume import MapSpec, TileContext, VolumeGrid
 
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "## Map build (bench/build_map.py)"
+HISTORY = "| run | `omni` | `sector3` | horizon maps |\n|---|---|---|---|"
+"""The header of the section's earlier runs (:data:`_results.EARLIER`)."""
 
 
 def compute_only(city: City, spec: MapSpec) -> float:
@@ -62,6 +64,15 @@ def build(city: City, antenna: str, root: Path) -> dict[str, float]:
         "compute_s": t["compute_s"],
         "write_s": total - t["create_s"] - t["compute_s"],
     }
+
+
+def gdal_version() -> str:
+    """``gdal_viewshed`` and its GDAL version, or that it is not installed (it is not a dependency)."""
+    exe = shutil.which("gdalinfo")
+    if shutil.which("gdal_viewshed") is None or exe is None:
+        return "gdal_viewshed (not installed: not a dependency)"
+    out = subprocess.run([exe, "--version"], capture_output=True, text=True).stdout.strip()
+    return f"gdal_viewshed of {out.split(',')[0]} (installed by hand: not a dependency)"
 
 
 def gdal_viewshed(city: City, site_index: int, tmp: Path) -> tuple[np.ndarray, float] | None:
@@ -130,6 +141,7 @@ def main() -> int:
         print(s, flush=True)
         lines.append(s)
 
+    label = run_label()
     say(f"Machine: {machine()}")
     say("")
     # every kernel loaded (or compiled) before timing; the 200 m city of before had no far cells, so the
@@ -150,10 +162,12 @@ def main() -> int:
     say(f"| horizon maps, 19 sites, 1500 x 1500 (wall; CPU {cpu_hor_full:.2f} s) | {t_hor_full:.2f} | <= 1 |")
     say(f"| horizon maps, 19 sites, 1000 x 1000 area | {t_hor_area:.2f} | |")
 
+    totals: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as d:
         kinds = ["omni"] if args.quick else ["omni", "sector3"]
         for kind in kinds:
             r = build(city, kind, Path(d))
+            totals[kind] = r["total_s"]
             target = {"omni": "<= 6", "sector3": "<= 15"}[kind]
             say(f"| `{kind}` 3 bands: create (rasters, empty arrays) | {r['create_s']:.2f} | |")
             say(f"| `{kind}` 3 bands: volume compute (horizons per tile included) | {r['compute_s']:.2f} | |")
@@ -167,7 +181,8 @@ def main() -> int:
 
     # LoS accuracy and gdal_viewshed, against exact 1 m ray marching, on 3 sites
     say("")
-    say("LoS classification vs exact 1 m ray marching (share of above-surface voxels, 1000 x 1000 area):")
+    say("LoS classification vs exact 1 m ray marching (share of above-surface voxels, 1000 x 1000 area), "
+        f"against {gdal_version()}:")
     say("")
     say(f"covpath time per site in the 19-site run above: {per_site:.3f} s (1500 x 1500).")
     say("")
@@ -190,7 +205,10 @@ def main() -> int:
             gh, t_g = g
             acc_g = los_agreement(gh[None, a.row0 : a.row1, a.col0 : a.col1], ref, dsm_a, z)
             say(f"| {city.meta.sites[k].id} | {acc_ours:.4%} | {acc_g:.4%} | {t_ours:.3f} s | {t_g:.3f} s |")
-    write_section(SECTION, "\n".join(lines))
+    row = (f"| {label} | {totals['omni']:.2f} s | "
+           + (f"{totals['sector3']:.2f} s" if "sector3" in totals else "-")
+           + f" | {t_hor_full:.2f} s ({cpu_hor_full:.2f} s CPU) |")
+    write_section(SECTION, "\n".join(lines), (HISTORY, row))
     return 0
 
 

@@ -29,10 +29,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _results import machine, write_section  # noqa: E402
+from _results import machine, run_label, write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SECTION = "## City scale (bench/scale.py)"
+HISTORY = ("| run | 1.5 km | 3 km | 5 km | exact 3 km | coarse 5 km | exponent | service, 1 / 2 workers "
+           "| the same, a core each |\n|---|---|---|---|---|---|---|---|---|")
+"""The header of the section's earlier runs (:data:`_results.EARLIER`)."""
 SECTION_RES = "## City scale, coarser voxels (bench/scale.py --resolutions)"
 SECTION_PLANS = "## Long paths on a city map (bench/scale.py --plans)"
 BAND = "nr3500"
@@ -201,10 +204,11 @@ def http_new_paths(store: str, map_id: str, per_line: int = 20) -> dict:
     return {"warm": warm, "new": new}
 
 
-def service_builds(size: int = 3000, sites: int = 76) -> dict[int, float]:
+def service_builds(size: int = 3000, sites: int = 76, pin: bool = False) -> dict[int, float]:
     """The city of ``size`` / ``sites`` built through the service with 1 and then 2 workers (one numba
     thread each, a fresh stack and store each): seconds from ``POST /v1/maps`` to the job's ``successful``
-    (:func:`http_load.build_demo`)."""
+    (:func:`http_load.build_demo`). ``pin``: each worker on a CPU of its own, as on separate hosts
+    (unpinned, a lone worker's writer thread runs on the second core beside its kernels)."""
     from http_load import build_demo
 
     from services.procs import Stack
@@ -212,7 +216,7 @@ def service_builds(size: int = 3000, sites: int = 76) -> dict[int, float]:
     out: dict[int, float] = {}
     with tempfile.TemporaryDirectory(prefix="covpath-scale-svc-") as tmp:
         for n in (1, 2):
-            stack = Stack(Path(tmp) / f"w{n}", workers=n, demo_size=size, demo_sites=sites,
+            stack = Stack(Path(tmp) / f"w{n}", workers=n, pin=pin, demo_size=size, demo_sites=sites,
                           log_level="WARNING", rate_limit_jobs_per_min=0)
             try:
                 stack.start()
@@ -279,6 +283,7 @@ def main() -> int:
         print(s, flush=True)
         lines.append(s)
 
+    label = run_label()
     say(f"Machine: {machine()}")
     say()
     if args.plans:
@@ -325,10 +330,13 @@ def main() -> int:
         ex, de = extra[0]["total_s"], runs[1]["total_s"]
         say(f"Exact mode / default on the 3 km city: {ex:.1f} s / {de:.1f} s = {ex / de:.2f}x.")
         svc = service_builds()
+        pinned = service_builds(pin=True)
         say()
         say(f"The 3 km city through the service (API, Redis, workers of one numba thread each, a fresh "
             f"store each): 1 worker {svc[1]:.1f} s, 2 workers {svc[2]:.1f} s: **{svc[1] / svc[2]:.2f}x** "
-            f"(target >= 1.8x).")
+            f"(target >= 1.8x). With each worker on a core of its own (as on separate hosts; unpinned, "
+            f"the lone worker's writer thread has the second core): 1 worker {pinned[1]:.1f} s, 2 workers "
+            f"{pinned[2]:.1f} s: **{pinned[1] / pinned[2]:.2f}x**.")
         acc = accuracy(4 if args.quick else 12)
         say()
         say(f"Accuracy of the default far field on the 3 km city against exact mode: every voxel of "
@@ -350,7 +358,12 @@ def main() -> int:
         say()
         say(f"Cold `covpath plan` (caastar, 1.3 km, a new process) on the demo map: {c['wall_s']:.2f} s "
             f"wall, {c['rss_mb']:.0f} MB peak RSS.")
-    write_section(SECTION, "\n".join(lines))
+    t = {(r["size"], r["mode"]): r["total_s"] for r in runs + extra}
+    five = (lambda m: f"{t[(5000, m)]:.1f} s" if (5000, m) in t else "-")  # noqa: E731
+    row = (f"| {label} | {t[(1500, 'default')]:.1f} s | {t[(3000, 'default')]:.1f} s | {five('default')} | "
+           f"{t[(3000, 'exact')]:.1f} s | {five('coarse')} | {slope:.2f} | {svc[1]:.1f} / {svc[2]:.1f} s: "
+           f"{svc[1] / svc[2]:.2f}x | {pinned[1]:.1f} / {pinned[2]:.1f} s: {pinned[1] / pinned[2]:.2f}x |")
+    write_section(SECTION, "\n".join(lines), (HISTORY, row))
     return 0
 
 

@@ -20,7 +20,7 @@ import sys
 import time
 import urllib.error
 import urllib.request
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO
 
@@ -30,6 +30,19 @@ PR_SET_PDEATHSIG = 1
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
     with contextlib.suppress(Exception):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def _child_setup(cpus: frozenset[int] | None) -> Callable[[], None] | None:
+    """What a child runs between fork and exec: on Linux it dies with its parent and, with ``cpus``, runs
+    on those CPUs only (its own children too)."""
+    if sys.platform != "linux":
+        return None
+
+    def setup() -> None:  # pragma: no cover - runs in the child
+        _die_with_parent()
+        if cpus:
+            os.sched_setaffinity(0, cpus)
+    return setup
 
 
 def redis_server_binary() -> str:
@@ -65,7 +78,7 @@ class Proc:
     """A child process in its own session, logging to a file."""
 
     def __init__(self, name: str, argv: list[str], env: Mapping[str, str] | None = None,
-                 log: Path | None = None, cwd: str | None = None) -> None:
+                 log: Path | None = None, cwd: str | None = None, cpus: frozenset[int] | None = None) -> None:
         self.name = name
         self.argv = argv
         self.log = log
@@ -73,7 +86,7 @@ class Proc:
         self.p = subprocess.Popen(
             argv, env=dict(env) if env is not None else None, cwd=cwd,
             stdout=self._log_f or subprocess.DEVNULL, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            start_new_session=True, preexec_fn=_die_with_parent if sys.platform == "linux" else None,
+            start_new_session=True, preexec_fn=_child_setup(cpus),
         )
 
     @property
@@ -139,9 +152,11 @@ def service_env(base: Mapping[str, str] | None = None, **settings: str | int | f
     return env
 
 
-def start_worker(env: Mapping[str, str], name: str = "worker1", log: Path | None = None) -> Proc:
-    """``python -m services.worker`` named ``name@host``."""
-    return Proc(name, [sys.executable, "-m", "services.worker", f"--hostname={name}@%h"], env=env, log=log)
+def start_worker(env: Mapping[str, str], name: str = "worker1", log: Path | None = None,
+                 cpus: frozenset[int] | None = None) -> Proc:
+    """``python -m services.worker`` named ``name@host``, on ``cpus`` only when given."""
+    return Proc(name, [sys.executable, "-m", "services.worker", f"--hostname={name}@%h"], env=env, log=log,
+                cpus=cpus)
 
 
 def start_api(env: Mapping[str, str], log: Path | None = None) -> Proc:
@@ -176,10 +191,13 @@ def wait_ready(base_url: str, timeout: float = 60.0, procs: tuple[Proc, ...] = (
 class Stack:
     """Redis + ``n`` workers + the API on loopback ports, with a store under ``root`` (tests, benches).
 
-    ``settings`` are extra ``COVPATH_*`` settings (``demo_size=300``, ``api_keys=...``).
+    ``settings`` are extra ``COVPATH_*`` settings (``demo_size=300``, ``api_keys=...``). ``pin``: each
+    worker on one CPU of its own (the ``k``-th started on CPU ``k`` mod the CPUs this process may use), as
+    workers on separate hosts: a lone unpinned worker's threads (its writer beside the kernels) would
+    use the other cores too.
     """
 
-    def __init__(self, root: Path, workers: int = 1, store: str | None = None,
+    def __init__(self, root: Path, workers: int = 1, store: str | None = None, pin: bool = False,
                  **settings: str | int | float) -> None:
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
@@ -193,6 +211,7 @@ class Stack:
         self.workers: list[Proc] = []
         self.api: Proc | None = None
         self.n_workers = workers
+        self.pin = pin
         self._n_started = 0
 
     def start(self, timeout: float = 120.0) -> Stack:
@@ -210,7 +229,11 @@ class Stack:
     def start_worker(self) -> Proc:
         self._n_started += 1
         name = f"w{self._n_started}"
-        w = start_worker(self.env, name, self.root / f"{name}.log")
+        cpus = None
+        if self.pin:
+            mine = sorted(os.sched_getaffinity(0))
+            cpus = frozenset({mine[(self._n_started - 1) % len(mine)]})
+        w = start_worker(self.env, name, self.root / f"{name}.log", cpus)
         self.workers.append(w)
         return w
 
