@@ -422,6 +422,20 @@ def _horizon_one(
     return nfb
 
 
+def readonly(a: np.ndarray) -> np.ndarray:
+    """``a`` as a C-contiguous read-only array (a view where it is contiguous already).
+
+    Numba compiles a kernel once per argument type, and an array's type includes whether it is
+    writable. A city's rasters are read-only, so a slice of them that is contiguous (a tile spanning the
+    DSM's whole width: small cities) is too, while other slices are copies, and coarse or pooled rasters
+    writable: each caller would make the kernel compile another variant (~20 s for :func:`sinr_tile`),
+    which ``covpath warm-up`` did not cover. The kernels' raster inputs go through this, so they have one
+    type."""
+    v = np.ascontiguousarray(a).view()
+    v.flags.writeable = False
+    return v
+
+
 def horizon_maps(
     dsm: np.ndarray, sites: np.ndarray, r0: int, r1: int, c0: int, c1: int, eps: float = HORIZON_EPS
 ) -> np.ndarray:
@@ -430,7 +444,7 @@ def horizon_maps(
     ``H = zs + D * max_i (dsm(sample_i) - zs) / i`` over the 1 m samples of the ray to the cell
     (:func:`_horizon_one`); ``-1e30`` where there is none (the site's own cell and its neighbours).
     Sites are shared round-robin among numba's threads."""
-    return _horizon_maps(dsm, sites, r0, r1, c0, c1, eps, nb.get_num_threads())
+    return _horizon_maps(readonly(dsm), sites, r0, r1, c0, c1, eps, nb.get_num_threads())
 
 
 @nb.njit(cache=True, parallel=True)

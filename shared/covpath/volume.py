@@ -505,7 +505,7 @@ class TileContext:
         blk_arg = np.empty(nblk, np.int32)
         _kernels.far_tile(
             np.ascontiguousarray(hor), row_start, col_start, blk_r, blk_c,
-            blk_ground, np.ascontiguousarray(self.ground[R0:R1, C0:C1]), self.grid.z,
+            blk_ground, _kernels.readonly(self.ground[R0:R1, C0:C1]), self.grid.z,
             np.ascontiguousarray(self.sites[sel]),
             np.ascontiguousarray(self.hbs[sel]), cell_ptr, order, self.cells.azimuth, self.cells.tilt,
             self.sectored, self.ant, self.band_model, self.band_fc, self.band_par,
@@ -569,8 +569,8 @@ class TileContext:
         out_sinr = np.empty((nb, nz, R1 - R0, C1 - C0), np.float32)
         out_serv = np.empty((nb, nz, R1 - R0, C1 - C0), np.int16)
         _kernels.sinr_tile(
-            np.ascontiguousarray(self.dsm[R0:R1, C0:C1]),
-            np.ascontiguousarray(self.ground[R0:R1, C0:C1]),
+            _kernels.readonly(self.dsm[R0:R1, C0:C1]),
+            _kernels.readonly(self.ground[R0:R1, C0:C1]),
             np.ascontiguousarray(hor_near), self.centre(np.arange(R0, R1)),
             self.centre(np.arange(C0, C1)), self.grid.z,
             np.ascontiguousarray(self.sites[near]), np.ascontiguousarray(self.hbs[near]), cell_ptr, order,
