@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
 import pytest
 from debian_support import find_egm96, find_llvm19
 
@@ -11,6 +18,37 @@ from covpath.coverage import CoverageMap
 from covpath.demo import demo_city
 from covpath.store import Store
 from covpath.volume import MapSpec
+
+JIT_CACHE_TEST = "test_bits_do_not_depend_on_whether_the_kernels_were_compiled_or_loaded"
+_FRESH = pytest.StashKey[tuple[subprocess.Popen, str]]()
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Start the second process of tests/core/test_volume.py's JIT-cache test as soon as that test is
+    collected: it compiles the SINR kernels afresh (~45 s of one core) while the other tests run."""
+    if any(item.name == JIT_CACHE_TEST for item in items):
+        cache = tempfile.mkdtemp(prefix="covpath-fresh-numba-")
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        code = "from test_volume import _tile_digest; print(_tile_digest())"
+        proc = subprocess.Popen([sys.executable, "-c", code], cwd=Path(__file__).parent / "core", env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        config.stash[_FRESH] = (proc, cache)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    started = config.stash.get(_FRESH, None)
+    if started is not None:
+        started[0].kill()
+        started[0].communicate()
+        shutil.rmtree(started[1], ignore_errors=True)
+
+
+@pytest.fixture
+def fresh_compile(request: pytest.FixtureRequest) -> subprocess.Popen | None:
+    """The process started by :func:`pytest_collection_modifyitems` that computes
+    ``test_volume._tile_digest()`` with kernels compiled afresh (an empty numba cache), or None."""
+    started = request.config.stash.get(_FRESH, None)
+    return None if started is None else started[0]
 
 
 @pytest.fixture(scope="session")

@@ -1,6 +1,10 @@
 """SINR volumes: the fast kernel against the float64 model (docs/design.md 2.5, 2.6)."""
 
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -444,24 +448,27 @@ def _tile_digest() -> str:
     return h.hexdigest()
 
 
-def test_bits_do_not_depend_on_whether_the_kernels_were_compiled_or_loaded(tmp_path) -> None:  # noqa: ANN001
+def test_bits_do_not_depend_on_whether_the_kernels_were_compiled_or_loaded(
+    fresh_compile: subprocess.Popen | None, tmp_path: Path,
+) -> None:
     """A content-addressed map must not depend on the JIT cache (model version 4): a process that loaded
     the kernels from numba's cache and one that compiled them give the same bits. Whichever this process
-    did, a second process does the other (from a fresh run of the suite, this one compiled them)."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
+    did, a second process does the other. The one that compiles afresh (an empty cache) was started when
+    the suite was collected (tests/conftest.py), so that its compiling overlaps the other tests."""
     from covpath import _kernels
 
     here = _tile_digest()
     compiled_here = any(k.stats.cache_misses for k in (_kernels.sinr_tile, _kernels.far_tile))
-    env = dict(os.environ)
-    if not compiled_here:  # loaded from the cache here: compile afresh there
-        env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba-cache")
-    code = "from test_volume import _tile_digest; print(_tile_digest())"
-    r = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).parent, env=env,
-                       capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-2000:]
-    assert r.stdout.strip().splitlines()[-1] == here, ("compiled here" if compiled_here else "loaded here")
+    if compiled_here or fresh_compile is None:  # compiled here: load there (or no process was started)
+        env = dict(os.environ)
+        if not compiled_here:
+            env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba-cache")
+        code = "from test_volume import _tile_digest; print(_tile_digest())"
+        r = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).parent, env=env,
+                           capture_output=True, text=True, timeout=600)
+        out, err, rc = r.stdout, r.stderr, r.returncode
+    else:
+        out, err = fresh_compile.communicate(timeout=600)
+        rc = fresh_compile.returncode
+    assert rc == 0, err[-2000:]
+    assert out.strip().splitlines()[-1] == here, ("compiled here" if compiled_here else "loaded here")

@@ -33,8 +33,10 @@ def same_volumes(a: Store, b: Store, map_id: str) -> None:
 def test_worker_killed_mid_build_then_restarted(tmp_path: Path, lost: bool) -> None:
     # restored: the dead worker's reserved tile comes back after the visibility timeout; message-lost: a
     # queued tile and the record of reserved messages vanish too (what a kill between BRPOP and that
-    # record leaves), so only the heartbeat's healer (build_stall_s) can finish the build
-    stack = Stack(tmp_path / "kill", workers=1, visibility_timeout_s=5, path_wait_s=30, **SMALL)
+    # record leaves), so only the heartbeat's healer (build_stall_s, 8 s here against 30 s by default) can
+    # finish the build
+    stack = Stack(tmp_path / "kill", workers=1, visibility_timeout_s=5, path_wait_s=30,
+                  build_stall_s=8 if lost else 30, **SMALL)
     try:
         stack.start()
         c = httpx.Client(base_url=stack.base_url, timeout=30)
