@@ -6,10 +6,12 @@ STAMP := $(VENV)/.installed
 
 .PHONY: run test lint bench clean
 
+# uv (from PyPI) installs the same versions as pip in ~20 s where pip takes ~2.5 min (2026-12-18); pip
+# does it when uv cannot be had
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]'
+	($(BIN)/python -m pip install -q uv && $(BIN)/uv pip install -q --python $(BIN)/python -e '.[test]') \
+	  || ($(BIN)/python -m pip install -q --upgrade pip && $(BIN)/python -m pip install -q -e '.[test]')
 	touch $(STAMP)
 
 # numba's on-disk cache of the kernels, compiled once here rather than in the first build, plan or test
