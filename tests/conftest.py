@@ -23,6 +23,7 @@ JIT_CACHE_TEST = "test_bits_do_not_depend_on_whether_the_kernels_were_compiled_o
 _FRESH = pytest.StashKey[tuple[subprocess.Popen, str]]()
 
 
+@pytest.hookimpl(trylast=True)  # after -k and -m have deselected what they deselect
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Start the second process of tests/core/test_volume.py's JIT-cache test as soon as that test is
     collected: it compiles the SINR kernels afresh (~45 s of one core) while the other tests run."""
