@@ -4,44 +4,27 @@ import json
 import subprocess
 import sys
 
-# In a new process (pytest's own has run other kernels already): after warm_up, every public kernel (the
-# ones covpath calls from Python; private helpers are compiled into them) holds a compiled or loaded
-# signature, save the float64 ray-marching reference of the tests and benchmarks.
+import pytest
+
+# In a new process (pytest's own has run other kernels already), one probe for both tests below:
+# - after warm_up, every public kernel (the ones covpath calls from Python; private helpers are compiled
+#   into them) holds a compiled or loaded signature, save the float64 ray-marching reference of the tests
+#   and benchmarks ("missing");
+# - then maps unlike the warm-up's own and plans on them give no kernel a new signature: they run what
+#   warm_up compiled instead of compiling another variant ("new"). A city 120 m wide: every 128-column
+#   chunk spans its whole DSM, so the rasters' slices are read-only views (elsewhere they are copies),
+#   with near and far cells; and 2 m voxel columns, whose rasters are pooled copies.
 PROBE = """
 import json, numba
 from covpath import _kernels, _path_kernels
 from covpath.planners import _kernels as _planner_kernels
 from covpath.jit import warm_up
 t = warm_up()
-missing = [f"{m.__name__}.{name}" for m in (_kernels, _path_kernels, _planner_kernels)
-           for name, f in vars(m).items()
-           if isinstance(f, numba.core.registry.CPUDispatcher) and f.__module__ == m.__name__
-           and not name.startswith("_") and not f.signatures]
-print(json.dumps({"times": t, "missing": missing}))
-"""
-
-
-def test_warm_up_compiles_every_kernel() -> None:
-    r = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout.strip().splitlines()[-1])
-    assert out["missing"] == ["covpath._kernels.horizon_raymarch"]
-    assert out["times"]["build_s"] > 0 and out["times"]["plans_s"] > 0
-
-
-# After warm_up, maps unlike the warm-up's own and plans on them give no kernel a new signature: they run
-# what warm_up compiled instead of compiling another variant. A city 120 m wide: every 128-column chunk
-# spans its whole DSM, so the rasters' slices are read-only views (elsewhere they are copies), with near
-# and far cells; and 2 m voxel columns, whose rasters are pooled copies
-OTHER_MAPS = """
-import json, numba
-from covpath import _kernels, _path_kernels
-from covpath.planners import _kernels as _planner_kernels
-from covpath.jit import warm_up
-warm_up()
-kernels = {f"{m.__name__}.{name}": f for m in (_kernels, _path_kernels, _planner_kernels)
+kernels = {f"{m.__name__}.{name}": (m, name, f) for m in (_kernels, _path_kernels, _planner_kernels)
            for name, f in vars(m).items() if isinstance(f, numba.core.registry.CPUDispatcher)}
-before = {k: len(f.signatures) for k, f in kernels.items()}
+missing = [k for k, (m, name, f) in kernels.items()
+           if f.__module__ == m.__name__ and not name.startswith("_") and not f.signatures]
+before = {k: len(f.signatures) for k, (_, _, f) in kernels.items()}
 import tempfile
 from covpath.bands import DEFAULT_BANDS
 from covpath.city import Area, City, Site
@@ -71,15 +54,26 @@ with tempfile.TemporaryDirectory() as tmp:
                                      "start": {"x": float(x0), "y": float(y0)},
                                      "goal": {"x": float(x1), "y": float(y1)}})
             plan(store.open_map(spec.map_id), req)
-print(json.dumps({k: [before[k], len(f.signatures)] for k, f in kernels.items()
-                  if len(f.signatures) != before[k]}))
+new = {k: [before[k], len(f.signatures)] for k, (_, _, f) in kernels.items()
+       if len(f.signatures) != before[k]}
+print(json.dumps({"times": t, "missing": missing, "new": new}))
 """
 
 
-def test_maps_unlike_the_warm_ups_compile_nothing_more() -> None:
-    r = subprocess.run([sys.executable, "-c", OTHER_MAPS], capture_output=True, text=True, timeout=900)
+@pytest.fixture(scope="module")
+def probe() -> dict:
+    r = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout.strip().splitlines()[-1]) == {}
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_warm_up_compiles_every_kernel(probe: dict) -> None:
+    assert probe["missing"] == ["covpath._kernels.horizon_raymarch"]
+    assert probe["times"]["build_s"] > 0 and probe["times"]["plans_s"] > 0
+
+
+def test_maps_unlike_the_warm_ups_compile_nothing_more(probe: dict) -> None:
+    assert probe["new"] == {}
 
 
 def test_warm_up_command_prints_its_times() -> None:
