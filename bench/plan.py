@@ -267,7 +267,7 @@ def bench_caa3d(cmap, segs: list[Segment], n_pairs: int, lines: list[str]) -> No
             tp.append(time.perf_counter() - t)
             exp.append(p.expanded)
             ratio.append(p.metrics["length_normalised"])
-            prof, ks, kg = plan_profile(cmap, req)
+            prof, ks, kg, _via = plan_profile(cmap, req)
             space = plan_space(cmap, req.band, prof, req.constraints, 300.0)
             t = time.perf_counter()
             cost.append(float(search(space, ks, kg, req.planner_params)[3]))

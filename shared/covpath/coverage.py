@@ -26,10 +26,18 @@ from covpath._path_kernels import zyx_to_yxz
 from covpath.city import City
 from covpath.crs import from_lonlat
 from covpath.errors import InvalidInput, NotFound, OutsideArea
-from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile, guard_surface, sample_segment
+from covpath.profile import (
+    DEFAULT_CONSTRAINTS,
+    FlightConstraints,
+    Profile,
+    guard_surface,
+    sample_polyline,
+    sample_segment,
+)
 from covpath.volume import MapSpec, coarse_rasters
 
 if TYPE_CHECKING:
+    from covpath.airspace.space import Airspace
     from covpath.request import Position
 
 
@@ -260,9 +268,11 @@ class CoverageMap:
         return col, row
 
     def column_limits(
-        self, cols: np.ndarray, rows: np.ndarray, constraints: FlightConstraints = DEFAULT_CONSTRAINTS
+        self, cols: np.ndarray, rows: np.ndarray, constraints: FlightConstraints = DEFAULT_CONSTRAINTS,
+        airspace: Airspace | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(ground, surface, floor, ceiling)`` at grid points (docs/design.md 2.7, covpath.profile)."""
+        """``(ground, surface, floor, ceiling)`` at grid points (docs/design.md 2.7, covpath.profile), with
+        the geozones of ``airspace`` taken out (:meth:`covpath.airspace.space.Airspace.apply`)."""
         cols = np.atleast_1d(np.asarray(cols, dtype=np.float64))
         rows = np.atleast_1d(np.asarray(rows, dtype=np.float64))
         ri = np.rint(rows).astype(np.int64)
@@ -272,6 +282,8 @@ class CoverageMap:
         guard = guard_surface(self.city.dsm, rows, cols, constraints.guard)
         floor = np.maximum(ground + constraints.min_agl, guard + constraints.guard).astype(np.float32)
         ceiling = (ground + constraints.ceiling_agl).astype(np.float32)
+        if airspace:
+            floor, ceiling, _ = airspace.apply(cols, rows, floor, ceiling)
         return ground, surface, floor, ceiling
 
     def profile(
@@ -280,14 +292,22 @@ class CoverageMap:
         start: tuple[float, float],
         goal: tuple[float, float],
         constraints: FlightConstraints = DEFAULT_CONSTRAINTS,
+        airspace: Airspace | None = None,
+        via: tuple[tuple[float, float], ...] = (),
     ) -> Profile:
-        """The path profile of ``band`` from ``start`` to ``goal`` (grid coordinates ``(col, row)``)."""
+        """The path profile of ``band`` from ``start`` to ``goal`` (grid coordinates ``(col, row)``),
+        through the grid points ``via`` when given (a route: :func:`covpath.profile.sample_polyline`),
+        with the geozones of ``airspace`` taken out of the feasible heights."""
         self._band(band)
         self._local(np.array([start[0]]), np.array([start[1]]), "start")
         self._local(np.array([goal[0]]), np.array([goal[1]]), "goal")
-        cols, rows, step = sample_segment(start, goal)
-        ri, ci = self._local(cols, rows, "goal")
-        ground, surface, floor, ceiling = self.column_limits(cols, rows, constraints)
+        if via:
+            cols, rows, step = sample_polyline([start, *via, goal])
+            ri, ci = self._local(cols, rows, "route")
+        else:
+            cols, rows, step = sample_segment(start, goal)
+            ri, ci = self._local(cols, rows, "goal")
+        ground, surface, floor, ceiling = self.column_limits(cols, rows, constraints, airspace)
         sinr, serv = self.columns(band, ri, ci)
         return Profile(
             cols=cols, rows=rows, step=step, z=self.z, sinr=sinr, serving=serv,

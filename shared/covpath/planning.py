@@ -28,17 +28,29 @@ the map's vertical datum (AMSL for real data); a requested altitude is snapped t
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
+from datetime import datetime, timedelta
 
 import numpy as np
 
+from covpath.airspace.route import route_around
+from covpath.airspace.space import Airspace, compile_airspace
+from covpath.airspace.zones import ZoneSet
 from covpath.city import Frozen
 from covpath.coverage import CoverageMap
 from covpath.errors import InfeasiblePosition, InputTooLarge, InvalidInput, NoFeasiblePath, NotFound
 from covpath.path import PlannedPath, build_path
-from covpath.planners import PLANNERS, ProfilePath, VolumePath, check_passable, feasible_band, straight
-from covpath.planners._search import Space, area_levels, corridor
+from covpath.planners import (
+    PLANNERS,
+    ProfilePath,
+    VolumePath,
+    check_passable,
+    feasible_band,
+    passable,
+    straight,
+)
+from covpath.planners._search import Space, area_levels, corridor, route_corridor
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile
 from covpath.request import PlanRequest, Position
 from covpath.simplify import simplify
@@ -98,33 +110,103 @@ def endpoint_level(
 
 
 # -- profile and 3D space ------------------------------------------------------------------------------
-def plan_profile(cmap: CoverageMap, req: PlanRequest) -> tuple[Profile, int, int]:
-    """The validated profile of ``req`` (SINR as float32) and its start and goal levels."""
+def _zone_names(zones: Sequence) -> str:  # noqa: ANN001 - PlacedZone
+    return "; ".join(pz.zone.describe() for pz in zones)
+
+
+def _check_endpoint_zones(cmap: CoverageMap, req: PlanRequest, airspace: Airspace, name: str,
+                          at: tuple[float, float]) -> None:
+    """:class:`InfeasiblePosition` naming the zone when endpoint ``name`` lies in a zone: its whole
+    column (field ``name``), or its requested altitude (``name.z`` / ``name.agl``)."""
+    pos = getattr(req, name)
+    cols, rows = np.array([at[0]]), np.array([at[1]])
+    ground, _s, floor, ceiling = cmap.column_limits(cols, rows, req.constraints)
+    _f, _c, closed = airspace.apply(cols, rows, floor, ceiling)
+    if closed[0] >= 0:
+        zone = airspace.zones[int(closed[0])].zone
+        raise InfeasiblePosition(f"the {name} is inside {zone.describe()}", name)
+    if pos.z is None and pos.agl is None:
+        return
+    alt = float(pos.z) if pos.z is not None else float(ground[0]) + float(pos.agl)
+    hit = airspace.violations(cols, rows, np.array([alt]), buffered=True)
+    if hit:
+        fname = f"{name}.z" if pos.z is not None else f"{name}.agl"
+        raise InfeasiblePosition(f"{alt:.1f} m is inside {hit[0][1].zone.describe()} (or its "
+                                 f"{airspace.buffer_m:g} m buffer)", fname)
+
+
+def _blocking(cmap: CoverageMap, prof: Profile, req: PlanRequest, airspace: Airspace) -> list:
+    """The zones that close columns of ``prof`` (in order along it)."""
+    _g, _s, floor, ceiling = cmap.column_limits(prof.cols, prof.rows, req.constraints)
+    _f, _c, closed = airspace.apply(prof.cols, prof.rows, floor, ceiling)
+    got = airspace.blocking(closed)
+    if got:
+        return got
+    # no column closed by a zone alone: the zones that touch the profile where it is cut
+    hit = set()
+    for j, pz in enumerate(airspace.zones):
+        if pz.at(prof.cols, prof.rows)[0].any():
+            hit.add(j)
+    return [airspace.zones[j] for j in sorted(hit)]
+
+
+def plan_profile(cmap: CoverageMap, req: PlanRequest, airspace: Airspace | None = None
+                 ) -> tuple[Profile, int, int, tuple[tuple[float, float], ...]]:
+    """The validated profile of ``req`` (SINR as float32), its start and goal levels and the route's inner
+    points (grid ``(col, row)``; empty for the straight line start -> goal).
+
+    The ground track is ``req.route`` when given; else the line start -> goal when it is passable with
+    the zones of ``airspace`` taken out, else a route around them
+    (:func:`covpath.airspace.route.route_around`).
+    """
     if req.band not in cmap.bands:
         raise NotFound(f"map {cmap.map_id} has no band {req.band!r}; it has {list(cmap.bands)}", "band")
     start = cmap.locate(req.start, "start")
     goal = cmap.locate(req.goal, "goal")
-    prof = cmap.profile(req.band, start, goal, req.constraints)
+    via = tuple(cmap.locate(p, f"route[{i}]") for i, p in enumerate(req.route))
+    if airspace:
+        _check_endpoint_zones(cmap, req, airspace, "start", start)
+        _check_endpoint_zones(cmap, req, airspace, "goal", goal)
+    prof = cmap.profile(req.band, start, goal, req.constraints, airspace, via)
+    if airspace and not passable(*feasible_band(prof)):
+        blockers = _blocking(cmap, prof, req, airspace)
+        if via:
+            raise NoFeasiblePath(f"the given route crosses {_zone_names(blockers)}; no feasible height "
+                                 "there" if blockers else "the given route has no feasible heights")
+        _ground, lo, hi = level_rasters(cmap, req.constraints, airspace)
+        a = cmap.area
+        try:
+            track = route_around(lo, hi, (a.row0, a.col0), start, goal)
+        except NoFeasiblePath:
+            raise NoFeasiblePath(f"no route around {_zone_names(blockers)}: the zones and the flight "
+                                 "constraints close every ground track from the start to the goal") from None
+        via = tuple(track[1:-1])
+        prof = cmap.profile(req.band, start, goal, req.constraints, airspace, via)
+        if not passable(*feasible_band(prof)):  # the smoothed track clipped a corner: the cells' own path
+            track = route_around(lo, hi, (a.row0, a.col0), start, goal, smooth=False)
+            via = tuple(track[1:-1])
+            prof = cmap.profile(req.band, start, goal, req.constraints, airspace, via)
     prof = replace(prof, sinr=np.ascontiguousarray(prof.sinr, dtype=np.float32))
     ks = endpoint_level(prof, 0, req.start, "start", req.constraints)
     kg = endpoint_level(prof, prof.n - 1, req.goal, "goal", req.constraints)
-    return prof, ks, kg
+    return prof, ks, kg, via
 
 
 _LEVELS: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
 
 def level_rasters(
-    cmap: CoverageMap, constraints: FlightConstraints = DEFAULT_CONSTRAINTS
+    cmap: CoverageMap, constraints: FlightConstraints = DEFAULT_CONSTRAINTS, airspace: Airspace | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(ground, lo, hi)`` of every area pixel (:func:`~covpath.planners._search.area_levels`), cached per
-    map and constraints (about 5 MB for a 1 km^2 area)."""
-    key = (cmap.map_id, constraints.model_dump_json())
+    """``(ground, lo, hi)`` of every area pixel (:func:`~covpath.planners._search.area_levels`), with the
+    zones of ``airspace`` taken out, cached per map, constraints and zones (about 5 MB for a 1 km^2
+    area)."""
+    key = (cmap.map_id, constraints.model_dump_json() + (airspace.key if airspace else ""))
     got = _LEVELS.get(key)
     if got is None:
         a = cmap.area
-        got = area_levels(lambda c, r: cmap.column_limits(c, r, constraints), cmap.z, (a.row0, a.col0),
-                          a.shape)
+        got = area_levels(lambda c, r: cmap.column_limits(c, r, constraints, airspace), cmap.z,
+                          (a.row0, a.col0), a.shape)
         if len(_LEVELS) > 8:
             _LEVELS.clear()
         _LEVELS[key] = got
@@ -133,20 +215,25 @@ def level_rasters(
 
 def plan_space(
     cmap: CoverageMap, band: str, profile: Profile, constraints: FlightConstraints, width: float,
-    lattice_m: int = 1, max_nodes: int | None = None,
+    lattice_m: int = 1, max_nodes: int | None = None, airspace: Airspace | None = None,
+    via: tuple[tuple[float, float], ...] = (),
 ) -> Space:
-    """The 3D search space of a ``caa3d`` plan: the corridor of ``width`` m around the profile's line.
+    """The 3D search space of a ``caa3d`` plan: the corridor of ``width`` m around the profile's line, or
+    around its route through ``via`` (:func:`~covpath.planners._search.route_corridor`), zones of
+    ``airspace`` taken out.
 
     With ``max_nodes``, a corridor whose search would visit more than about ``max_nodes`` nodes (its
     feasible voxels / ``lattice_m^3``; an estimate: a lattice with no path falls back to every voxel) is
     refused with :class:`InputTooLarge` before its columns are read.
     """
     a = cmap.area
-    cor = corridor(
-        (a.row0, a.col0), level_rasters(cmap, constraints),
-        (float(profile.cols[0]), float(profile.rows[0])), (float(profile.cols[-1]), float(profile.rows[-1])),
-        width,
-    )
+    ends = ((float(profile.cols[0]), float(profile.rows[0])),
+            (float(profile.cols[-1]), float(profile.rows[-1])))
+    rasters = level_rasters(cmap, constraints, airspace)
+    if via:
+        cor = route_corridor((a.row0, a.col0), rasters, np.array([ends[0], *via, ends[1]]), width)
+    else:
+        cor = corridor((a.row0, a.col0), rasters, ends[0], ends[1], width)
     if max_nodes is not None:
         voxels = int(np.maximum(cor.hi - cor.lo + 1, 0).sum())
         nodes = voxels / float(lattice_m) ** 3
@@ -181,29 +268,82 @@ def run_planner(
     return spec(profile, start_level, goal_level, params)
 
 
-def plan(cmap: CoverageMap, req: PlanRequest, max_search_nodes: int | None = None) -> PlannedPath:
+def flight_seconds(path: PlannedPath) -> float:
+    """The flight time of ``path`` as the operational intent counts it (:mod:`covpath.formats.intent`):
+    the climb at the start and the descent at the goal at ``CLIMB_MPS``, the 3D length at the mission's
+    speed (the planned nodes' length, at least the mission's)."""
+    from covpath.formats.intent import CLIMB_MPS
+
+    return (float(path.agl[0]) + float(path.agl[-1])) / CLIMB_MPS + float(path.distance_m[-1]) / float(
+        path.request.mission.speed_mps)
+
+
+def _window(req: PlanRequest, seconds: float) -> tuple[datetime | None, datetime | None]:
+    dep = req.mission.departure
+    if dep is None:
+        return None, None
+    buf = timedelta(seconds=float(req.mission.time_buffer_s))
+    return dep - buf, dep + timedelta(seconds=seconds) + buf
+
+
+def _zone_sets(req: PlanRequest, zone_sets: Sequence[tuple[str, ZoneSet]]) -> list[tuple[str, ZoneSet]]:
+    have = dict(zone_sets)
+    missing = [z for z in req.zones if z not in have]
+    if missing:
+        raise NotFound(f"no zone set {missing[0]!r}", "zones")
+    return [(z, have[z]) for z in dict.fromkeys(req.zones)]
+
+
+def plan(cmap: CoverageMap, req: PlanRequest, max_search_nodes: int | None = None,
+         zone_sets: Sequence[tuple[str, ZoneSet]] = ()) -> PlannedPath:
     """Plan ``req`` on ``cmap`` (see the module docstring); ``max_search_nodes`` bounds the estimated work
-    of a 3D search (:func:`plan_space`).
+    of a 3D search (:func:`plan_space`); ``zone_sets``: ``(id, set)`` of the zone sets ``req.zones``
+    names (:meth:`covpath.store.Store.get_zones`).
+
+    With zones and a departure time, a time-limited zone counts when it is active at some instant of the
+    flight, from departure minus ``time_buffer_s`` to the landing plus ``time_buffer_s``: the flight time
+    is first taken as twice the direct distance at the mission's speed plus a 120 m climb and descent;
+    when the planned flight (:func:`flight_seconds`) is longer, it is planned again with 1.25 times its
+    time (at most 4 times in all). Without a departure every time-limited zone counts.
 
     Raises
     ------
     NotFound
-        The map has no such band.
+        The map has no such band, or a zone set is missing.
     OutsideArea, InfeasiblePosition, InvalidInput
-        The start or goal is outside the area or not feasible (the error's ``field`` names which).
+        The start, goal or a route point is outside the area or not feasible (inside a zone included; the
+        error's ``field`` names which).
     NoFeasiblePath
-        No feasible path follows the line start -> goal.
+        No feasible path follows the line (or route) start -> goal; with zones, the blocking zones named.
     InputTooLarge
         A 3D search over ``max_search_nodes`` (field ``params.corridor_width_m``).
     """
     t0 = time.perf_counter()
-    prof, ks, kg = plan_profile(cmap, req)
+    sets = _zone_sets(req, zone_sets)
+    if not sets:
+        return _plan_once(cmap, req, max_search_nodes, None, t0)
+    a, b = cmap.locate(req.start, "start"), cmap.locate(req.goal, "goal")
+    guess = 2.0 * float(np.hypot(a[0] - b[0], a[1] - b[1])) / float(req.mission.speed_mps) + 2 * 120 / 3.0
+    for _attempt in range(4):
+        w0, w1 = _window(req, guess)
+        airspace = compile_airspace(cmap.city, sets, req.authorisations, w0, w1, req.zone_buffer_m)
+        out = _plan_once(cmap, req, max_search_nodes, airspace, t0)
+        need = flight_seconds(out)
+        if w0 is None or need <= guess:
+            return out
+        guess = 1.25 * need
+    return out
+
+
+def _plan_once(cmap: CoverageMap, req: PlanRequest, max_search_nodes: int | None,
+               airspace: Airspace | None, t0: float) -> PlannedPath:
+    prof, ks, kg, via = plan_profile(cmap, req, airspace)
     params = req.planner_params
     space = None
     if PLANNERS[req.planner].needs_space:  # read the corridor's columns before the planner's clock starts
         check_passable(prof, *feasible_band(prof))  # a blocked line needs no corridor
         sp = plan_space(cmap, req.band, prof, req.constraints, float(params.corridor_width_m),
-                        int(getattr(params, "lattice_m", 1)), max_search_nodes)
+                        int(getattr(params, "lattice_m", 1)), max_search_nodes, airspace, via)
         space = lambda _params: sp  # noqa: E731
     t1 = time.perf_counter()
     path = run_planner(prof, ks, kg, req.planner, params, space)
@@ -218,10 +358,37 @@ def plan(cmap: CoverageMap, req: PlanRequest, max_search_nodes: int | None = Non
     out = build_path(cmap, req, prof, path, ref)
     t3 = time.perf_counter()
     try:
-        out = replace(out, mission=simplify(cmap, out, prof, req.mission.tolerance_m, req.mission.max_items))
+        mission = simplify(cmap, out, None if via else prof, req.mission.tolerance_m, req.mission.max_items,
+                           airspace)
+        out = replace(out, mission=mission)
     except InvalidInput as e:  # no mission within max_items: the mission formats say so, the path stands
         out = replace(out, mission_error=e)
+    if airspace is not None or via:
+        out.metrics["airspace"] = airspace_summary(cmap, out, prof, airspace, via)
     t4 = time.perf_counter()
     out.timings.update({"profile_ms": 1e3 * (t1 - t0), "planner_ms": 1e3 * (t2 - t1),
                         "mission_ms": 1e3 * (t4 - t3), "total_ms": 1e3 * (t4 - t0)})
+    return out
+
+
+def airspace_summary(cmap: CoverageMap, path: PlannedPath, prof: Profile, airspace: Airspace | None,
+                     via: tuple[tuple[float, float], ...]) -> dict:
+    """What the zones did to a path: the zones enforced and ignored (and why), the ground track's route
+    points (map x/y) and its length against the direct line, and the nodes inside a zone (checked with
+    the zones' exact shapes at every node; 0 unless a planner broke the rules)."""
+    x, y = cmap.city.grid_to_xy(np.asarray([p[0] for p in via]), np.asarray([p[1] for p in via]))
+    track = float(prof.step) * (prof.n - 1)
+    direct = float(np.hypot(prof.cols[-1] - prof.cols[0], prof.rows[-1] - prof.rows[0]))
+    out: dict = {"route": [[round(float(a), 2), round(float(b), 2)] for a, b in zip(x, y, strict=True)],
+                 "track_length_m": round(track, 2), "direct_length_m": round(direct, 2)}
+    if airspace is not None:
+        col, row = cmap.city.xy_to_grid(path.x, path.y)
+        bad = airspace.violations(np.asarray(col), np.asarray(row), path.amsl)
+        out.update({
+            "zones": [f"{pz.set_id}/{pz.zone.id}" for pz in airspace.zones],
+            "ignored": [{"zone": z.id, "why": why} for z, why in airspace.ignored],
+            "buffer_m": airspace.buffer_m,
+            "window": None if airspace.t0 is None else [airspace.t0.isoformat(), airspace.t1.isoformat()],
+            "violations": len(bad),
+        })
     return out

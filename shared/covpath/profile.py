@@ -102,6 +102,43 @@ def sample_segment(
     return c0 + t * (c1 - c0), r0 + t * (r1 - r0), step
 
 
+def sample_polyline(points: list[tuple[float, float]]) -> tuple[np.ndarray, np.ndarray, float]:
+    """Evenly spaced samples ~1 m apart *along* a polyline of grid points (both ends included).
+
+    With two points this is :func:`sample_segment`. With more, ``n = round(L) + 1`` samples at equal
+    arc-length spacing ``step = L / (n - 1)`` along the polyline of length ``L``, and every inner vertex
+    is a sample as well (the sample nearest to it along the arc is moved onto it), so the profile turns
+    exactly where the route turns. The arc length between consecutive samples is ``step`` (up to the
+    moved vertices, within one step); the chord is shorter by at most ``step * (1 - cos(a / 2))`` at a
+    turn of angle ``a``: planners count ``step`` per sample, which overstates a path's length at a turn by
+    that much (0.3 mm at 90 degrees per turn and step of 1 m, nothing on straight parts).
+
+    Examples
+    --------
+    >>> cols, rows, step = sample_polyline([(0.0, 0.0), (3.0, 0.0), (3.0, 4.0)]); cols.tolist(), step
+    ([0.0, 1.0, 2.0, 3.0, 3.0, 3.0, 3.0, 3.0], 1.0)
+    """
+    pts = np.asarray(points, np.float64)
+    if pts.shape[0] <= 2:
+        return sample_segment(tuple(pts[0]), tuple(pts[-1]))
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    keep = np.concatenate([[True], seg > 0])
+    pts, seg = pts[keep], seg[seg > 0]
+    if pts.shape[0] <= 2:
+        return sample_segment(tuple(pts[0]), tuple(pts[-1]))
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    length = float(cum[-1])
+    n = max(int(round(length)), 1) + 1
+    s = np.linspace(0.0, length, n)
+    for v in cum[1:-1]:  # each inner vertex becomes the sample nearest to it
+        i = int(np.clip(np.rint(v / (length / (n - 1))), 1, n - 2))
+        s[i] = v
+    s = np.maximum.accumulate(s)
+    cols = np.interp(s, cum, pts[:, 0])
+    rows = np.interp(s, cum, pts[:, 1])
+    return cols, rows, length / (n - 1)
+
+
 def guard_surface(dsm: np.ndarray, rows: np.ndarray, cols: np.ndarray, guard: float) -> np.ndarray:
     """Highest surface within ``guard`` m (a disc, pixel centres) of each point ``(rows[i], cols[i])``.
 

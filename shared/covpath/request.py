@@ -15,7 +15,8 @@ from typing import Annotated, Any, Literal
 from pydantic import AwareDatetime, Field, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
-from covpath.city import Frozen
+from covpath.airspace.space import DEFAULT_BUFFER_M
+from covpath.city import CONTENT_ID, Frozen
 from covpath.errors import InvalidInput
 from covpath.planners import PLANNERS, PlannerSpec
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints
@@ -108,6 +109,16 @@ class PlanRequest(Frozen):
     params: dict[str, Any] = Field(default_factory=dict)
     constraints: FlightConstraints = DEFAULT_CONSTRAINTS
     mission: MissionOptions = MissionOptions()
+    zones: Annotated[tuple[Annotated[str, Field(pattern=f"^{CONTENT_ID}$")], ...], Field(max_length=16)] = ()
+    """Zone set ids (``POST /v1/zones``) whose geozones the path must respect (:mod:`covpath.airspace`)."""
+    authorisations: Annotated[tuple[Annotated[str, Field(min_length=1, max_length=128)], ...],
+                              Field(max_length=256)] = ()
+    """Ids of the ``REQ_AUTHORISATION`` / ``CONDITIONAL`` zones the operator holds an authorisation for."""
+    zone_buffer_m: Annotated[float, Field(ge=0.0, le=500.0, allow_inf_nan=False)] = DEFAULT_BUFFER_M
+    """Lateral buffer kept around every zone, m."""
+    route: Annotated[tuple[Position, ...], Field(max_length=200)] = ()
+    """Waypoints between start and goal that the ground track follows (fleet software's corridor); the
+    planners then plan heights (and ``caa3d`` its 3D path in a corridor) along start -> route -> goal."""
 
     @model_validator(mode="before")
     @classmethod
@@ -129,6 +140,11 @@ class PlanRequest(Frozen):
         return {**data, "params": params}
 
     @property
+    def has_airspace(self) -> bool:
+        """Whether the request names zone sets or a route."""
+        return bool(self.zones or self.route)
+
+    @property
     def planner_params(self) -> Frozen:
         """``params`` as the planner's typed model."""
         return PLANNERS[self.planner].params.model_validate(self.params)
@@ -138,6 +154,8 @@ class PlanRequest(Frozen):
         versions."""
         # PlanRequest's own fields only, in their declared order: a subclass's extra fields do not change it
         body = self.model_dump_json(include=_KEY_FIELDS)
+        if self.has_airspace:  # requests without zones or route keep the keys they always had
+            body += self.model_dump_json(include=_AIRSPACE_FIELDS)
         return hashlib.sha256(f"{PLAN_VERSION}:{map_id}:".encode() + body.encode()).hexdigest()
 
     @classmethod
@@ -159,4 +177,5 @@ class PlanRequest(Frozen):
             raise InvalidInput(reason, ".".join(loc) or None) from None
 
 
-_KEY_FIELDS = set(PlanRequest.model_fields)
+_AIRSPACE_FIELDS = {"zones", "authorisations", "zone_buffer_m", "route"}
+_KEY_FIELDS = set(PlanRequest.model_fields) - _AIRSPACE_FIELDS

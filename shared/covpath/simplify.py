@@ -7,8 +7,8 @@ Ramer-Douglas-Peucker in 3D metres (map x, y and altitude) with tolerance ``tole
 
 1. every node between lies within ``tolerance_m`` of it (the RDP test);
 2. it respects the flight constraints (docs/design.md 2.7) at every 1 m sample: ``floor <= z <=
-   ceiling`` with the guard zone around obstacles, the same limits the planner obeyed
-   (:meth:`covpath.coverage.CoverageMap.column_limits`);
+   ceiling`` with the guard zone around obstacles and the geozones taken out, the same limits the
+   planner obeyed (:meth:`covpath.coverage.CoverageMap.column_limits`);
 3. it buys no new outage: its outage metres (1 m samples with SINR <= -6 dB, read from the volume at the
    voxel under each sample) are at most those of the nodes it replaces, and its mean SINR is at most
    ``MAX_SINR_DROP_DB`` (0.2 dB) below theirs.
@@ -37,6 +37,7 @@ from covpath.metrics import OUTAGE_DB
 from covpath.profile import FlightConstraints, Profile
 
 if TYPE_CHECKING:
+    from covpath.airspace.space import Airspace
     from covpath.path import PlannedPath
 
 MAX_SINR_DROP_DB = 0.2
@@ -80,8 +81,9 @@ class _Legs:
     paths: limits from :meth:`~covpath.coverage.CoverageMap.column_limits`, SINR from the volume)."""
 
     def __init__(self, cmap: CoverageMap, band: str, constraints: FlightConstraints,
-                 profile: Profile | None = None) -> None:
+                 profile: Profile | None = None, airspace: Airspace | None = None) -> None:
         self.cmap, self.band, self.constraints, self.profile = cmap, band, constraints, profile
+        self.airspace = airspace
 
     def _horizontal(self, d: np.ndarray) -> np.ndarray:
         if self.profile is not None:
@@ -97,7 +99,7 @@ class _Legs:
             km = np.clip(np.rint(mid[:, 0]).astype(np.int64), 0, n - 1)
             lv = np.clip(np.rint(mid[:, -1] - pr.z[0]).astype(np.int64), 0, len(pr.z) - 1)
             return pr.floor[k], pr.ceiling[k], pr.sinr[km, lv].astype(np.float64)
-        _g, _s, floor, ceiling = cm.column_limits(pts[:, 0], pts[:, 1], self.constraints)
+        _g, _s, floor, ceiling = cm.column_limits(pts[:, 0], pts[:, 1], self.constraints, self.airspace)
         a = cm.area
         ny, nx = a.shape
         ri = np.clip(np.rint(mid[:, 1]).astype(np.int64) - a.row0, 0, ny - 1)
@@ -183,9 +185,11 @@ def _rdp(xyz: np.ndarray, tol: float, legs_ok) -> np.ndarray:  # noqa: ANN001 - 
 
 
 def simplify(cmap: CoverageMap, path: PlannedPath, profile: Profile | None = None, tolerance_m: float = 2.0,
-             max_items: int = 500) -> Simplified:
+             max_items: int = 500, airspace: Airspace | None = None) -> Simplified:
     """The mission nodes of ``path`` on ``cmap`` (see the module docstring). ``profile``: the profile the
-    path was planned on (its limits and SINR; faster), for a path that stays on it (not ``caa3d``)."""
+    path was planned on (its limits and SINR; faster), for a path that stays on its straight line (not
+    ``caa3d``, not a route). ``airspace``: the geozones a leg must stay out of (through
+    :meth:`~covpath.coverage.CoverageMap.column_limits`; a profile already has them taken out)."""
     xyz = np.stack([path.x, path.y, path.amsl], axis=1).astype(np.float64)  # RDP in metres
     if profile is not None and path.grid is None:
         g = np.stack([path.sample.astype(np.float64), path.amsl], axis=1)
@@ -193,7 +197,7 @@ def simplify(cmap: CoverageMap, path: PlannedPath, profile: Profile | None = Non
         profile = None
         col, row = (np.asarray(v, np.float64) for v in cmap.city.xy_to_grid(path.x, path.y))
         g = np.stack([col, row, path.amsl], axis=1)
-    legs = _Legs(cmap, path.band, path.request.constraints, profile)
+    legs = _Legs(cmap, path.band, path.request.constraints, profile, airspace)
     m = len(g)
     if m <= 2:
         ok, L, ss, out = legs.measure(g[:-1], g[1:]) if m == 2 else (True, 0.0, 0.0, 0.0)

@@ -5,6 +5,7 @@ A built map is read through :class:`covpath.coverage.CoverageMap` (:meth:`Store.
 Layout under the store root (a local folder, or any fsspec URL such as ``s3://bucket/prefix``)::
 
     cities/<city_id>/       dsm, ground (y, x) float32; attrs: meta (CityMeta JSON)
+    zones/<zone_set_id>/    attrs: zones (ZoneSet JSON, covpath.airspace.zones)
     maps/<map_id>/          dsm, ground (y, x) of the whole city (horizons are computed inside each tile);
                             <band>/sinr (z, y, x) float16 dB, NaN inside the surface;
                             <band>/serving (z, y, x) int8 (int16 above 127 cells), -1 inside;
@@ -38,6 +39,7 @@ import zarr
 from zarr.codecs import BloscCodec
 
 from covpath import _kernels
+from covpath.airspace.zones import ZoneSet
 from covpath.city import CONTENT_ID, City, CityMeta
 from covpath.coverage import CoverageMap
 from covpath.crs import cf_grid_mapping
@@ -174,6 +176,35 @@ class Store:
         return {"city_id": city_id, "name": meta.get("name"), "crs_epsg": meta.get("crs_epsg"),
                 "shape": meta.get("shape"), "sites": len(meta.get("sites", [])),
                 "complete": bool(g.attrs.get("complete"))}
+
+    # -- zone sets -----------------------------------------------------------------------------------
+    def put_zones(self, zones: ZoneSet) -> str:
+        """Store a zone set under its content address (a no-op when it is already there)."""
+        zid = zones.zone_set_id
+        path = f"zones/{zid}"
+        if path in self.root and self.root[path].attrs.get("complete"):
+            return zid
+        g = self.root.require_group(path)
+        g.attrs.update({"zones": zones.model_dump(mode="json")})
+        g.attrs["complete"] = True
+        return zid
+
+    def has_zones(self, zone_set_id: str) -> bool:
+        """Whether a zone set ``zone_set_id`` is stored (False for anything that is not an id)."""
+        if not is_content_id(zone_set_id):
+            return False
+        path = f"zones/{zone_set_id}"
+        return path in self.root and bool(self.root[path].attrs.get("complete"))
+
+    def get_zones(self, zone_set_id: str) -> ZoneSet:
+        """The stored zone set ``zone_set_id`` (``NotFound`` when absent)."""
+        if not self.has_zones(zone_set_id):
+            raise NotFound(f"no zone set {zone_set_id!r}", "zones")
+        return ZoneSet.model_validate(self.root[f"zones/{zone_set_id}"].attrs["zones"])
+
+    def list_zones(self) -> list[str]:
+        """The ids of the stored zone sets, sorted."""
+        return sorted(k for k in self.root.require_group("zones").group_keys())
 
     # -- maps: build ---------------------------------------------------------------------------------
     def map_state(self, map_id: str) -> str:

@@ -42,6 +42,15 @@ def _cfg_plan(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", action="append", metavar="FILE",
                    help="output file, repeatable; the extension picks the format (.geojson, .plan, .kml, "
                    "...: covpath planners lists them) (default: path.geojson here)")
+    p.add_argument("--zones", action="append", default=[], metavar="ID",
+                   help="zone set id (covpath zones import FILE), repeatable: plan around its geozones")
+    p.add_argument("--authorise", action="append", default=[], metavar="ZONE",
+                   help="a REQ_AUTHORISATION / CONDITIONAL zone id the flight may enter, repeatable")
+    p.add_argument("--zone-buffer", type=float, default=None, metavar="M",
+                   help="lateral buffer around every zone, m (default 10)")
+    p.add_argument("--via", action="append", default=[], metavar="X,Y",
+                   help="a route point the ground track follows, repeatable, in order")
+    p.add_argument("--departure", help="take-off time, RFC 3339 (time-limited zones and the intent)")
 
 
 @command("plan", _cfg_plan)
@@ -59,17 +68,24 @@ def _plan(args: argparse.Namespace) -> int:
     if args.allow_backward:
         params["allow_backward"] = True
     outs = [(Path(o), by_extension(o)) for o in (args.out or ["path.geojson"])]
-    req = PlanRequest.parse(
-        {
-            "band": args.band,
-            "planner": args.planner,
-            "start": parse_position(args.start, args.lonlat, args.alt, "start"),
-            "goal": parse_position(args.goal, args.lonlat, args.alt, "goal"),
-            "params": params,
-        }
-    )
-    cmap = open_map_ref(open_store(args), args.map)
-    path = plan(cmap, req)
+    body = {
+        "band": args.band,
+        "planner": args.planner,
+        "start": parse_position(args.start, args.lonlat, args.alt, "start"),
+        "goal": parse_position(args.goal, args.lonlat, args.alt, "goal"),
+        "params": params,
+        "zones": args.zones,
+        "authorisations": args.authorise,
+        "route": [parse_position(v, args.lonlat, args.alt, f"route[{i}]") for i, v in enumerate(args.via)],
+    }
+    if args.zone_buffer is not None:
+        body["zone_buffer_m"] = args.zone_buffer
+    if args.departure:
+        body["mission"] = {"departure": args.departure}
+    req = PlanRequest.parse(body)
+    store = open_store(args)
+    cmap = open_map_ref(store, args.map)
+    path = plan(cmap, req, zone_sets=[(z, store.get_zones(z)) for z in dict.fromkeys(req.zones)])
     m = path.metrics
     mol = m["mean_outage_length_m"]
     norm = m["length_normalised"]
@@ -84,6 +100,13 @@ def _plan(args: argparse.Namespace) -> int:
     say(f"  handovers           {m['handovers']}")
     say(f"  altitude            {path.agl.min():.1f}-{path.agl.max():.1f} m AGL, "
         f"{path.amsl.min():.1f}-{path.amsl.max():.1f} m AMSL")
+    air = m.get("airspace")
+    if air is not None:
+        say(f"  ground track        {air['track_length_m']:.1f} m ({air['direct_length_m']:.1f} m direct), "
+            f"{len(air['route'])} route points")
+        if "zones" in air:
+            say(f"  geozones            {len(air['zones'])} enforced, {len(air['ignored'])} ignored, "
+                f"{air['violations']} nodes inside one")
     rendered = [(out, fmt.render(path)) for out, fmt in outs]  # every format first: no partial output
     for out, body in rendered:
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -214,7 +237,7 @@ def _profile_figure(args: argparse.Namespace) -> int:
         }
     )
     cmap = open_map_ref(open_store(args), args.map)
-    prof, ks, kg = plan_profile(cmap, req)
+    prof, ks, kg, _via = plan_profile(cmap, req)
     ref = straight(prof, ks, kg).length(prof.step)
     drawn = {}
     for var in VARIANTS:

@@ -99,6 +99,57 @@ def corridor(
                     ground_r[ar, ac].astype(np.float64), sj, gj, tt)
 
 
+def route_corridor(
+    area_origin: tuple[int, int],
+    rasters: tuple[np.ndarray, np.ndarray, np.ndarray],
+    points: np.ndarray,
+    width: float,
+) -> Corridor:
+    """As :func:`corridor`, around the polyline ``points`` (grid ``(col, row)``, start first, goal last)
+    instead of one segment: the columns within ``width / 2`` of any of its segments, ``t`` the position of
+    each column's nearest point along the polyline (0..1 of its length)."""
+    ground_r, lo_r, hi_r = rasters
+    row0, col0 = area_origin
+    ny, nx = lo_r.shape
+    pts = np.asarray(points, np.float64)
+    hw = 0.5 * float(width)
+    pad = int(np.ceil(hw)) + 1
+    ends = np.rint(pts[[0, -1]]).astype(np.int64)
+    (cs, rs), (cg, rg) = (tuple(int(v) for v in e) for e in ends)
+    rlo = max(int(np.floor(pts[:, 1].min())) - pad, row0)
+    rhi = min(int(np.ceil(pts[:, 1].max())) + pad, row0 + ny - 1)
+    clo = max(int(np.floor(pts[:, 0].min())) - pad, col0)
+    chi = min(int(np.ceil(pts[:, 0].max())) + pad, col0 + nx - 1)
+    C, R = np.meshgrid(np.arange(clo, chi + 1, dtype=np.float64), np.arange(rlo, rhi + 1, dtype=np.float64))
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    total = max(float(cum[-1]), 1e-12)
+    best = np.full(C.shape, np.inf)
+    tt = np.zeros(C.shape)
+    for i in range(pts.shape[0] - 1):
+        (a0, a1), (d0, d1) = pts[i], pts[i + 1] - pts[i]
+        ll = d0 * d0 + d1 * d1
+        t = np.clip(((C - a0) * d0 + (R - a1) * d1) / ll, 0.0, 1.0) if ll > 0 else np.zeros(C.shape)
+        ex, ey = C - a0 - t * d0, R - a1 - t * d1
+        d2 = ex * ex + ey * ey
+        nearer = d2 < best
+        best = np.where(nearer, d2, best)
+        tt = np.where(nearer, (cum[i] + t * seg[i]) / total, tt)
+    ar_box = (R - row0).astype(np.int64)
+    ac_box = (C - col0).astype(np.int64)
+    keep = (best <= hw * hw) & (lo_r[ar_box, ac_box] <= hi_r[ar_box, ac_box])
+    keep[rs - rlo, cs - clo] = keep[rg - rlo, cg - clo] = True
+    br, bc = np.nonzero(keep)
+    gr, gc = br + rlo, bc + clo
+    ar, ac = gr - row0, gc - col0
+    colmap = np.full(keep.shape, -1, np.int32)
+    colmap[br, bc] = np.arange(br.shape[0], dtype=np.int32)
+    sj, gj = int(colmap[rs - rlo, cs - clo]), int(colmap[rg - rlo, cg - clo])
+    return Corridor(colmap, br.astype(np.int64), bc.astype(np.int64), ar, ac, gc.astype(np.float64),
+                    gr.astype(np.float64), True, lo_r[ar, ac].astype(np.int64), hi_r[ar, ac].astype(np.int64),
+                    ground_r[ar, ac].astype(np.float64), sj, gj, tt[br, bc])
+
+
 def area_levels(column_limits, z: np.ndarray, origin: tuple[int, int],  # noqa: ANN001
                 shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(ground, lo, hi)`` rasters of the area: ``column_limits(cols, rows)`` at every pixel centre, as
