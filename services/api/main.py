@@ -19,7 +19,7 @@ from services.api import errors, openapi
 from services.api.deps import Services, require_api_key
 from services.api.limits import BodySizeLimit
 from services.api.metrics import MetricsMiddleware
-from services.api.routes import catalog, cities, health, jobs, maps, paths, processes, ui
+from services.api.routes import catalog, cities, health, jobs, maps, paths, processes, routes, ui, zones
 from services.settings import Settings, get_settings
 
 DESCRIPTION = """
@@ -39,6 +39,8 @@ TAGS = [
     {"name": "cities", "description": "Surface models and base-station sites"},
     {"name": "maps", "description": "3D SINR coverage volumes"},
     {"name": "paths", "description": "Coverage-aware UAV paths"},
+    {"name": "airspace", "description": "Geozones (ED-269, GeoJSON, ASTM F3548) and checks of missions "
+                                        "planned elsewhere"},
     {"name": "jobs", "description": "Asynchronous jobs (OGC API - Processes)"},
     {"name": "processes", "description": "OGC API - Processes discovery and execution over the jobs"},
     {"name": "operations", "description": "Health, readiness and metrics"},
@@ -90,13 +92,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(maps.router, prefix="/v1/maps", tags=["maps"], dependencies=v1)
     app.include_router(paths.router, prefix="/v1/paths", tags=["paths"], dependencies=v1)
     app.include_router(jobs.router, prefix="/v1/jobs", tags=["jobs"], dependencies=v1)
+    app.include_router(zones.router, prefix="/v1/zones", tags=["airspace"], dependencies=v1)
+    app.include_router(routes.router, prefix="/v1/routes", tags=["airspace"], dependencies=v1)
     app.include_router(catalog.router, prefix="/v1", tags=["paths"], dependencies=v1)
     app.include_router(processes.router, prefix="/v1/processes", tags=["processes"], dependencies=v1)
     app.include_router(processes.landing, dependencies=v1)
     app.include_router(health.router, tags=["operations"])
     ui.install(app, v1)  # the web page at / (services/api/static)
     app.add_middleware(BodySizeLimit, max_body=settings.max_body_bytes, max_upload=settings.max_upload_bytes,
-                       upload_paths=("/v1/cities",))
+                       upload_paths=("/v1/cities", "/v1/zones", "/v1/routes/check"))
     app.add_middleware(MetricsMiddleware)
     if settings.cors_origins:  # outermost: a browser's preflight is answered before keys are asked for
         app.add_middleware(

@@ -248,3 +248,90 @@ class Health(Open):
 class Ready(Open):
     status: str
     checks: dict[str, Any]
+
+
+class ZoneSetInfo(Open):
+    """A stored zone set: its id, name, source format, zone count and zones as GeoJSON (lon/lat)."""
+
+    id: str
+    name: str
+    source: Literal["geojson", "ed269", "f3548"]
+    zones: int
+    geojson: dict[str, Any]
+    links: list[Link]
+
+
+class ZoneSetList(Open):
+    zone_sets: list[dict[str, Any]]
+
+
+class TrackPoint(Open):
+    distance_m: float
+    lon: float
+    lat: float
+    amsl: float
+    agl: float
+    t_s: float
+
+
+class Span(Open):
+    """A stretch of a checked mission: where it starts and ends, its length; a violation's ``kind``
+    (``surface``, ``min_agl``, ``guard``, ``ceiling``, ``outside``, ``geozone``) and, for a geozone, its
+    ``zone``, ``zone_set``, ``restriction``, ``limits`` and ``time``."""
+
+    kind: str | None = None
+    zone: str | None = None
+    zone_set: str | None = None
+    restriction: str | None = None
+    limits: str | None = None
+    time: list[str] | None = None
+    length_m: float
+    from_: TrackPoint = Field(alias="from")
+    to: TrackPoint
+
+
+class CheckMetrics(Open):
+    mean_sinr_db: float
+    outage_probability: float
+    outage_lengths_m: list[float]
+    mean_outage_length_m: float | None
+    length_m: float
+    handovers: int
+    n_nodes: int
+    outage_spans: list[Span]
+    flight_time_s: float
+
+
+class RouteCheck(Open):
+    """A mission planned elsewhere, flown through the map: metrics, violations, track and profile."""
+
+    band: str
+    format: str
+    points: int
+    samples: int
+    metrics: CheckMetrics
+    violations: list[Span]
+    violation_count: dict[str, int]
+    notes: list[str]
+    track: dict[str, Any]
+    profile: dict[str, list[float | None]]
+
+
+class RepairedFile(Open):
+    format: str
+    filename: str
+    media_type: str
+    base64: str
+
+
+class RouteRepair(Open):
+    """A mission with its failing spans re-planned: before / after summaries, spans, the file."""
+
+    band: str
+    planner: str
+    before: dict[str, Any]
+    after: dict[str, Any]
+    spans: list[dict[str, Any]]
+    changed_share: float
+    check: RouteCheck
+    mission: RepairedFile

@@ -39,6 +39,11 @@ RESPONSES: dict[str, dict[int, type[BaseModel]]] = {
     "healthz": {200: m.Health},
     "readyz": {200: m.Ready},
     "map_sites": {200: m.Sites},
+    "list_zone_sets": {200: m.ZoneSetList},
+    "get_zone_set": {200: m.ZoneSetInfo},
+    "create_zone_set": {200: m.ZoneSetInfo, 201: m.ZoneSetInfo},
+    "check_route": {200: m.RouteCheck},
+    "repair_route": {200: m.RouteRepair},
 }
 """Operation id -> status -> the model of its answer."""
 MEDIA = {("plan_path", 200): "application/geo+json"}

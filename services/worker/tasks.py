@@ -335,6 +335,24 @@ def _build_seconds(job_id: str) -> float:
 
 
 # -- paths ---------------------------------------------------------------------------------------------
+_ZONES: dict[str, Any] = {}
+
+
+def zone_sets(ids: tuple[str, ...] | list[str]) -> list[tuple[str, Any]]:
+    """``(id, ZoneSet)`` of the stored zone sets ``ids`` (read once per process: a set never changes);
+    a missing one raises :class:`~covpath.errors.NotFound` (field ``zones``)."""
+    out = []
+    for z in ids:
+        zs = _ZONES.get(z)
+        if zs is None:
+            zs = R.store.get_zones(z)
+            if len(_ZONES) > 256:
+                _ZONES.clear()
+            _ZONES[z] = zs
+        out.append((z, zs))
+    return out
+
+
 def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str,
                    formats: list[str] | tuple[str, ...] = (), render_only: bool = False
                    ) -> tuple[bytes | None, dict | None]:
@@ -357,7 +375,7 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str,
     try:
         req = PlanRequest.model_validate(request)
         cmap = R.hot.get(map_id, req.band)
-        path = plan(cmap, req, max_search_nodes=s.max_search_nodes)
+        path = plan(cmap, req, max_search_nodes=s.max_search_nodes, zone_sets=zone_sets(req.zones))
         gj = FORMATS["geojson"].render(path)
         fields["geojson"] = gj
         for name in formats:
@@ -517,6 +535,61 @@ def query_profile(self: Task, query_key: str, map_id: str, band: str, start: dic
     try:
         body = section(R.hot.get(map_id, band), band, Position.model_validate(start),
                        Position.model_validate(goal))
+        _store_query(query_key, json.dumps(body).encode(), "application/json")
+    except CovpathError as e:
+        _store_query(query_key, error=error_record(e))
+    return "ok"
+
+
+def _mission(body: dict[str, Any]) -> Any:  # noqa: ANN401 - covpath.loaders.missions.Mission
+    from covpath.loaders.missions import Mission, MissionPoint
+
+    return Mission(format=body["format"], points=tuple(MissionPoint(**p) for p in body["points"]), home=None,
+                   speed_mps=body.get("speed_mps"), notes=tuple(body.get("notes", ())))
+
+
+@_task(queue.CHECK_ROUTE, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
+def check_route(self: Task, query_key: str, map_id: str, band: str, mission: dict[str, Any],
+                options: dict[str, Any]) -> str:
+    """A mission planned elsewhere flown through the map (:func:`covpath.airspace.check.check_route`):
+    ``mission`` its waypoints as JSON, ``options`` zone sets, authorisations, departure, speed."""
+    from datetime import datetime, timedelta
+
+    from covpath.airspace.check import check_route as check
+    from covpath.airspace.space import compile_airspace
+
+    try:
+        cmap = R.hot.get(map_id, band)
+        dep = datetime.fromisoformat(options["departure"]) if options.get("departure") else None
+        airspace = None
+        if options.get("zones"):
+            sets = zone_sets(options["zones"])
+            airspace = compile_airspace(cmap.city, sets, options.get("authorisations", ()), dep,
+                                        None if dep is None else dep + timedelta(days=2),
+                                        float(options.get("zone_buffer_m", 0.0)))
+        body = check(cmap, band, _mission(mission), airspace=airspace, departure=dep,
+                     speed_mps=float(options["speed_mps"]))
+        _store_query(query_key, json.dumps(body).encode(), "application/json")
+    except CovpathError as e:
+        _store_query(query_key, error=error_record(e))
+    return "ok"
+
+
+@_task(queue.REPAIR_ROUTE, reports="query", soft_time_limit=get_settings().batch_time_limit_s)
+def repair_route(self: Task, query_key: str, map_id: str, band: str, mission: dict[str, Any],
+                 options: dict[str, Any]) -> str:
+    """A mission planned elsewhere with its failing spans re-planned (:func:`covpath.airspace.repair`)."""
+    from datetime import datetime
+
+    from covpath.airspace.repair import repair_route as repair
+
+    try:
+        cmap = R.hot.get(map_id, band)
+        dep = datetime.fromisoformat(options["departure"]) if options.get("departure") else None
+        body = repair(cmap, band, _mission(mission), zone_sets(options.get("zones", ())),
+                      options.get("authorisations", ()), dep, float(options["speed_mps"]),
+                      options.get("planner", "caa3d"), float(options.get("corridor_m", 120.0)),
+                      float(options.get("margin_m", 30.0)), float(options.get("zone_buffer_m", 10.0)))
         _store_query(query_key, json.dumps(body).encode(), "application/json")
     except CovpathError as e:
         _store_query(query_key, error=error_record(e))

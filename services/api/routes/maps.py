@@ -91,7 +91,7 @@ async def get_map(map_id: MapId, svc: ServicesDep) -> dict[str, Any]:
     return await svc.map_info(map_id)
 
 
-async def _band_of(svc: Services, map_id: str, band: str) -> dict[str, Any]:
+async def band_info(svc: Services, map_id: str, band: str) -> dict[str, Any]:
     info = await svc.map_info(map_id)
     bands = [b["id"] for b in info["bands"]]
     if band not in bands:
@@ -106,7 +106,7 @@ def _below_top(info: dict[str, Any], agl: float) -> None:
         raise InvalidInput(f"{agl:g} m is above the map's top of {top:g} m above ground", "agl")
 
 
-async def _query(svc: Services, qk: str, task: str, args: list[Any]) -> Response:
+async def answer_query(svc: Services, qk: str, task: str, args: list[Any]) -> Response:
     """Answer a point/slice query from the cache, or from a worker within ``query_wait_s``."""
     h = await svc.redis.hgetall(keys.query(qk))
     if not h:
@@ -140,9 +140,9 @@ async def point(
     agl: AglQuery = 30.0,
 ) -> Response:
     pos = Position.model_validate({"x": x, "y": y, "lon": lon, "lat": lat})
-    _below_top(await _band_of(svc, map_id, band), agl)
+    _below_top(await band_info(svc, map_id, band), agl)
     p = pos.model_dump(exclude_none=True)
-    return await _query(svc, keys.digest("point", map_id, band, p, agl), queue.QUERY_POINT,
+    return await answer_query(svc, keys.digest("point", map_id, band, p, agl), queue.QUERY_POINT,
                         [map_id, band, p, agl])
 
 
@@ -177,8 +177,8 @@ async def profile(
             ends.append(Position.model_validate(p).model_dump(exclude_none=True))
         except pydantic.ValidationError as exc:
             raise InvalidInput(exc.errors()[0].get("msg", "invalid position"), name) from None
-    await _band_of(svc, map_id, band)
-    return await _query(svc, keys.digest("profile", map_id, band, *ends), queue.QUERY_PROFILE,
+    await band_info(svc, map_id, band)
+    return await answer_query(svc, keys.digest("profile", map_id, band, *ends), queue.QUERY_PROFILE,
                         [map_id, band, *ends])
 
 
@@ -194,8 +194,8 @@ async def slice_png(
     band: Annotated[str, Query(max_length=32)],
     agl: AglQuery = 30.0,
 ) -> Response:
-    _below_top(await _band_of(svc, map_id, band), agl)
-    return await _query(svc, keys.digest("slice", map_id, band, agl), queue.RENDER_SLICE,
+    _below_top(await band_info(svc, map_id, band), agl)
+    return await answer_query(svc, keys.digest("slice", map_id, band, agl), queue.RENDER_SLICE,
                         [map_id, band, agl])
 
 
@@ -223,10 +223,10 @@ async def slice_tif(
         raise InvalidInput("give agl or amsl, not both", "amsl")
     if agl is None and amsl is None:
         agl = 30.0
-    info = await _band_of(svc, map_id, band)
+    info = await band_info(svc, map_id, band)
     if agl is not None:
         _below_top(info, agl)
-    return await _query(svc, keys.digest("slice.tif", map_id, band, agl, amsl), queue.RENDER_SLICE,
+    return await answer_query(svc, keys.digest("slice.tif", map_id, band, agl, amsl), queue.RENDER_SLICE,
                         [map_id, band, agl, "tif", amsl])
 
 
@@ -259,6 +259,6 @@ async def tile(
     else:
         if band is None:
             raise InvalidInput(f"the {layer!r} layer needs a band", "band")
-        _below_top(await _band_of(svc, map_id, band), agl)
-    return await _query(svc, keys.digest("tile", map_id, layer, band, agl, z, x, y), queue.RENDER_TILE,
+        _below_top(await band_info(svc, map_id, band), agl)
+    return await answer_query(svc, keys.digest("tile", map_id, layer, band, agl, z, x, y), queue.RENDER_TILE,
                         [map_id, layer, z, x, y, band, agl])

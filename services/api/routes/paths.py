@@ -20,6 +20,7 @@ from services import keys, queue
 from services.api.deps import IDEMPOTENCY_PARAM, CallerDep, Services, ServicesDep, caller_of
 from services.api.errors import ServiceUnavailable, problem_from_record
 from services.api.metrics import PATH_CACHE
+from services.api.routes.zones import check_zone_sets
 from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, PathRequest
 from services.api.views import path_response
 from services.jobs import FINAL, status_info
@@ -117,6 +118,7 @@ async def plan_path(
     ck = body.key()
     if svc.scoped():  # tenants: a cached path of another tenant's map is not served
         await _check_map(svc, body.map, body.band)
+    await check_zone_sets(svc, body.zones)
     h = await cached_path(svc, ck, format)
     if h is not None:
         PATH_CACHE.labels("hit").inc()
@@ -169,20 +171,21 @@ async def plan_batch(body: BatchRequest, svc: ServicesDep, caller: CallerDep) ->
         raise InputTooLarge(f"{n} requests; the limit is {svc.settings.max_batch}", "requests")
     # a request on an unknown (or unfinished) map or band cannot be planned: it becomes an error Feature
     # of the result, like any other unplannable request, and the rest of the batch is planned
-    problems: dict[tuple[str, str], dict[str, Any] | None] = {}
+    problems: dict[tuple[str, str, tuple[str, ...]], dict[str, Any] | None] = {}
     for r in body.requests:
-        if (r.map, r.band) not in problems:
+        at = (r.map, r.band, r.zones)
+        if at not in problems:
             try:
                 await _check_map(svc, r.map, r.band)
-                problems[(r.map, r.band)] = None
+                await check_zone_sets(svc, r.zones)
+                problems[at] = None
             except (NotFound, MapNotReady) as e:
-                problems[(r.map, r.band)] = {"code": e.code, "field": e.field, "reason": e.reason,
-                                             "detail": str(e)}
+                problems[at] = {"code": e.code, "field": e.field, "reason": e.reason, "detail": str(e)}
     items = []
     for r in body.requests:
         item: dict[str, Any] = {"map": r.map, "request": r.plan_request(), "cache_key": r.key()}
-        if problems[(r.map, r.band)] is not None:
-            item["error"] = problems[(r.map, r.band)]
+        if problems[(r.map, r.band, r.zones)] is not None:
+            item["error"] = problems[(r.map, r.band, r.zones)]
         items.append(item)
     job_id, _ = await svc.submit("plan-batch", queue.PLAN_BATCH, lambda jid: [jid, items],
                                  message=f"{n} paths", subscriber=body.subscriber, caller=caller,

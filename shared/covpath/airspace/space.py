@@ -32,6 +32,7 @@ each only shrinks the interval, so the result avoids all of them.
 from __future__ import annotations
 
 import hashlib
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -195,8 +196,8 @@ def _rings_to_grid(city: City, src_epsg: int, rings: Sequence[Sequence[tuple[flo
 def _shape(city: City, zs: ZoneSet, zone: Zone, where: str) -> shapely.Geometry:
     """The zone's projection in grid coordinates."""
     if zone.circle is not None:
-        (c, r), = _rings_to_grid(city, zs.crs_epsg, [[zone.circle.center]], where)
-        return Point(c).buffer(zone.circle.radius_m, quad_segs=32)
+        (c, r), = _rings_to_grid(city, zs.crs_epsg, [[zone.circle.center]], where)[0]
+        return Point(c, r).buffer(zone.circle.radius_m, quad_segs=32)
     parts = []
     for poly in zone.polygons:
         rings = _rings_to_grid(city, zs.crs_epsg, poly, where)
@@ -220,6 +221,47 @@ def _limit(city: City, ground: np.ndarray, value: float, ref: str, centre_lonlat
     return np.full(ground.shape, value - n, np.float32)
 
 
+_PLACED: OrderedDict[tuple, PlacedZone | None] = OrderedDict()
+_PLACED_MAX = 1024
+"""Zones placed on a city's grid, kept by (city, set, zone, buffer): a zone set never changes, so a warm
+plan only checks which zones count for its flight (~20 ms for 20 zones otherwise)."""
+
+
+def _place(city: City, set_id: str, zs: ZoneSet, zone: Zone, buffer_m: float,
+           where: str) -> PlacedZone | None:
+    """``zone`` on ``city``'s grid (``None`` when it is off the map), cached."""
+    key = (city.city_id, set_id, zone.id, buffer_m, geoid.available() is not None)
+    if key in _PLACED:
+        _PLACED.move_to_end(key)
+        return _PLACED[key]
+    ny, nx = city.dsm.shape
+    shape = _shape(city, zs, zone, where)
+    buffered = shape.buffer(buffer_m, quad_segs=16) if buffer_m > 0 else shape
+    c0, r0, c1, r1 = buffered.bounds
+    ca, ra = max(int(np.floor(c0)) - 1, 0), max(int(np.floor(r0)) - 1, 0)
+    cb, rb = min(int(np.ceil(c1)) + 2, nx), min(int(np.ceil(r1)) + 2, ny)
+    pz = None
+    if ca < cb and ra < rb:
+        # pixel (r, c) spans grid [c - 0.5, c + 0.5] x [r - 0.5, r + 0.5]
+        tr = Affine(1.0, 0.0, ca - 0.5, 0.0, 1.0, ra - 0.5)
+        mask = features.rasterize([(buffered, 1)], out_shape=(rb - ra, cb - ca), transform=tr,
+                                  all_touched=True, dtype=np.uint8).astype(bool)
+        if mask.any():
+            ground = city.ground[ra:rb, ca:cb]
+            cx, cy = (float(v) for v in city.grid_to_xy(shape.centroid.x, shape.centroid.y))
+            ll = to_lonlat(city.meta.crs_epsg, np.array([cx]), np.array([cy]))
+            centre = None if ll is None else (float(ll[0][0]), float(ll[1][0]))
+            lower = _limit(city, ground, zone.lower_m, zone.lower_ref, centre, f"{where}.lower")
+            upper = _limit(city, ground, zone.upper_m, zone.upper_ref, centre, f"{where}.upper")
+            for arr in (mask, lower, upper):
+                arr.setflags(write=False)
+            pz = PlacedZone(zone, set_id, ra, ca, mask, lower, upper, shape, buffered)
+    _PLACED[key] = pz
+    while len(_PLACED) > _PLACED_MAX:
+        _PLACED.popitem(last=False)
+    return pz
+
+
 def compile_airspace(
     city: City,
     zone_sets: Sequence[tuple[str, ZoneSet]],
@@ -235,7 +277,6 @@ def compile_airspace(
     the geoid grid, lon/lat zones on a map without CRS)."""
     placed: list[PlacedZone] = []
     ignored: list[tuple[Zone, str]] = []
-    ny, nx = city.dsm.shape
     auth = set(authorised)
     for set_id, zs in zone_sets:
         for zone in zs.zones:
@@ -249,28 +290,11 @@ def compile_airspace(
             if not zone.active(t0, t1):
                 ignored.append((zone, "not active during the flight"))
                 continue
-            shape = _shape(city, zs, zone, where)
-            buffered = shape.buffer(float(buffer_m), quad_segs=16) if buffer_m > 0 else shape
-            c0, r0, c1, r1 = buffered.bounds
-            ca, ra = max(int(np.floor(c0)) - 1, 0), max(int(np.floor(r0)) - 1, 0)
-            cb, rb = min(int(np.ceil(c1)) + 2, nx), min(int(np.ceil(r1)) + 2, ny)
-            if ca >= cb or ra >= rb:
+            pz = _place(city, set_id, zs, zone, float(buffer_m), where)
+            if pz is None:
                 ignored.append((zone, "off the map"))
                 continue
-            # pixel (r, c) spans grid [c - 0.5, c + 0.5] x [r - 0.5, r + 0.5]
-            tr = Affine(1.0, 0.0, ca - 0.5, 0.0, 1.0, ra - 0.5)
-            mask = features.rasterize([(buffered, 1)], out_shape=(rb - ra, cb - ca), transform=tr,
-                                      all_touched=True, dtype=np.uint8).astype(bool)
-            if not mask.any():
-                ignored.append((zone, "off the map"))
-                continue
-            ground = city.ground[ra:rb, ca:cb]
-            cx, cy = (float(v) for v in city.grid_to_xy(shape.centroid.x, shape.centroid.y))
-            ll = to_lonlat(city.meta.crs_epsg, np.array([cx]), np.array([cy]))
-            centre = None if ll is None else (float(ll[0][0]), float(ll[1][0]))
-            lower = _limit(city, ground, zone.lower_m, zone.lower_ref, centre, f"{where}.lower")
-            upper = _limit(city, ground, zone.upper_m, zone.upper_ref, centre, f"{where}.upper")
-            placed.append(PlacedZone(zone, set_id, ra, ca, mask, lower, upper, shape, buffered))
+            placed.append(pz)
     h = hashlib.sha256(f"{float(buffer_m)!r}".encode())
     for pz in placed:
         h.update(f"|{pz.set_id}/{pz.zone.id}".encode())

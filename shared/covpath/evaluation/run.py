@@ -17,14 +17,16 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from covpath._path_kernels import path_summary
+from covpath.airspace.route import route_around
+from covpath.airspace.space import Airspace
 from covpath.city import Frozen
 from covpath.coverage import CoverageMap
-from covpath.errors import InvalidInput, NotFound
+from covpath.errors import InvalidInput, NoFeasiblePath, NotFound
 from covpath.metrics import OUTAGE_DB, outage_runs
 from covpath.planners import PLANNERS, CaaStarParams, VolumePath, feasible_levels, passable
-from covpath.planners._search import Space, corridor
+from covpath.planners._search import Space, corridor, route_corridor
 from covpath.planning import level_rasters, run_planner
-from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile, sample_segment
+from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints, Profile, sample_polyline, sample_segment
 
 
 @dataclass(frozen=True)
@@ -100,11 +102,13 @@ class PairGeometry:
 
 
 def pair_geometry(
-    cmap: CoverageMap, start: tuple[float, float], goal: tuple[float, float], constraints: FlightConstraints
+    cmap: CoverageMap, start: tuple[float, float], goal: tuple[float, float], constraints: FlightConstraints,
+    airspace: Airspace | None = None, via: tuple[tuple[float, float], ...] = (),
 ) -> PairGeometry:
-    """The band-independent part of the profile start -> goal (grid coordinates)."""
-    cols, rows, step = sample_segment(start, goal)
-    ground, surface, floor, ceiling = cmap.column_limits(cols, rows, constraints)
+    """The band-independent part of the profile start -> goal (grid coordinates), through ``via`` when
+    given, with the zones of ``airspace`` taken out."""
+    cols, rows, step = sample_polyline([start, *via, goal]) if via else sample_segment(start, goal)
+    ground, surface, floor, ceiling = cmap.column_limits(cols, rows, constraints, airspace)
     lo, hi = feasible_levels(cmap.z, floor, ceiling)
     return PairGeometry(start, goal, cols, rows, step, ground, surface, floor, ceiling, lo, hi)
 
@@ -179,6 +183,18 @@ class Evaluation:
     runs: dict[tuple[str, str], np.ndarray]
     constraints: FlightConstraints = DEFAULT_CONSTRAINTS
     timings: dict[str, float] = field(default_factory=dict)
+    zone_violations: np.ndarray | None = None
+    """With zones: ``[variant, band, pair]`` nodes inside a zone (exact shapes: ``Airspace.violations``)."""
+    flown: np.ndarray | None = None
+    """With zones: ``[pair]`` whether the pair was planned (False: an endpoint inside a zone, or no route)."""
+    no_route: np.ndarray | None = None
+    """With zones: ``[pair]`` not flown because no ground track joins its endpoints (the rest of the pairs
+    not flown have an endpoint inside a zone)."""
+    unplanned: np.ndarray | None = None
+    """With zones: ``[variant, band, pair]`` a flown pair this planner could not plan (``straight``: no
+    single level clears the line under a zone; its results stay 0)."""
+    track_m: np.ndarray | None = None
+    """With zones: ``[pair]`` the ground track's length (the direct line's, or the route's around zones)."""
 
     @property
     def n_pairs(self) -> int:
@@ -214,7 +230,11 @@ class Evaluation:
                         if metric == "length_normalised":
                             val = own.sum() / ref.sum()
                         else:
-                            val = float(np.mean(own / np.maximum(ref, 1e-9)))
+                            sel = slice(None)
+                            if self.flown is not None and self.unplanned is not None:
+                                skip = self.unplanned[vi, bi] | self.unplanned[self._v("straight"), bi]
+                                sel = self.flown & ~skip
+                            val = float(np.mean(own[sel] / np.maximum(ref[sel], 1e-9)))
                 elif metric == "handovers_per_km":
                     val = self.handovers[vi, bi].sum() / (self.length_m[vi, bi].sum() / 1000.0)
                 else:
@@ -239,11 +259,19 @@ def evaluate(
     constraints: FlightConstraints = DEFAULT_CONSTRAINTS,
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    airspace: Airspace | None = None,
 ) -> Evaluation:
     """Run every variant x band on ``n_pairs`` seeded pairs (see the module docstring).
 
     ``workers`` threads (default: the CPU count, at most 8) plan disjoint chunks of pairs; the
     planner kernels release the GIL. Results do not depend on ``workers``.
+
+    With ``airspace``, the same pairs (drawn without the zones) are planned with the zones taken out of
+    the feasible heights, along the direct line where it stays passable and else along a route around
+    the zones (:func:`covpath.airspace.route.route_around`), as :func:`covpath.planning.plan` does; a
+    pair with an endpoint inside a zone, or without a route, is not flown (:attr:`Evaluation.flown`
+    False; its results stay 0). Every node of every path is checked against the zones' exact shapes
+    (:attr:`Evaluation.zone_violations`).
     """
     bands = tuple(bands or cmap.bands)
     for b in bands:
@@ -271,18 +299,54 @@ def evaluate(
     z = cmap.z
     res = cmap.res
     widths = sorted({float(v.params.corridor_width_m) for v in variants if PLANNERS[v.planner].needs_space})
-    if widths:
-        rasters = level_rasters(cmap, constraints)
+    if widths or airspace:
+        rasters = level_rasters(cmap, constraints, airspace)
+    zone_bad = np.zeros(shape, np.int64) if airspace else None
+    unplanned = np.zeros(shape, bool)
+    flown = np.ones(n_pairs, bool)
+    no_route = np.zeros(n_pairs, bool)
+    track = np.zeros(n_pairs)
+
+    def geometry(p: int) -> tuple[PairGeometry | None, tuple[tuple[float, float], ...]]:
+        c0, r0, c1, r1 = pairs[p]
+        pg = pair_geometry(cmap, (c0, r0), (c1, r1), constraints, airspace)
+        if airspace is None or passable(pg.lo, pg.hi):
+            return pg, ()
+        if pg.lo[0] > pg.hi[0] or pg.lo[-1] > pg.hi[-1]:  # an endpoint inside a zone
+            return None, ()
+        try:
+            pts = route_around(rasters[1], rasters[2], (a.row0, a.col0), (c0, r0), (c1, r1))
+        except NoFeasiblePath:
+            no_route[p] = True
+            return None, ()
+        via = tuple(pts[1:-1])
+        pg = pair_geometry(cmap, (c0, r0), (c1, r1), constraints, airspace, via)
+        if not passable(pg.lo, pg.hi):
+            pts = route_around(rasters[1], rasters[2], (a.row0, a.col0), (c0, r0), (c1, r1), smooth=False)
+            via = tuple(pts[1:-1])
+            pg = pair_geometry(cmap, (c0, r0), (c1, r1), constraints, airspace, via)
+        if passable(pg.lo, pg.hi):
+            return pg, via
+        no_route[p] = True
+        return None, ()
 
     def work(chunk: range) -> np.ndarray:
         hist = np.zeros((nv, nb, nbins), np.int64)
         for p in chunk:
             c0, r0, c1, r1 = pairs[p]
-            pg = pair_geometry(cmap, (c0, r0), (c1, r1), constraints)
+            pg, via = geometry(p)
+            if pg is None:
+                flown[p] = False
+                continue
+            track[p] = pg.step * (pg.cols.shape[0] - 1)
             ri = np.rint(pg.rows).astype(np.int64) - a.row0
             ci = np.rint(pg.cols).astype(np.int64) - a.col0
             ks, kg = int(pg.lo[0]), int(pg.lo[-1])
-            cors = {wd: corridor((a.row0, a.col0), rasters, (c0, r0), (c1, r1), wd) for wd in widths}
+            if via:
+                line = np.array([(c0, r0), *via, (c1, r1)])
+                cors = {wd: route_corridor((a.row0, a.col0), rasters, line, wd) for wd in widths}
+            else:
+                cors = {wd: corridor((a.row0, a.col0), rasters, (c0, r0), (c1, r1), wd) for wd in widths}
             if res > 1:
                 cors = {wd: replace(c, vol_r=c.vol_r // res, vol_c=c.vol_c // res) for wd, c in cors.items()}
             for bi, (svol, vvol) in enumerate(vols):
@@ -298,7 +362,13 @@ def evaluate(
                     return Space(cors[float(params.corridor_width_m)], svol, vvol)
 
                 for vi, var in enumerate(variants):
-                    path = run_planner(prof, ks, kg, var.planner, var.params, space)
+                    try:
+                        path = run_planner(prof, ks, kg, var.planner, var.params, space)
+                    except NoFeasiblePath:
+                        if airspace is None:  # the pairs are drawn passable: only zones can do this
+                            raise
+                        unplanned[vi, bi, p] = True  # e.g. straight: no single level under a zone
+                        continue
                     if isinstance(path, VolumePath):
                         tot, n_out, ln, ho, rl = _volume_summary(path, hist[vi, bi])
                     else:
@@ -313,6 +383,9 @@ def evaluate(
                     hand[vi, bi, p] = ho
                     if rl.shape[0]:
                         runs[vi * nb + bi][p] = rl
+                    if zone_bad is not None:
+                        cols, rows, lv = path.nodes(prof)[:3]
+                        zone_bad[vi, bi, p] = len(airspace.violations(cols, rows, z[lv]))
         return hist
 
     size = max(1, min(50, -(-n_pairs // (4 * workers))))
@@ -349,6 +422,11 @@ def evaluate(
         hist=hist,
         runs=run_arrays,
         constraints=constraints,
+        zone_violations=zone_bad,
+        flown=flown if airspace else None,
+        unplanned=unplanned if airspace else None,
+        no_route=no_route if airspace else None,
+        track_m=track if airspace else None,
         timings={"load_s": t_load, "pairs_s": t_pairs, "plan_s": t_plan, "total_s": time.perf_counter() - t0,
                  "cpu_s": time.process_time() - cpu0, "workers": workers},
     )
