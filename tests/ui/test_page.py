@@ -320,6 +320,66 @@ def test_bad_request_is_a_readable_message(page: Any, ui_map: dict[str, Any]) ->
     assert js(page, "window.covpathState.lastError.status") == 422
 
 
+def test_zones_drawn_planned_around_and_a_mission_checked(page: Any, ui_client: httpx.Client,
+                                                         ui_map: dict[str, Any], tmp_path: Path) -> None:
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    mid = ui_map["map_id"]
+    Select(page.find_element(By.ID, "map-select")).select_by_value(mid)
+    ready = f"window.covpathState.map.map_id === '{mid}' && window.covpathState.busy === 0"
+    wait_for(lambda: js(page, ready), 30, "the map")
+    s, g = pair(ui_map, 0.15)
+    a, b = lonlat(s), lonlat(g)
+    mx, my = (s["x"] + g["x"]) / 2, (s["y"] + g["y"]) / 2
+    corners = ((-15, -15), (15, -15), (15, 15), (-15, 15), (-15, -15))
+    ring = [lonlat({"x": mx + dx, "y": my + dy}) for dx, dy in corners]
+    zones = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"id": "stadium", "restriction": "PROHIBITED", "upper_m": 300},
+         "geometry": {"type": "Polygon", "coordinates": [[[p["lon"], p["lat"]] for p in ring]]}},
+        {"type": "Feature", "properties": {"id": "fair", "restriction": "REQ_AUTHORISATION",
+                                           "start": "2030-01-01T00:00:00Z", "end": "2030-01-02T00:00:00Z"},
+         "geometry": {"type": "Polygon", "coordinates": [[[p["lon"] + 0.001, p["lat"]] for p in ring]]}}]}
+    (tmp_path / "zones.geojson").write_text(json.dumps(zones))
+    page.find_element(By.ID, "zones-file").send_keys(str(tmp_path / "zones.geojson"))
+    page.find_element(By.ID, "upload-zones").click()
+    wait_for(lambda: js(page, "window.covpathState.zones && window.covpathState.zones.drawn === 2"), 30,
+             "the zones drawn")
+    assert not page.find_element(By.ID, "error").is_displayed(), page.find_element(By.ID, "error").text
+    assert js(page, "window.covpathState.zones.active") == 2  # no departure: every zone counts
+    page.execute_script("const d = document.getElementById('departure'); d.value = '2026-06-01T10:00';"
+                        " d.dispatchEvent(new Event('change'));")
+    wait_for(lambda: js(page, "window.covpathState.zones.active === 1"), 30, "the fair faded out in 2026")
+    assert "prohibited" in page.find_element(By.ID, "zones-legend").text
+    # plan caastar between the two ends: around the stadium
+    ends = {"start-lon": a["lon"], "start-lat": a["lat"], "goal-lon": b["lon"], "goal-lat": b["lat"]}
+    page.execute_script(f"""for (const [k, v] of Object.entries({json.dumps(ends)})) {{
+        const e = document.getElementById(k); e.value = v; e.dispatchEvent(new Event('change')); }}
+        document.querySelectorAll('input[name=planner]').forEach(
+          e => {{ e.checked = e.value === 'caastar'; }});""")
+    page.find_element(By.ID, "plan").click()
+    wait_for(lambda: js(page, "!window.covpathState.planning && window.covpathState.paths.length === 1"), 60,
+             "the plan")
+    air = js(page, "window.covpathState.paths[0].metrics.airspace")
+    assert air["violations"] == 0 and air["route"] and len(air["zones"]) == 1
+    # a straight mission across the stadium, 40 m above home: one geozone violation in the table
+    line = {"type": "Feature", "properties": {"altitude_reference": "home"},
+            "geometry": {"type": "LineString",
+                         "coordinates": [[a["lon"], a["lat"], 40], [b["lon"], b["lat"], 40]]}}
+    (tmp_path / "survey.geojson").write_text(json.dumps(line))
+    page.find_element(By.ID, "mission-file").send_keys(str(tmp_path / "survey.geojson"))
+    page.find_element(By.ID, "check-mission").click()
+    wait_for(lambda: js(page, "window.covpathState.check && window.covpathState.busy === 0"), 60, "the check")
+    assert js(page, "window.covpathState.check.violations") >= 1
+    rows = page.find_elements(By.CSS_SELECTOR, "#violations tbody tr")
+    assert any("stadium" in r.text for r in rows)
+    assert "violation span" in page.find_element(By.ID, "check-status").text
+    page.find_element(By.ID, "repair-mission").click()
+    wait_for(lambda: "repaired" in page.find_element(By.ID, "check-status").text, 90, "the repair")
+    assert js(page, "window.covpathState.check.violations") == 0
+    assert js(page, "window.covpathState.lastDownload").startswith("repaired-caa3d-")
+
+
 def test_upload_a_city_and_watch_its_build(page: Any, ui_client: httpx.Client, tmp_path: Path) -> None:
     from selenium.webdriver.common.by import By
 

@@ -20,7 +20,7 @@ const state = {
   lastRequest: null, lastError: null, job: null, busy: 0, formats: [], tilesLoaded: 0,
 };
 window.covpathState = state;
-const leaf = { map: null, base: null, data: null, sites: null, paths: null, marks: null };
+const leaf = { map: null, base: null, data: null, sites: null, paths: null, marks: null, zones: null, check: null };
 window.covpathLeaflet = leaf;
 
 const $ = (id) => document.getElementById(id);
@@ -104,6 +104,8 @@ function initMap() {
   leaf.sites = L.layerGroup().addTo(leaf.map);
   leaf.paths = L.layerGroup().addTo(leaf.map);
   leaf.marks = L.layerGroup().addTo(leaf.map);
+  leaf.zones = L.layerGroup().addTo(leaf.map);
+  leaf.check = L.layerGroup().addTo(leaf.map);
   leaf.map.setView([0, 0], 2);
   leaf.map.on("click", onMapClick);
   leaf.map.on("mousemove", (e) => {
@@ -330,7 +332,12 @@ function position(which) {
 }
 
 function pathRequest(planner) {
-  return { map: state.map.map_id, band: state.band, planner, start: position("start"), goal: position("goal") };
+  const body = { map: state.map.map_id, band: state.band, planner, start: position("start"), goal: position("goal") };
+  const zones = $("zones-select").value;
+  if (zones && $("zones-use").checked) body.zones = [zones];
+  const dep = departure();
+  if (dep) body.mission = { departure: dep };
+  return body;
 }
 
 async function planOne(body, format) {
@@ -615,6 +622,162 @@ async function loadCatalog() {
   });
 }
 
+// -- airspace: geozones (POST/GET /v1/zones) and checks of missions planned elsewhere (/v1/routes/*) -----------
+const RESTRICTION_COLOURS = { PROHIBITED: "#d7191c", REQ_AUTHORISATION: "#fd8d3c", CONDITIONAL: "#e6c229",
+  NO_RESTRICTION: "#2b83ba" };
+const VIOLATION_COLOUR = "#e7298a";
+
+function departure() {
+  const v = $("departure").value;
+  return v ? new Date(v + "Z").toISOString() : null;
+}
+
+// Whether a zone (its GeoJSON properties) is active at `when` (a Date; null: every zone counts).
+function zoneActive(props, when) {
+  if (!props.windows || !props.windows.length || !when) return true;
+  const day = ["SUN", "MON", "TUE", "WED", "THU", "FRI", "SAT"][when.getUTCDay()];
+  const hm = when.toISOString().slice(11, 19);
+  return props.windows.some((w) => {
+    if (w.start && when < new Date(w.start)) return false;
+    if (w.end && when > new Date(w.end)) return false;
+    if (w.days && !w.days.includes(day)) return false;
+    if (w.daily_start && w.daily_end) {
+      return w.daily_end > w.daily_start ? hm >= w.daily_start && hm <= w.daily_end
+        : hm >= w.daily_start || hm <= w.daily_end;
+    }
+    return true;
+  });
+}
+
+async function loadZoneSets(select) {
+  await guarded("Listing zone sets", async () => {
+    const doc = await apiJson("/v1/zones");
+    const sel = $("zones-select"), keep = select || sel.value;
+    sel.innerHTML = '<option value="">none</option>';
+    for (const z of doc.zone_sets) {
+      const o = document.createElement("option");
+      o.value = z.id; o.textContent = `${z.name} (${z.zones} zones, ${z.source})`;
+      sel.appendChild(o);
+    }
+    sel.value = doc.zone_sets.some((z) => z.id === keep) ? keep : "";
+    await drawZones();
+  });
+}
+
+async function drawZones() {
+  leaf.zones.clearLayers();
+  state.zones = { drawn: 0, active: 0 };
+  const id = $("zones-select").value;
+  const box = $("zones-legend");
+  box.innerHTML = "";
+  if (!id) return;
+  const doc = await apiJson(`/v1/zones/${id}`);
+  const dep = departure(), when = dep ? new Date(dep) : null;
+  L.geoJSON(doc.geojson, {
+    style: (f) => {
+      const on = zoneActive(f.properties, when);
+      if (on) state.zones.active++;
+      return { color: RESTRICTION_COLOURS[f.properties.restriction] || "#444", weight: 2,
+        fillOpacity: on ? 0.3 : 0.05, dashArray: f.properties.windows.length ? "6 4" : null };
+    },
+    onEachFeature: (f, layer) => {
+      const p = f.properties, lim = `${p.lower_m}-${p.upper_m} m (${p.lower_ref}/${p.upper_ref})`;
+      const when2 = p.windows.length ? `; time-limited${zoneActive(p, when) ? ", active" : ", not active"}` : "";
+      layer.bindTooltip(`${p.id}${p.name ? " (" + p.name + ")" : ""}: ${p.restriction}, ${lim}${when2}`);
+      state.zones.drawn++;
+    },
+  }).addTo(leaf.zones);
+  for (const [k, c] of Object.entries(RESTRICTION_COLOURS)) {
+    const sw = document.createElement("span");
+    sw.className = "swatch"; sw.style.background = c;
+    box.appendChild(sw);
+    const t = document.createElement("span"); t.textContent = k.toLowerCase().replace("_", " "); box.appendChild(t);
+  }
+  const t = document.createElement("span");
+  t.textContent = `; dashed: time-limited (faint when not active${when ? " at the departure" : ""})`;
+  box.appendChild(t);
+}
+
+async function uploadZones(ev) {
+  ev.preventDefault();
+  clearError();
+  const f = $("zones-file").files[0];
+  if (!f) { showError(new Error("choose a zone file first"), "Uploading zones"); return; }
+  await guarded("Uploading zones", async () => {
+    const doc = await apiJson(`/v1/zones?name=${encodeURIComponent(f.name)}`, { method: "POST", body: await f.text(),
+      headers: { "Content-Type": "application/json" } });
+    $("check-status").textContent = `zone set ${doc.id}: ${doc.zones} zones (${doc.source})`;
+    await loadZoneSets(doc.id);
+  });
+}
+
+function missionForm() {
+  const f = $("mission-file").files[0];
+  if (!f) throw new Error("choose a mission file first (.plan, .waypoints, .kmz, .kml, .gpx, .geojson)");
+  if (!state.map) throw new Error("select or build a map first");
+  const form = new FormData();
+  form.append("file", f, f.name);
+  form.append("map", state.map.map_id);
+  form.append("band", state.band);
+  const zones = $("zones-select").value;
+  if (zones) form.append("zones", zones);
+  const dep = departure();
+  if (dep) form.append("departure", dep);
+  return form;
+}
+
+function drawCheck(doc) {
+  leaf.check.clearLayers();
+  L.geoJSON(doc.track, {
+    style: (f) => ({ mission: { color: "#111", weight: 3 }, outage: { color: css(OUTAGE_RGB), weight: 5 } }[f.properties.kind]
+      || { color: VIOLATION_COLOUR, weight: 6, dashArray: "2 6" }),
+    onEachFeature: (f, layer) => layer.bindTooltip(f.properties.kind === "geozone"
+      ? `geozone ${f.properties.zone} (${f.properties.restriction})` : f.properties.kind),
+  }).addTo(leaf.check);
+  const m = doc.metrics, tb = document.querySelector("#violations tbody");
+  tb.innerHTML = "";
+  for (const v of doc.violations) {
+    const tr = document.createElement("tr");
+    for (const c of [v.kind, v.zone || "", fmt(v.from.distance_m, 0), fmt(v.to.distance_m, 0), fmt(v.length_m, 0)]) {
+      const td = document.createElement("td"); td.textContent = c; tr.appendChild(td);
+    }
+    tb.appendChild(tr);
+  }
+  document.querySelector("#violations caption").textContent = doc.violations.length
+    ? `${doc.violations.length} violation span(s)` : "No violation.";
+  state.check = { violations: doc.violations.length, outageSpans: m.outage_spans.length, points: doc.points };
+  return `${doc.format} mission, ${doc.points} points, ${fmt(m.length_m, 0)} m: mean SINR ${fmt(m.mean_sinr_db, 2)} dB, ` +
+    `outage ${fmt(100 * m.outage_probability, 1)} % in ${m.outage_spans.length} span(s), ${doc.violations.length} violation span(s)`;
+}
+
+async function checkMission(ev) {
+  if (ev) ev.preventDefault();
+  clearError();
+  await guarded("Checking the mission", async () => {
+    const doc = await apiJson("/v1/routes/check", { method: "POST", body: missionForm() });
+    $("check-status").textContent = drawCheck(doc);
+  });
+}
+
+async function repairMission() {
+  clearError();
+  await guarded("Repairing the mission", async () => {
+    const form = missionForm();
+    form.append("planner", "caa3d");
+    $("check-status").textContent = "repairing...";
+    const doc = await apiJson("/v1/routes/repair", { method: "POST", body: form });
+    const text = drawCheck(doc.check);
+    const bytes = Uint8Array.from(atob(doc.mission.base64), (c) => c.charCodeAt(0));
+    const a = document.createElement("a");
+    a.href = URL.createObjectURL(new Blob([bytes], { type: doc.mission.media_type }));
+    a.download = doc.mission.filename;
+    document.body.appendChild(a); a.click(); a.remove();
+    state.lastDownload = doc.mission.filename;
+    $("check-status").textContent = `repaired (${fmt(100 * doc.changed_share, 1)} % of the track re-planned, ` +
+      `${doc.mission.filename}): ${text}`;
+  });
+}
+
 // -- wiring ---------------------------------------------------------------------------------------------
 function init() {
   initMap();
@@ -622,7 +785,7 @@ function init() {
   $("save-key").addEventListener("click", async () => {
     localStorage.setItem("covpath.apiKey", $("api-key").value.trim());
     clearError();
-    await loadCatalog(); await loadCities(); await loadMaps();
+    await loadCatalog(); await loadCities(); await loadMaps(); await loadZoneSets();
   });
   $("error-close").addEventListener("click", clearError);
   $("refresh-maps").addEventListener("click", () => loadMaps());
@@ -644,7 +807,12 @@ function init() {
   $("plan").addEventListener("click", plan);
   $("city-form").addEventListener("submit", uploadCity);
   $("build").addEventListener("click", buildMap);
-  Promise.all([loadCatalog(), loadCities(), loadMaps()]).then(() => { state.ready = true; });
+  $("zones-form").addEventListener("submit", uploadZones);
+  $("zones-select").addEventListener("change", () => guarded("Drawing zones", drawZones));
+  $("departure").addEventListener("change", () => guarded("Drawing zones", drawZones));
+  $("check-form").addEventListener("submit", checkMission);
+  $("repair-mission").addEventListener("click", repairMission);
+  Promise.all([loadCatalog(), loadCities(), loadMaps(), loadZoneSets()]).then(() => { state.ready = true; });
 }
 
 document.addEventListener("DOMContentLoaded", init);
