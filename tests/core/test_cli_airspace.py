@@ -59,6 +59,10 @@ def test_zones_plan_around_check_and_repair(small_store: Store, small_map: Cover
     assert "wrote fixed.plan" in got.stdout, got.stdout + got.stderr
     got = run(*check, "fixed.plan", "--json", store=small_store, cwd=tmp_path)
     assert json.loads(got.stdout)["violation_count"]["geozone"] == 0
+    got = run("evaluate", "--map", small_map.map_id, "--pairs", "30", "--bands", "lte1800", "--no-figures",
+              "--no-backward", "--zones", zid, "--out", "ev", store=small_store, cwd=tmp_path)
+    assert got.returncode == 0, got.stderr
+    assert "nodes inside a zone: 0" in got.stdout and " of 30 pairs flown" in got.stdout, got.stdout
     # bad input: a clear message, exit 2
     (tmp_path / "bad.json").write_text('{"type": "FeatureCollection", "features": []}')
     got = run("zones", "import", "bad.json", store=small_store, cwd=tmp_path)

@@ -152,6 +152,12 @@ def _cfg_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--weights", help="comma-separated w of the --pareto sweep (default 0,0.05,0.2,1)")
     p.add_argument("--handover-costs",
                    help="comma-separated handover costs (m) of extra caa3d variants in the --pareto sweep")
+    p.add_argument("--zones", action="append", default=[], metavar="ID",
+                   help="zone set id, repeatable: the same pairs planned around its geozones")
+    p.add_argument("--authorise", action="append", default=[], metavar="ZONE", help="authorised zone id")
+    p.add_argument("--departure", help="with --zones: take-off time of every pair, RFC 3339 (time-limited "
+                   "zones count when active within --window minutes of it)")
+    p.add_argument("--window", type=float, default=30.0, help="with --departure: minutes the flights span")
 
 
 @command("evaluate", _cfg_evaluate)
@@ -176,7 +182,25 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     if args.pairs < 1:
         raise InvalidInput(f"must be at least 1, got {args.pairs}", "pairs")
-    cmap = open_map_ref(open_store(args), args.map)
+    store = open_store(args)
+    cmap = open_map_ref(store, args.map)
+    airspace = None
+    if args.zones:
+        from datetime import datetime, timedelta
+
+        from covpath.airspace.space import compile_airspace
+
+        t0 = t1 = None
+        if args.departure:
+            try:
+                t0 = datetime.fromisoformat(args.departure)
+            except ValueError:
+                raise InvalidInput(f"{args.departure!r} is not an RFC 3339 time", "departure") from None
+            if t0.tzinfo is None:
+                raise InvalidInput("give the departure's time zone (e.g. 2026-06-01T10:00:00Z)", "departure")
+            t1 = t0 + timedelta(minutes=args.window)
+        sets = [(z, store.get_zones(z)) for z in dict.fromkeys(args.zones)]
+        airspace = compile_airspace(cmap.city, sets, args.authorise, t0, t1)
     bands = tuple(b.strip() for b in args.bands.split(",") if b.strip()) if args.bands else None
     variants = tuple(v for v in VARIANTS if not (args.no_backward and v.name == "caastar_backward"))
     if args.planners:
@@ -192,8 +216,17 @@ def _evaluate(args: argparse.Namespace) -> int:
         bar.refresh()
 
     ev = evaluate(cmap, args.pairs, args.seed, bands=bands, variants=variants, workers=args.workers,
-                  progress=progress)
+                  progress=progress, airspace=airspace)
     bar.close()
+    if ev.flown is not None:
+        import numpy as np
+
+        f = ev.flown
+        direct = np.hypot(ev.pairs[f, 2] - ev.pairs[f, 0], ev.pairs[f, 3] - ev.pairs[f, 1])
+        say(f"geozones: {int(f.sum())} of {ev.n_pairs} pairs flown ({int(ev.no_route.sum())} without a "
+            f"route, {int((~f & ~ev.no_route).sum())} with an endpoint inside a zone), "
+            f"{int((ev.track_m[f] > 1.0001 * direct).sum())} re-routed; nodes inside a zone: "
+            f"{int(ev.zone_violations.sum())}")
     if args.pareto:
         out = Path(args.out or f"pareto-{cmap.map_id}")
         files = write_pareto(ev, out)
