@@ -119,6 +119,7 @@ def main() -> int:
     ap.add_argument("--pairs", type=int, default=3000)
     ap.add_argument("--caa3d", action="store_true", help="evaluate caa3d too (slower)")
     ap.add_argument("--lines", type=int, default=20, help="1 km crossing lines per planner for the timings")
+    ap.add_argument("--repairs", type=int, default=300, help="straight-line missions with outage to repair")
     ap.add_argument("--write", action="store_true", help="write the section of bench/RESULTS.md")
     args = ap.parse_args()
     lines: list[str] = []
@@ -219,9 +220,61 @@ def main() -> int:
     say(f"median {1e3 * float(np.median(ts)):.1f} ms over 5 runs; {out['samples']} samples, outage "
         f"{100 * out['metrics']['outage_probability']:.2f} % in {len(out['metrics']['outage_spans'])} spans, "
         f"violation spans {kinds}.")
+    if args.repairs:
+        say()
+        repairs(cmap, args.repairs, say)
     if args.write:
         write_section(SECTION, "\n".join(lines))
     return 0
+
+
+def repairs(cmap, n: int, say) -> None:  # noqa: ANN001
+    """``n`` straight-line missions with outage (the ``straight`` planner's paths between evaluation
+    pairs, as GeoJSON missions), repaired with caa3d, against caa3d planned between the same ends."""
+    import base64
+
+    from covpath.airspace.repair import repair_route
+    from covpath.evaluation import sample_pairs
+    from covpath.formats import FORMATS
+
+    city = cmap.city
+    pairs = sample_pairs(cmap, 6 * n, seed=11)
+    before, after, planned, length_b, length_a, changed, ts = [], [], [], [], [], [], []
+    for c0, r0, c1, r1 in pairs:
+        if len(before) >= n:
+            break
+        (x0, x1), (y0, y1) = city.grid_to_xy(np.array([c0, c1]), np.array([r0, r1]))
+        ends = {"start": {"x": float(x0), "y": float(y0)}, "goal": {"x": float(x1), "y": float(y1)}}
+        p = plan(cmap, PlanRequest(band="lte1800", planner="straight", **ends))
+        if p.metrics["outage_probability"] == 0:
+            continue
+        m = read_mission(FORMATS["geojson"].render(p), "m.geojson")
+        t = time.perf_counter()
+        out = repair_route(cmap, "lte1800", m)
+        ts.append(time.perf_counter() - t)
+        ref = plan(cmap, PlanRequest(band="lte1800", planner="caa3d",
+                                     start={**ends["start"], "z": float(p.amsl[0])},
+                                     goal={**ends["goal"], "z": float(p.amsl[-1])}))
+        before.append(out["before"]["outage_probability"])
+        after.append(out["after"]["outage_probability"])
+        planned.append(ref.metrics["outage_probability"])
+        length_b.append(out["before"]["length_m"])
+        length_a.append(out["after"]["length_m"])
+        changed.append(out["changed_share"])
+        assert read_mission(base64.b64decode(out["mission"]["base64"]), out["mission"]["filename"])
+    b, a, c = (100 * np.array(v) for v in (before, after, planned))
+    say(f"### Repair of {len(b)} straight-line missions with outage (demo, lte1800, caa3d, corridor 120 m)")
+    say()
+    say("| | outage % (mean over missions) | missions with outage | length m (mean) |")
+    say("|---|---|---|---|")
+    say(f"| the missions as given | {b.mean():.2f} | {int((b > 0).sum())} | {np.mean(length_b):.1f} |")
+    say(f"| repaired (failing spans re-planned) | {a.mean():.2f} | {int((a > 0).sum())} | "
+        f"{np.mean(length_a):.1f} |")
+    say(f"| caa3d planned between the same ends | {c.mean():.2f} | {int((c > 0).sum())} | - |")
+    say()
+    say(f"Repaired outage <= caa3d's on {int((a <= c + 1e-9).sum())} of {len(a)} missions; share of the "
+        f"track re-planned: mean {100 * np.mean(changed):.1f} %, p95 "
+        f"{100 * np.percentile(changed, 95):.1f} %; repair time median {1e3 * np.median(ts):.0f} ms, p95 {1e3 * np.percentile(ts, 95):.0f} ms.")
 
 
 if __name__ == "__main__":
