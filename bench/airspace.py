@@ -274,7 +274,8 @@ def repairs(cmap, n: int, say) -> None:  # noqa: ANN001
     say()
     say(f"Repaired outage <= caa3d's on {int((a <= c + 1e-9).sum())} of {len(a)} missions; share of the "
         f"track re-planned: mean {100 * np.mean(changed):.1f} %, p95 "
-        f"{100 * np.percentile(changed, 95):.1f} %; repair time median {1e3 * np.median(ts):.0f} ms, p95 {1e3 * np.percentile(ts, 95):.0f} ms.")
+        f"{100 * np.percentile(changed, 95):.1f} %; repair time median {1e3 * np.median(ts):.0f} ms, "
+        f"p95 {1e3 * np.percentile(ts, 95):.0f} ms.")
 
 
 if __name__ == "__main__":
