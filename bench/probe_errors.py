@@ -42,6 +42,92 @@ def tif(n: int, crs: str = "EPSG:31370") -> bytes:
         return mem.read()
 
 
+def _fc(props: dict[str, Any] | None = None, geom: Any = None) -> bytes:
+    import json
+
+    ring = [[3.72, 51.05], [3.721, 51.05], [3.721, 51.051], [3.72, 51.05]]
+    g = {"type": "Polygon", "coordinates": [ring]} if geom is None else geom
+    return json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": props or {}, "geometry": g}]}).encode()
+
+
+def bad_zone_files() -> list[bytes]:
+    """22 kinds of bad geozone files (GeoJSON, ED-269, F3548)."""
+    import json
+
+    corners = [{"lng": 3.72, "lat": 51.05}, {"lng": 3.73, "lat": 51.05}, {"lng": 3.73, "lat": 51.06}]
+    vol = {"volume": {"outline_polygon": {"vertices": corners},
+                      "altitude_lower": {"value": 0, "reference": "W84", "units": "M"},
+                      "altitude_upper": {"value": 120, "reference": "W84", "units": "M"}},
+           "time_start": {"value": "2026-06-01T10:00:00Z", "format": "RFC3339"},
+           "time_end": {"value": "2026-06-01T11:00:00Z", "format": "RFC3339"}}
+
+    def f3548(**change: Any) -> bytes:
+        v = json.loads(json.dumps(vol))
+        for k, val in change.items():
+            v["volume"][k] = val
+        return json.dumps({"volumes": [v], "off_nominal_volumes": [], "priority": 0}).encode()
+
+    ed = {"title": "t", "features": [{"identifier": "Z1", "country": "BEL", "name": "z", "type": "COMMON",
+                                      "restriction": "PROHIBITED", "zoneAuthority": [{}],
+                                      "geometry": [{"uomDimensions": "M", "lowerLimit": 0,
+                                                    "lowerVerticalReference": "AGL", "upperLimit": 120,
+                                                    "upperVerticalReference": "AGL",
+                                                    "horizontalProjection": {"type": "Circle",
+                                                                             "center": [3.72, 51.05],
+                                                                             "radius": -5}}]}]}
+    return [
+        b"", b"not json", b"[1, 2]", b'{"type": "FeatureCollection", "features": []}',
+        _fc({"upper_m": "high"}), _fc({"lower_m": 100, "upper_m": 50}), _fc({"restriction": "MAYBE"}),
+        _fc({"reference": "FL"}), _fc({"start": "yesterday"}),
+        _fc({"start": "2026-06-02T00:00:00Z", "end": "2026-06-01T00:00:00Z"}),
+        _fc(geom={"type": "Polygon", "coordinates": [[[3.72, 51.05], [3.73, 51.05], [3.72, 51.06]]]}),
+        _fc(geom={"type": "Polygon", "coordinates": [[[200, 51], [201, 51], [201, 52], [200, 51]]]}),
+        _fc(geom={"type": "Polygon", "coordinates": [[[0, 0], [1, 1], [1, 0], [0, 1], [0, 0]]]}),
+        _fc(geom={"type": "LineString", "coordinates": [[3.72, 51.05], [3.73, 51.05]]}),
+        _fc(geom={"type": "Point", "coordinates": [3.72, 51.05]}),
+        b'{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {}, "geometry": '
+        b'{"type": "Polygon", "coordinates": [[[3.72, NaN], [3.73, 51.0], [3.72, 51.1], [3.72, NaN]]]}}]}',
+        json.dumps(ed).encode(), f3548(altitude_lower={"value": 0, "reference": "FL", "units": "M"}),
+        f3548(outline_polygon={"vertices": [{"lng": 3.72, "lat": 51.05}]}),
+        json.dumps([{**vol, "time_end": {"value": "2026-06-01T09:00:00Z", "format": "RFC3339"}}]).encode(),
+        b"[" * 5000 + b"]" * 5000, "\u00e9\ud800".encode("utf-8", "surrogatepass"),
+    ]
+
+
+def bad_mission_files() -> list[tuple[str, bytes]]:
+    """22 kinds of bad mission files (QGC, ArduPilot, WPML, KML, GPX, GeoJSON)."""
+    import io
+    import zipfile
+
+    bomb = io.BytesIO()
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("wpmz/waylines.wpml", b"<kml>" + b" " * 20_000_000 + b"</kml>")
+    empty_zip = io.BytesIO()
+    with zipfile.ZipFile(empty_zip, "w") as z:
+        z.writestr("readme.txt", b"hi")
+    item = '{"type": "SimpleItem", "command": 16, "frame": 3, "params": [0, 0, 0, 0, %s, %s, %s]}'
+    plan = '{"fileType": "Plan", "mission": {"items": [%s, %s]}}'
+    return [
+        ("m.plan", b"{not json"), ("m.plan", b'{"fileType": "Nope"}'),
+        ("m.plan", (plan % (item % (95, 3.7, 30), item % (51, 3.7, 30))).encode()),
+        ("m.plan", (plan % (item % (51, 3.7, "null"), item % ('"x"', 3.7, 30))).encode()),
+        ("m.plan", b'{"fileType": "Plan", "mission": {"items": "many"}}'),
+        ("m.waypoints", b"QGC WPL 110\n0\t1"), ("m.waypoints", b"QGC WPL 999\n"),
+        ("m.waypoints", b"QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\tlat\tlon\t10\t1\n"),
+        ("m.kmz", b"PK\x03\x04garbage"), ("m.kmz", bomb.getvalue()), ("m.kmz", empty_zip.getvalue()),
+        ("m.kml", b'<?xml version="1.0"?><!DOCTYPE kml [<!ENTITY a "aaaa">]><kml>&a;</kml>'),
+        ("m.kml", b"<kml><Placemark><LineString><coordinates></coordinates></LineString></Placemark></kml>"),
+        ("m.kml", b"<kml><Placemark><LineString><coordinates>3.7,51.0,10"),
+        ("m.gpx", b"<gpx><trk></trk></gpx>"),
+        ("m.gpx", b'<gpx><trk><trkseg><trkpt lat="99" lon="3.7"/></trkseg></trk></gpx>'),
+        ("m.geojson", b'{"type": "Feature", "geometry": {"type": "Polygon", "coordinates": []}}'),
+        ("m.geojson", b'{"type": "LineString", "coordinates": [[3.7, 51.0, 10]]}'),
+        ("m.geojson", b'{"type": "LineString", "coordinates": [[3.7, 51.0], [3.7]]}'),
+        ("m.bin", bytes(range(256)) * 4), ("m.txt", b""), ("m.svg", b"<svg></svg>"),
+    ]
+
+
 def categories(info: dict[str, Any]) -> dict[str, list[tuple[str, str, dict[str, Any]]]]:
     """``{category: [(method, url, httpx kwargs), ...]}``."""
     mid = info["map_id"]
@@ -146,6 +232,12 @@ def categories(info: dict[str, Any]) -> dict[str, list[tuple[str, str, dict[str,
             ("GET", f"/v1/maps/{mid}/slice.tif?band=lte1800&agl=30&amsl=40", {}),
             ("GET", f"/v1/maps/{mid}/slice.tif?band=lte1800&amsl=1e9", {}),
         ],
+        "zone files (POST /v1/zones)": [("POST", "/v1/zones", {"content": body, "headers": J})
+                                        for body in bad_zone_files()],
+        "mission files (POST /v1/routes/check)": [
+            ("POST", "/v1/routes/check", {"files": {"file": (name, body)},
+                                          "data": {"map": mid, "band": "lte1800"}})
+            for name, body in bad_mission_files()],
         "auth": [
             ("GET", "/v1/cities", {"headers": {"X-API-Key": ""}}),
             ("GET", "/v1/cities", {"headers": {"X-API-Key": "wrong-key-but-long-enough"}}),

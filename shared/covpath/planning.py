@@ -269,13 +269,16 @@ def run_planner(
 
 
 def flight_seconds(path: PlannedPath) -> float:
-    """The flight time of ``path`` as the operational intent counts it (:mod:`covpath.formats.intent`):
-    the climb at the start and the descent at the goal at ``CLIMB_MPS``, the 3D length at the mission's
-    speed (the planned nodes' length, at least the mission's)."""
-    from covpath.formats.intent import CLIMB_MPS
+    """The flight time of ``path`` as the vehicle flies it (:func:`covpath.vehicle.fly` with
+    ``mission.vehicle``): take-off from the ground, the mission's waypoints (every node when it has no
+    mission), landing."""
+    from covpath.vehicle import VEHICLES, fly
 
-    return (float(path.agl[0]) + float(path.agl[-1])) / CLIMB_MPS + float(path.distance_m[-1]) / float(
-        path.request.mission.speed_mps)
+    opts = path.request.mission
+    nodes = path.mission.nodes if path.mission is not None else np.arange(path.n_nodes)
+    pts = np.stack([path.x[nodes], path.y[nodes], path.amsl[nodes]], axis=1)
+    ground0, ground1 = float(path.amsl[0] - path.agl[0]), float(path.amsl[-1] - path.agl[-1])
+    return fly(pts, opts.speed_mps, VEHICLES[opts.vehicle], ground0, ground1, 50.0, 60.0).duration_s
 
 
 def _window(req: PlanRequest, seconds: float) -> tuple[datetime | None, datetime | None]:

@@ -20,6 +20,7 @@ from covpath.city import CONTENT_ID, Frozen
 from covpath.errors import InvalidInput
 from covpath.planners import PLANNERS, PlannerSpec
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints
+from covpath.vehicle import VehicleName
 
 PLAN_VERSION = "2"
 """Bumped whenever a change alters planned paths; part of every cache key."""
@@ -74,8 +75,9 @@ class MissionOptions(Frozen):
     the cruise speed the mission sets; ``end``: what the vehicle does at the goal (``land``, ``rtl``:
     return to launch, ``hover``: nothing). For the ASTM F3548 operational intent
     (:mod:`covpath.formats.intent`): ``departure`` (take-off time, with a time zone), the buffers around
-    the flight (``lateral_buffer_m``, ``vertical_buffer_m``, ``time_buffer_s``) and the flight time
-    ``volume_s`` one 4D volume covers."""
+    the flight (``lateral_buffer_m``, ``vertical_buffer_m``, ``time_buffer_s``), the flight time
+    ``volume_s`` one 4D volume covers, and the ``vehicle`` profile that times the flight
+    (:data:`covpath.vehicle.VEHICLES`: ``px4-multirotor``, ``ardupilot-copter``, ``dji``)."""
 
     tolerance_m: Annotated[float, Field(ge=0.0, le=100.0, allow_inf_nan=False)] = 2.0
     max_items: Annotated[int, Field(ge=2, le=100_000)] = 500
@@ -86,6 +88,7 @@ class MissionOptions(Frozen):
     vertical_buffer_m: Annotated[float, Field(ge=0.0, le=500.0, allow_inf_nan=False)] = 10.0
     time_buffer_s: Annotated[float, Field(ge=0.0, le=3600.0, allow_inf_nan=False)] = 30.0
     volume_s: Annotated[float, Field(gt=0.0, le=3600.0, allow_inf_nan=False)] = 60.0
+    vehicle: VehicleName = "px4-multirotor"
 
     @model_validator(mode="after")
     def _plausible_departure(self) -> MissionOptions:

@@ -274,3 +274,37 @@ def test_an_intent_needs_a_landing_and_volumes_stay_short(planned: PlannedPath, 
 
     spans = [when(v["time_end"]) - when(v["time_start"]) for v in doc["volumes"]]
     assert max(s.total_seconds() for s in spans) <= 4.0 + 1e-3
+
+
+@pytest.mark.parametrize("vehicle", ["px4-multirotor", "ardupilot-copter", "dji"])
+def test_every_moment_of_the_flight_is_inside_its_intent(planned: PlannedPath, small_map: CoverageMap,
+                                                         with_geoid: str, vehicle: str) -> None:
+    """The flight as each vehicle profile flies it (take-off, accelerations, stops or turns, landing),
+    sampled every metre and half second, lies inside one of its volumes at every sample's time, with no
+    time buffer at all (the windows rounded outwards to the millisecond)."""
+    from datetime import UTC, datetime, timedelta
+
+    from shapely.geometry import Point, Polygon
+
+    from covpath.crs import to_lonlat
+    from covpath.formats import intent
+
+    dep = datetime(2026, 12, 17, 9, 30, 0, 123456, tzinfo=UTC)
+    p = replan(planned, small_map, departure=dep, volume_s=10.0, lateral_buffer_m=2.0, vertical_buffer_m=0.5,
+               time_buffer_s=0.0, vehicle=vehicle)
+    doc = json.loads(formats.render(p, "intent"))
+
+    def when(v: dict) -> datetime:
+        return datetime.fromisoformat(v["value"].replace("Z", "+00:00"))
+
+    vols = [(Polygon([(q["lng"], q["lat"]) for q in v["volume"]["outline_polygon"]["vertices"]]),
+             v["volume"]["altitude_lower"]["value"], v["volume"]["altitude_upper"]["value"],
+             when(v["time_start"]), when(v["time_end"])) for v in doc["volumes"]]
+    x, y, h, t, node = intent.timeline(p)
+    lon, lat = to_lonlat(31370, x, y)
+    assert node[0] == -1 and node[-1] == -1 and (node >= 0).sum() == len(p.mission_nodes())
+    for a, b, z, s in zip(lon, lat, h, t, strict=True):
+        at = dep + timedelta(seconds=float(s))
+        assert any(poly.contains(Point(a, b)) and lo <= z <= hi and t0 <= at <= t1
+                   for poly, lo, hi, t0, t1 in vols), (a, b, z, at)
+    assert vols[-1][4] >= dep + timedelta(seconds=float(t[-1]))  # the landing, not 1 ms outside
