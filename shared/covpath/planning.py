@@ -28,6 +28,7 @@ the map's vertical datum (AMSL for real data); a requested altitude is snapped t
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from datetime import datetime, timedelta
@@ -193,20 +194,33 @@ def plan_profile(cmap: CoverageMap, req: PlanRequest, airspace: Airspace | None 
 
 
 _LEVELS: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+_ZONE_LEVELS: OrderedDict[tuple[str, str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
 
 
 def level_rasters(
     cmap: CoverageMap, constraints: FlightConstraints = DEFAULT_CONSTRAINTS, airspace: Airspace | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(ground, lo, hi)`` of every area pixel (:func:`~covpath.planners._search.area_levels`), with the
-    zones of ``airspace`` taken out, cached per map, constraints and zones (about 5 MB for a 1 km^2
-    area)."""
-    key = (cmap.map_id, constraints.model_dump_json() + (airspace.key if airspace else ""))
+    """``(ground, lo, hi)`` of every area pixel (:func:`~covpath.planners._search.area_levels`), cached per
+    map and constraints (about 5 MB for a 1 km^2 area); with ``airspace``, those rasters with its zones
+    taken out (:meth:`~covpath.airspace.space.Airspace.apply_levels`), the last 8 kept."""
+    a = cmap.area
+    if airspace:  # the zones taken out of the map's own rasters, window by window (~ms a zone)
+        zkey = (cmap.map_id, constraints.model_dump_json(), airspace.key)
+        got = _ZONE_LEVELS.get(zkey)
+        if got is None:
+            ground, lo, hi = level_rasters(cmap, constraints)
+            lo, hi = airspace.apply_levels(lo, hi, cmap.z, (a.row0, a.col0))
+            got = _ZONE_LEVELS[zkey] = (ground, lo, hi)
+            while len(_ZONE_LEVELS) > 8:
+                _ZONE_LEVELS.popitem(last=False)
+        else:
+            _ZONE_LEVELS.move_to_end(zkey)
+        return got
+    key = (cmap.map_id, constraints.model_dump_json())
     got = _LEVELS.get(key)
     if got is None:
-        a = cmap.area
-        got = area_levels(lambda c, r: cmap.column_limits(c, r, constraints, airspace), cmap.z,
-                          (a.row0, a.col0), a.shape)
+        got = area_levels(lambda c, r: cmap.column_limits(c, r, constraints), cmap.z, (a.row0, a.col0),
+                          a.shape)
         if len(_LEVELS) > 8:
             _LEVELS.clear()
         _LEVELS[key] = got

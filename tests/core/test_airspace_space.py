@@ -176,3 +176,32 @@ def test_a_given_route_is_followed(small_map: CoverageMap) -> None:
         assert p.metrics["airspace"]["route"] == [[round(vx, 2), round(vy, 2)]]
         if planner == "caastar":  # on the route's profile: passes through the route point
             assert np.min(np.hypot(p.x - vx, p.y - vy)) < 1.0
+
+
+def test_level_rasters_with_zones_keep_only_levels_outside_them(small_map: CoverageMap) -> None:
+    from covpath.planning import level_rasters
+
+    city = small_map.city
+    c, r = centre(small_map)
+    zones = (box(city, "a", c, r, 20, lower_m=0, upper_m=35),
+             box(city, "b", c + 30, r, 15, lower_m=50, upper_m=500),
+             box(city, "m", c - 40, r + 20, 10, lower_m=30, upper_m=45))
+    air = compile_airspace(city, [zone_set(city, *zones)], buffer_m=5.0)
+    _g, lo, hi = level_rasters(small_map, airspace=air)
+    a = small_map.area
+    z = small_map.z
+    rows, cols = np.mgrid[a.row0:a.row1, a.col0:a.col1]
+    _g2, _s, f, ce = small_map.column_limits(cols.ravel().astype(float), rows.ravel().astype(float),
+                                             airspace=air)
+    lo_x = np.searchsorted(z, f, side="left").reshape(lo.shape)
+    hi_x = (np.searchsorted(z, ce, side="right") - 1).reshape(lo.shape)
+    open_ = lo <= hi
+    assert np.all(lo_x[open_] <= lo[open_]) and np.all(hi[open_] <= hi_x[open_])  # a subset of the exact
+    open_x = lo_x <= hi_x
+    assert not (open_ & ~open_x).any() and (open_ == open_x).mean() > 0.999
+    assert (lo[open_] == lo_x[open_]).mean() > 0.999 and (hi[open_] == hi_x[open_]).mean() > 0.999
+    for k in np.flatnonzero(open_.ravel())[::97]:  # no kept level inside a zone (exact shapes)
+        i, j = divmod(int(k), lo.shape[1])
+        levels = z[lo[i, j] : hi[i, j] + 1]
+        at = (np.full(levels.shape, cols[i, j], float), np.full(levels.shape, rows[i, j], float))
+        assert not air.violations(*at, levels)

@@ -144,6 +144,38 @@ class Airspace:
             closed[k[floor[k] > ceiling[k]]] = j
         return floor, ceiling, closed
 
+    def apply_levels(self, lo: np.ndarray, hi: np.ndarray, z: np.ndarray,
+                     origin: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """Feasible level rasters ``lo``/``hi`` (of levels ``z``; raster pixel ``(0, 0)`` at city pixel
+        ``origin = (row0, col0)``) with the zones taken out: :meth:`apply` on each zone's own window only,
+        with each column's limits taken at its levels (``z[lo]``, ``z[hi]``), so only levels outside
+        every zone stay (the same levels as :meth:`apply` on the exact limits, up to a zone limit lying
+        between a column's exact floor and its first level, where this keeps fewer)."""
+        lo = np.array(lo, copy=True)
+        hi = np.array(hi, copy=True)
+        row0, col0 = origin
+        ny, nx = lo.shape
+        top = len(z) - 1
+        for pz in self.zones:
+            h, w = pz.mask.shape
+            r0, r1 = max(pz.r0, row0), min(pz.r0 + h, row0 + ny)
+            c0, c1 = max(pz.c0, col0), min(pz.c0 + w, col0 + nx)
+            if r0 >= r1 or c0 >= c1:
+                continue
+            sub = (slice(r0 - row0, r1 - row0), slice(c0 - col0, c1 - col0))
+            L, H = lo[sub], hi[sub]
+            m = pz.mask[r0 - pz.r0 : r1 - pz.r0, c0 - pz.c0 : c1 - pz.c0] & (L <= H)
+            if not m.any():
+                continue
+            rr, cc = np.nonzero(m)
+            f = z[np.clip(L[rr, cc], 0, top)].astype(np.float32)
+            c = z[np.clip(H[rr, cc], 0, top)].astype(np.float32)
+            one = Airspace((pz,), buffer_m=self.buffer_m)
+            f2, c2, _ = one.apply((cc + c0).astype(np.float64), (rr + r0).astype(np.float64), f, c)
+            L[rr, cc] = np.searchsorted(z, f2, side="left")
+            H[rr, cc] = np.searchsorted(z, c2, side="right") - 1
+        return lo, hi
+
     def violations(self, cols: np.ndarray, rows: np.ndarray, z: np.ndarray,
                    buffered: bool = False) -> list[tuple[int, PlacedZone]]:
         """``(point index, zone)`` for every grid point ``(cols, rows)`` at altitude ``z`` that lies inside
