@@ -312,10 +312,12 @@ def _zone_sets(req: PlanRequest, zone_sets: Sequence[tuple[str, ZoneSet]]) -> li
 
 
 def plan(cmap: CoverageMap, req: PlanRequest, max_search_nodes: int | None = None,
-         zone_sets: Sequence[tuple[str, ZoneSet]] = ()) -> PlannedPath:
+         zone_sets: Sequence[tuple[str, ZoneSet]] = (),
+         obstacles: Sequence[tuple[str, ZoneSet]] = ()) -> PlannedPath:
     """Plan ``req`` on ``cmap`` (see the module docstring); ``max_search_nodes`` bounds the estimated work
     of a 3D search (:func:`plan_space`); ``zone_sets``: ``(id, set)`` of the zone sets ``req.zones``
-    names (:meth:`covpath.store.Store.get_zones`).
+    names (:meth:`covpath.store.Store.get_zones`); ``obstacles``: more zone sets that count as if named
+    (the other flights of a fleet, :mod:`covpath.fleet`).
 
     With zones and a departure time, a time-limited zone counts when it is active at some instant of the
     flight, from departure minus ``time_buffer_s`` to the landing plus ``time_buffer_s``: the flight time
@@ -336,7 +338,7 @@ def plan(cmap: CoverageMap, req: PlanRequest, max_search_nodes: int | None = Non
         A 3D search over ``max_search_nodes`` (field ``params.corridor_width_m``).
     """
     t0 = time.perf_counter()
-    sets = _zone_sets(req, zone_sets)
+    sets = [*_zone_sets(req, zone_sets), *obstacles]
     if not sets:
         return _plan_once(cmap, req, max_search_nodes, None, t0)
     a, b = cmap.locate(req.start, "start"), cmap.locate(req.goal, "goal")

@@ -59,6 +59,24 @@ DEFAULT_BUFFER_M = 10.0
 __all__ = ["DEFAULT_BUFFER_M", "Airspace", "PlacedZone", "compile_airspace"]
 
 
+def _cut(f: np.ndarray, c: np.ndarray, lo: np.ndarray, up: np.ndarray
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(floor, ceiling, closed)``: the intervals ``[f, c]`` with the zone's ``[lo, up]`` taken out (the
+    module docstring's four cases); ``closed``: the columns the zone closes."""
+    touch = (up >= f) & (lo <= c) & (f <= c)
+    shut = touch & (lo <= f) & (up >= c)
+    above = touch & ~shut & (lo <= f)
+    below = touch & ~shut & ~above & (up >= c)
+    middle = touch & ~shut & ~above & ~below
+    fits_below = lo - EPS - f >= 1.0  # room for a 1 m level between the floor and the zone
+    below |= middle & fits_below
+    above |= middle & ~fits_below
+    f2 = np.where(above, up + EPS, f)
+    c2 = np.where(below, lo - EPS, c)
+    f2 = np.where(shut, np.maximum(f2, c2 + 1.0), f2)
+    return f2.astype(np.float32), c2.astype(np.float32), shut
+
+
 @dataclass(frozen=True)
 class PlacedZone:
     """One enforced zone on the grid: pixel window ``[r0, r0 + h) x [c0, c0 + w)`` of the city, the
@@ -126,22 +144,12 @@ class Airspace:
         rows = np.asarray(rows, np.float64)
         for j, pz in enumerate(self.zones):
             hit, lo, up = pz.at(cols, rows)
-            k = np.flatnonzero(hit & (up >= floor) & (lo <= ceiling) & (floor <= ceiling))
+            k = np.flatnonzero(hit)
             if not k.size:
                 continue
-            f, c, lo_k, up_k = floor[k], ceiling[k], lo[k], up[k]
-            shut = (lo_k <= f) & (up_k >= c)
-            above = ~shut & (lo_k <= f)
-            below = ~shut & ~above & (up_k >= c)
-            middle = ~shut & ~above & ~below
-            fits_below = lo_k - EPS - f >= 1.0  # room for a 1 m level between the floor and the zone
-            below |= middle & fits_below
-            above |= middle & ~fits_below
-            f = np.where(above, up_k + EPS, f)
-            c = np.where(below, lo_k - EPS, c)
-            f = np.where(shut, np.maximum(f, c + 1.0), f)
+            f, c, shut = _cut(floor[k], ceiling[k], lo[k], up[k])
             floor[k], ceiling[k] = f, c
-            closed[k[floor[k] > ceiling[k]]] = j
+            closed[k[shut]] = j
         return floor, ceiling, closed
 
     def apply_levels(self, lo: np.ndarray, hi: np.ndarray, z: np.ndarray,
@@ -168,10 +176,10 @@ class Airspace:
             if not m.any():
                 continue
             rr, cc = np.nonzero(m)
+            zr, zc = rr + r0 - pz.r0, cc + c0 - pz.c0
             f = z[np.clip(L[rr, cc], 0, top)].astype(np.float32)
             c = z[np.clip(H[rr, cc], 0, top)].astype(np.float32)
-            one = Airspace((pz,), buffer_m=self.buffer_m)
-            f2, c2, _ = one.apply((cc + c0).astype(np.float64), (rr + r0).astype(np.float64), f, c)
+            f2, c2, _shut = _cut(f, c, pz.lower[zr, zc], pz.upper[zr, zc])
             L[rr, cc] = np.searchsorted(z, f2, side="left")
             H[rr, cc] = np.searchsorted(z, c2, side="right") - 1
         return lo, hi
@@ -262,7 +270,8 @@ plan only checks which zones count for its flight (~20 ms for 20 zones otherwise
 def _place(city: City, set_id: str, zs: ZoneSet, zone: Zone, buffer_m: float,
            where: str) -> PlacedZone | None:
     """``zone`` on ``city``'s grid (``None`` when it is off the map), cached."""
-    key = (city.city_id, set_id, zone.id, buffer_m, geoid.available() is not None)
+    wgs84 = "WGS84" in (zone.lower_ref, zone.upper_ref)
+    key = (city.city_id, set_id, zone.id, buffer_m, wgs84 and geoid.available() is not None)
     if key in _PLACED:
         _PLACED.move_to_end(key)
         return _PLACED[key]
