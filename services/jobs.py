@@ -297,6 +297,7 @@ PROCESS_TITLES = {
     "build-map": "Build a 3D SINR coverage map",
     "plan-path": "Plan one coverage-aware UAV path",
     "plan-batch": "Plan a batch of paths",
+    "plan-fleet": "Plan a fleet: many missions deconflicted in 4D",
 }
 
 

@@ -94,8 +94,13 @@ def path_job(cache_key: str) -> str:
 
 
 def result(job_id: str) -> str:
-    """The result document of a batch job."""
+    """The result document of a batch or fleet job."""
     return f"{PREFIX}:result:{job_id}"
+
+
+def fleet_zip(job_id: str, fmt: str) -> str:
+    """A fleet job's missions as a ZIP in format ``fmt``."""
+    return f"{PREFIX}:result:{job_id}:zip:{fmt}"
 
 
 def query(query_key: str) -> str:

@@ -59,6 +59,7 @@ class Settings(BaseSettings):
     max_body_bytes: Annotated[int, Field(ge=1024)] = 1 * MiB
     max_upload_bytes: Annotated[int, Field(ge=1024)] = 64 * MiB
     max_batch: Annotated[int, Field(ge=1, le=100_000, description="requests per batch")] = 1000
+    max_fleet: Annotated[int, Field(ge=1, le=500, description="missions per fleet job")] = 500
     path_wait_s: Annotated[float, Field(ge=0.0, le=60.0, description="sync wait for a new path")] = 2.0
     query_wait_s: Annotated[float, Field(gt=0.0, le=300.0, description="wait for a point/slice")] = 30.0
 

@@ -19,7 +19,19 @@ from services.api import errors, openapi
 from services.api.deps import Services, require_api_key
 from services.api.limits import BodySizeLimit
 from services.api.metrics import MetricsMiddleware
-from services.api.routes import catalog, cities, health, jobs, maps, paths, processes, routes, ui, zones
+from services.api.routes import (
+    catalog,
+    cities,
+    fleets,
+    health,
+    jobs,
+    maps,
+    paths,
+    processes,
+    routes,
+    ui,
+    zones,
+)
 from services.settings import Settings, get_settings
 
 DESCRIPTION = """
@@ -41,6 +53,7 @@ TAGS = [
     {"name": "paths", "description": "Coverage-aware UAV paths"},
     {"name": "airspace", "description": "Geozones (ED-269, GeoJSON, ASTM F3548) and checks of missions "
                                         "planned elsewhere"},
+    {"name": "fleets", "description": "Many missions deconflicted in 4D, with their F3548 intents"},
     {"name": "jobs", "description": "Asynchronous jobs (OGC API - Processes)"},
     {"name": "processes", "description": "OGC API - Processes discovery and execution over the jobs"},
     {"name": "operations", "description": "Health, readiness and metrics"},
@@ -94,6 +107,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(jobs.router, prefix="/v1/jobs", tags=["jobs"], dependencies=v1)
     app.include_router(zones.router, prefix="/v1/zones", tags=["airspace"], dependencies=v1)
     app.include_router(routes.router, prefix="/v1/routes", tags=["airspace"], dependencies=v1)
+    app.include_router(fleets.router, prefix="/v1/fleets", tags=["fleets"], dependencies=v1)
     app.include_router(catalog.router, prefix="/v1", tags=["paths"], dependencies=v1)
     app.include_router(processes.router, prefix="/v1/processes", tags=["processes"], dependencies=v1)
     app.include_router(processes.landing, dependencies=v1)

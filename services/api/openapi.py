@@ -44,6 +44,7 @@ RESPONSES: dict[str, dict[int, type[BaseModel]]] = {
     "create_zone_set": {200: m.ZoneSetInfo, 201: m.ZoneSetInfo},
     "check_route": {200: m.RouteCheck},
     "repair_route": {200: m.RouteRepair},
+    "plan_fleet": {201: m.StatusInfo},
 }
 """Operation id -> status -> the model of its answer."""
 MEDIA = {("plan_path", 200): "application/geo+json"}

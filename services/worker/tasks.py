@@ -456,6 +456,54 @@ def plan_batch(self: Task, job_id: str, items: list[dict[str, Any]]) -> str:
     return "ok"
 
 
+_FLEETS: dict[str, Any] = {}
+"""The last fleet results this worker planned, by job id (re-planning from one reuses its flights)."""
+
+
+@_task(queue.PLAN_FLEET, soft_time_limit=get_settings().batch_time_limit_s)
+def plan_fleet(self: Task, job_id: str, map_id: str, request: dict[str, Any], zips: list[str],
+               previous: str | None = None) -> str:
+    """Deconflict a fleet (:func:`covpath.fleet.plan_fleet`); the result is the fleet document
+    (:func:`covpath.fleet.output.fleet_document`), and a ZIP of its missions per format of ``zips``. With
+    ``previous`` (an earlier fleet job this worker planned), missions whose flight still fits keep it; a
+    job planned by another worker, or forgotten, is planned afresh."""
+    from covpath.fleet import FleetRequest
+    from covpath.fleet import plan_fleet as deconflict
+    from covpath.fleet.output import fleet_document, missions_zip
+
+    jobs = R.jobs
+    if not jobs.is_live(job_id):
+        return "skipped"
+    req = FleetRequest.model_validate(request)
+    jobs.start(job_id, message=f"planning {len(req.missions)} missions")
+    s = get_settings()
+    try:
+        cmap = R.hot.get(map_id, req.band)
+        last = [0]
+
+        def progress(done: int, total: int) -> None:
+            pct = int(100 * done / total)
+            if pct >= last[0] + 5:
+                last[0] = pct
+                jobs.progress(job_id, pct)
+
+        res = deconflict(cmap, req, zone_sets(req.zones), _FLEETS.get(previous or ""), progress)
+        doc = fleet_document(cmap, res)
+        for fmt in zips:
+            R.redis.set(keys.fleet_zip(job_id, fmt), missions_zip(res, fmt), ex=s.job_ttl_s)
+    except CovpathError as e:
+        jobs.fail(job_id, error_record(e))
+        return "failed"
+    _FLEETS[job_id] = res
+    while len(_FLEETS) > 8:
+        _FLEETS.pop(next(iter(_FLEETS)))
+    R.redis.set(keys.result(job_id), json.dumps(doc).encode(), ex=s.job_ttl_s)
+    sm = doc["summary"]
+    jobs.succeed(job_id, result_key=job_id, message=f"{sm['planned']} of {sm['missions']} missions planned, "
+                                                     f"{sm['conflicts']} conflicts")
+    return "ok"
+
+
 @_task(queue.RENDER_PATH, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
 def render_path(self: Task, done_key: str, cache_key: str, fmt: str) -> str:
     """Add format ``fmt`` to the cached path ``cache_key``: plan its stored request again (paths are pure

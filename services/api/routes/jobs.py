@@ -76,8 +76,9 @@ async def get_results(job_id: JobIdPath, svc: ServicesDep, format: FormatQuery =
         return h if isinstance(h, Response) else path_response(h, format, ck, "hit")
     body = await svc.redis.get(keys.result(job_id))
     if body is None:
-        raise NotFound("the result has expired; submit the batch again", "jobId")
-    return Response(body, media_type="application/geo+json")
+        raise NotFound("the result has expired; submit the job again", "jobId")
+    media = "application/json" if job.process == "plan-fleet" else "application/geo+json"
+    return Response(body, media_type=media)
 
 
 @router.delete("/{job_id}", summary="Dismiss a job (a running build stops after its current tiles)",

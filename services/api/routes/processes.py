@@ -1,8 +1,9 @@
 """OGC API - Processes (Part 1: Core) discovery over the existing jobs: the landing page, conformance,
 the process list and descriptions, and ``POST /v1/processes/{id}/execution``.
 
-The three processes are the API's own job kinds: ``build-map`` (``POST /v1/maps``), ``plan-path``
-(``POST /v1/paths``) and ``plan-batch`` (``POST /v1/paths/batch``). An execute request's ``inputs`` are
+The four processes are the API's own job kinds: ``build-map`` (``POST /v1/maps``), ``plan-path``
+(``POST /v1/paths``), ``plan-batch`` (``POST /v1/paths/batch``) and ``plan-fleet``
+(``POST /v1/fleets``). An execute request's ``inputs`` are
 exactly the body of that route and the answer is that route's: a job (201 + ``Location:
 /v1/jobs/{id}``), or, for a path ready within the wait or a map already built, the result (200).
 ``Prefer: respond-async`` asks for the job at once. A ``subscriber`` beside ``inputs`` gets the job's
@@ -20,7 +21,8 @@ from fastapi.responses import Response
 
 from covpath.errors import NotFound
 from services.api.deps import CallerDep, ServicesDep
-from services.api.routes import maps, paths
+from services.api.routes import fleets, maps, paths
+from services.api.routes.fleets import FleetBody
 from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, MapRequest, PathRequest
 from services.jobs import PROCESS_TITLES
 
@@ -36,6 +38,7 @@ PROCESSES: dict[str, tuple[type[pydantic.BaseModel], list[str], str]] = {
     "build-map": (MapRequest, ["async-execute"], "POST /v1/maps"),
     "plan-path": (PathRequest, ["sync-execute", "async-execute"], "POST /v1/paths"),
     "plan-batch": (BatchRequest, ["async-execute"], "POST /v1/paths/batch"),
+    "plan-fleet": (FleetBody, ["async-execute"], "POST /v1/fleets"),
 }
 OUTPUTS = {
     "build-map": {"map": {"title": "the map's metadata", "schema": {"type": "object"}}},
@@ -43,6 +46,9 @@ OUTPUTS = {
                            "schema": {"type": "object", "contentMediaType": "application/geo+json"}}},
     "plan-batch": {"paths": {"title": "a GeoJSON FeatureCollection, one Feature per request, in order",
                              "schema": {"type": "object", "contentMediaType": "application/geo+json"}}},
+    "plan-fleet": {"fleet": {"title": "the fleet document: per mission its path, departure, F3548 intent and "
+                                      "price; the cell load; a GeoJSON FeatureCollection with times",
+                             "schema": {"type": "object", "contentMediaType": "application/json"}}},
 }
 
 
@@ -78,7 +84,7 @@ async def conformance() -> dict[str, Any]:
     return {"conformsTo": CONFORMANCE}
 
 
-@router.get("", summary="The processes: build-map, plan-path, plan-batch")
+@router.get("", summary="The processes: build-map, plan-path, plan-batch, plan-fleet")
 async def list_processes() -> dict[str, Any]:
     return {"processes": [_summary(p) for p in PROCESSES],
             "links": [{"href": "/v1/processes", "rel": "self", "type": "application/json"}]}
@@ -137,4 +143,6 @@ async def execute(
         return await maps.build_map(req, svc, caller)
     if pid == "plan-path":
         return await paths.plan_path(req, svc, request, format, prefer)
+    if pid == "plan-fleet":
+        return await fleets.plan_fleet(req, svc, caller)
     return await paths.plan_batch(req, svc, caller)

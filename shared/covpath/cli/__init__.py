@@ -3,11 +3,11 @@
 Commands register themselves in :data:`~covpath.cli._common.COMMANDS` with
 :func:`~covpath.cli._common.command` (:mod:`.maps`: cities and maps; :mod:`.plan`: planning and the
 evaluation; :mod:`.raytrace`: ray-traced validation and calibration; :mod:`.airspace`: geozones and
-checks of missions planned elsewhere); each gets the parsed arguments and returns an exit code.
-Domain errors print ``error: <field>: <reason>`` and exit with status 2; a closed output pipe
-(``covpath maps | head -1``) ends quietly. The store root comes from ``--store`` or ``$COVPATH_STORE``
-(default ``./data/store``); files are written to the current directory unless an option names another
-place.
+checks of missions planned elsewhere; :mod:`.fleet`: fleets); each gets the parsed arguments and
+returns an exit code. Domain errors print ``error: <field>: <reason>`` and exit with status 2; a closed
+output pipe (``covpath maps | head -1``) ends quietly. The store root comes from ``--store`` or
+``$COVPATH_STORE`` (default ``./data/store``); files are written to the current directory unless an
+option names another place.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import os
 import sys
 
 from covpath.cli import airspace as _airspace  # noqa: F401 - registers its commands
+from covpath.cli import fleet as _fleet  # noqa: F401 - registers its commands
 from covpath.cli import maps as _maps  # noqa: F401 - registers its commands
 from covpath.cli import plan as _plan  # noqa: F401 - registers its commands
 from covpath.cli import raytrace as _raytrace  # noqa: F401 - registers its commands

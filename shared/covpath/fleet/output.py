@@ -65,7 +65,8 @@ def fleet_geojson(cmap: CoverageMap, result: FleetResult, every_s: float = 1.0) 
                  for t in fl.t[keep]]
         feats.append({"type": "Feature", "id": res.id,
                       "geometry": {"type": "LineString", "coordinates": coords},
-                      "properties": {"id": res.id, "how": res.how, "departure": times[0], "arrival": times[-1],
+                      "properties": {"id": res.id, "how": res.how, "departure": times[0],
+                                     "arrival": times[-1],
                                      "times": times, "altitude": "AMSL (the map's vertical datum)",
                                      "metrics": {k: v for k, v in res.path.metrics.items()
                                                  if k in ("mean_sinr_db", "outage_probability", "length_m",
