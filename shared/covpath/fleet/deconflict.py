@@ -15,12 +15,14 @@ then id), each against everything accepted before it and the other operators' in
    also the reference its price is measured against;
 2. **delay**: the same path at later departures, every ``departure_step_s`` up to ``latest``, until its
    volumes conflict with none (the path is re-planned where a time-limited zone differs at that time);
-3. **re-route**: at up to :data:`REROUTE_TRIES` departures spread over the window, the path planned
+3. **layer**: the mission planned with its floor raised to each of :data:`LAYERS_AGL` (50, 80 m above
+   the ground: above the flights that cruise low), at each departure of the window;
+4. **re-route**: at up to :data:`REROUTE_TRIES` departures spread over the window, the path planned
    with every volume active during the flight as a forbidden zone (its polygon widened by ``lateral_m``
    + 1 m, its altitudes by ``vertical_m`` + 1 m, its times by ``time_s`` + 1 s, so the new volumes
    cannot touch it): the planners route around it (a detour, or a climb or descent over or under it: a
    change of altitude layer) as they route around any zone;
-4. otherwise the mission is not planned, with the flights whose volumes blocked its departures
+5. otherwise the mission is not planned, with the flights whose volumes blocked its departures
    (``blocked_by``).
 
 With ``max_uavs_per_cell``, a flight is also refused while it would make more than that many UAVs be
@@ -58,10 +60,13 @@ from covpath.path import PlannedPath
 from covpath.request import PlanRequest
 from covpath.vehicle import VEHICLES, Flight, fly
 
-REROUTE_TRIES = 4
+REROUTE_TRIES = 8
 """Departures of the window at which a mission is re-routed around the others, at most."""
+LAYERS_AGL = (50.0, 80.0)
+"""The altitude layers tried (the flight's floor raised to each, m above ground), lowest first."""
 
-__all__ = ["REROUTE_TRIES", "FleetResult", "MissionResult", "Volume", "conflicts", "pieces", "plan_fleet"]
+__all__ = ["LAYERS_AGL", "REROUTE_TRIES", "FleetResult", "MissionResult", "Volume", "conflicts", "pieces",
+           "plan_fleet"]
 
 
 @dataclass(frozen=True)
@@ -126,10 +131,12 @@ class _Index:
         return out
 
 
-def conflicts(volumes: Sequence[Volume]) -> list[tuple[Volume, Volume]]:
-    """Every pair of volumes of different owners that intersect in space, altitude and time."""
+def conflicts(volumes: Sequence[Volume], external: Sequence[Volume] = ()) -> list[tuple[Volume, Volume]]:
+    """Every pair of volumes of different owners that intersect in space, altitude and time, among
+    ``volumes`` and between them and ``external`` (other operators' volumes are not checked against each
+    other: their conflicts are not ours)."""
     idx = _Index()
-    idx.add(volumes)
+    idx.add([*volumes, *external])
     seen = set()
     out = []
     for v, w in idx.hits(volumes):
@@ -142,7 +149,7 @@ def conflicts(volumes: Sequence[Volume]) -> list[tuple[Volume, Volume]]:
 
 @dataclass
 class MissionResult:
-    """What became of one mission: ``status`` ``planned`` (``how``: ``alone``, ``delayed``,
+    """What became of one mission: ``status`` ``planned`` (``how``: ``alone``, ``delayed``, ``layer``,
     ``rerouted``, ``kept`` from a previous run) or ``unplanned`` (``reason``, ``blocked_by``)."""
 
     id: str
@@ -175,11 +182,14 @@ class FleetResult:
         return {r.id: r for r in self.results}
 
 
-def _request(fr: FleetRequest, m: FleetMission, i: int, departure: datetime) -> PlanRequest:
+def _request(fr: FleetRequest, m: FleetMission, i: int, departure: datetime,
+             layer_agl: float | None = None) -> PlanRequest:
     sep = fr.separation
+    cons = fr.constraints
+    if layer_agl is not None:  # cruise in a higher layer: the floor raised to it
+        cons = cons.model_copy(update={"min_agl": max(cons.min_agl, layer_agl)})
     body = {"band": fr.band, "planner": m.planner, "params": m.params, "start": m.start, "goal": m.goal,
-            "route": m.route, "zones": fr.zones, "authorisations": fr.authorisations,
-            "constraints": fr.constraints,
+            "route": m.route, "zones": fr.zones, "authorisations": fr.authorisations, "constraints": cons,
             "mission": {"speed_mps": m.speed_mps, "departure": departure, "vehicle": m.vehicle,
                         "lateral_buffer_m": sep.lateral_m, "vertical_buffer_m": sep.vertical_m,
                         "time_buffer_s": sep.time_s, "volume_s": sep.volume_s, "end": "land"}}
@@ -362,9 +372,11 @@ def _plan_one(cmap: CoverageMap, fr: FleetRequest, m: FleetMission, i: int, stat
     # a previous flight that still fits is kept as it is; a mission refused before stays refused while
     # none of the flights that blocked it changed
     if before is not None and before.status == "planned" and before.path is not None:
-        got = attempt(before.path, before.departure)
-        if got is not None:
+        hits = idx.hits(before.volumes)  # its own volumes as they were: nothing to fly again
+        keys = load.keys(before.departure, before.flight, before.serving)
+        if not hits and load.fits(keys, limit):
             res.alone, res.price = before.alone, before.price
+            got = (before.volumes, before.flight, before.serving)
             return accept("kept", before.path, before.departure, got)
     if before is not None and before.status == "unplanned" and not (set(before.blocked_by) & changed):
         res.how, res.reason, res.blocked_by = "kept", before.reason, before.blocked_by
@@ -405,7 +417,20 @@ def _plan_one(cmap: CoverageMap, fr: FleetRequest, m: FleetMission, i: int, stat
         if got is not None:
             how = "alone" if dep == m.earliest else "delayed"
             return _priced(accept(how, path, dep, got), alone, fl_alone)
-    # 3: re-routed around every flight active meanwhile, at up to REROUTE_TRIES departures spread over the
+    # 3: another altitude layer (one plan a layer), at every departure of the window
+    for layer in LAYERS_AGL:
+        if layer <= fr.constraints.min_agl or layer >= fr.constraints.ceiling_agl:
+            continue
+        try:
+            path = plan(cmap, _request(fr, m, i, m.earliest, layer), zone_sets=static)
+            res.plans += 1
+        except CovpathError:
+            continue
+        for dep in departures:
+            got = attempt(path, dep)
+            if got is not None:
+                return _priced(accept("layer", path, dep, got), alone, fl_alone)
+    # 4: re-routed around every flight active meanwhile, at up to REROUTE_TRIES departures spread over the
     # window (each is a plan, where a delay was only a check)
     picks = np.unique(np.linspace(0, len(departures) - 1, min(REROUTE_TRIES, len(departures))).round())
     for dep in (departures[int(k)] for k in picks):

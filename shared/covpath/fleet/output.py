@@ -94,7 +94,7 @@ def fleet_document(cmap: CoverageMap, result: FleetResult) -> dict[str, Any]:
             doc.update({"reason": res.reason, "blocked_by": res.blocked_by, "alone": res.alone})
         missions.append(doc)
     own = [v for r in result.results for v in r.volumes]
-    bad = conflicts([*own, *result.external])
+    bad = conflicts(own, result.external)
     planned = [r for r in result.results if r.status == "planned"]
 
     def stat(key: str) -> dict[str, float] | None:
@@ -106,7 +106,8 @@ def fleet_document(cmap: CoverageMap, result: FleetResult) -> dict[str, Any]:
 
     summary = {"missions": len(result.results), "planned": len(planned),
                "planned_share": round(len(planned) / max(len(result.results), 1), 4),
-               "how": {h: sum(r.how == h for r in planned) for h in ("alone", "delayed", "rerouted", "kept")},
+               "how": {h: sum(r.how == h for r in planned)
+                       for h in ("alone", "delayed", "layer", "rerouted", "kept")},
                "conflicts": len(bad), "volumes": len(own), "external_volumes": len(result.external),
                "delay_s": stat("delay_s"), "length_change_m": stat("length_change_m"),
                "outage_change": stat("outage_change"), "flight_change_s": stat("flight_change_s"),
