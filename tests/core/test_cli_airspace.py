@@ -1,24 +1,41 @@
-"""``covpath zones``, ``plan --zones`` and ``check-route`` (covpath.cli.airspace) as a user runs them."""
+"""``covpath zones``, ``plan --zones``, ``check-route`` and ``evaluate --zones`` (covpath.cli.airspace) as
+a user runs them (the CLI's entry in this process: tests/core/test_cli.py runs the installed script)."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
-import subprocess
-import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from covpath.cli import main
 from covpath.coverage import CoverageMap
 from covpath.crs import to_lonlat
 from covpath.store import Store
 
 
-def run(*args: str, store: Store, cwd: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "COVPATH_STORE": store.url}
-    return subprocess.run([sys.executable, "-m", "covpath.cli", *args], capture_output=True, text=True,
-                          env=env, timeout=300, cwd=cwd)
+@dataclass
+class Ran:
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def run(*args: str, store: Store, cwd: Path) -> Ran:
+    """``covpath ARGS`` in this process (the CLI's own entry, :func:`covpath.cli.main`), in ``cwd``."""
+    out, err = io.StringIO(), io.StringIO()
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main(["--store", store.url, *args])
+    finally:
+        os.chdir(old)
+    return Ran(code, out.getvalue(), err.getvalue())
 
 
 def test_zones_plan_around_check_and_repair(small_store: Store, small_map: CoverageMap,

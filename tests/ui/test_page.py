@@ -380,6 +380,30 @@ def test_zones_drawn_planned_around_and_a_mission_checked(page: Any, ui_client: 
     assert js(page, "window.covpathState.lastDownload").startswith("repaired-caa3d-")
 
 
+def test_a_fleet_with_its_time_slider(page: Any, ui_map: dict[str, Any], tmp_path: Path) -> None:
+    from selenium.webdriver.common.by import By
+
+    s, g = pair(ui_map, 0.15)
+    a, b = lonlat(s), lonlat(g)
+    t0 = "2026-06-01T10:00:00Z"
+    fleet = {"band": "lte1800", "departure_step_s": 30, "missions": [
+        {"id": "north", "start": a, "goal": b, "earliest": t0, "latest": "2026-06-01T10:10:00Z",
+         "priority": 1},
+        {"id": "south", "start": b, "goal": a, "earliest": t0, "latest": "2026-06-01T10:10:00Z"}]}
+    (tmp_path / "fleet.json").write_text(json.dumps(fleet))
+    page.find_element(By.ID, "fleet-file").send_keys(str(tmp_path / "fleet.json"))
+    page.find_element(By.ID, "plan-fleet").click()
+    wait_for(lambda: js(page, "window.covpathState.fleet && window.covpathState.busy === 0"), 90, "the fleet")
+    assert not page.find_element(By.ID, "error").is_displayed(), page.find_element(By.ID, "error").text
+    summary = js(page, "window.covpathState.fleet.summary")
+    assert summary["planned"] == 2 and summary["conflicts"] == 0
+    assert "2 of 2 missions planned" in page.find_element(By.ID, "fleet-status").text
+    page.execute_script("const s = document.getElementById('fleet-time'); s.value = 30;"
+                        " s.dispatchEvent(new Event('input'));")
+    assert js(page, "window.covpathState.fleet.airborne") >= 1
+    assert "airborne" in page.find_element(By.ID, "fleet-clock").text
+
+
 def test_upload_a_city_and_watch_its_build(page: Any, ui_client: httpx.Client, tmp_path: Path) -> None:
     from selenium.webdriver.common.by import By
 

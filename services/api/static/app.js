@@ -20,7 +20,8 @@ const state = {
   lastRequest: null, lastError: null, job: null, busy: 0, formats: [], tilesLoaded: 0,
 };
 window.covpathState = state;
-const leaf = { map: null, base: null, data: null, sites: null, paths: null, marks: null, zones: null, check: null };
+const leaf = { map: null, base: null, data: null, sites: null, paths: null, marks: null, zones: null, check: null,
+  fleet: null, fleetNow: null };
 window.covpathLeaflet = leaf;
 
 const $ = (id) => document.getElementById(id);
@@ -106,6 +107,8 @@ function initMap() {
   leaf.marks = L.layerGroup().addTo(leaf.map);
   leaf.zones = L.layerGroup().addTo(leaf.map);
   leaf.check = L.layerGroup().addTo(leaf.map);
+  leaf.fleet = L.layerGroup().addTo(leaf.map);
+  leaf.fleetNow = L.layerGroup().addTo(leaf.map);
   leaf.map.setView([0, 0], 2);
   leaf.map.on("click", onMapClick);
   leaf.map.on("mousemove", (e) => {
@@ -778,6 +781,77 @@ async function repairMission() {
   });
 }
 
+// -- fleets: POST /v1/fleets, then the paths with a time slider (who is where when) ---------------------------
+async function planFleet(ev) {
+  ev.preventDefault();
+  clearError();
+  const f = $("fleet-file").files[0];
+  if (!f) { showError(new Error("choose a fleet file first (JSON: band, missions, ...)"), "Planning the fleet"); return; }
+  if (!state.map) { showError(new Error("select or build a map first"), "Planning the fleet"); return; }
+  await guarded("Planning the fleet", async () => {
+    let body;
+    try { body = JSON.parse(await f.text()); } catch (e) { throw new Error(`${f.name} is not JSON: ${e.message}`); }
+    body.map = state.map.map_id;
+    body.band = body.band || state.band;
+    const zones = $("zones-select").value;
+    if (zones) body.zones = [...new Set([...(body.zones || []), zones])];
+    const r = await api("/v1/fleets", { method: "POST", json: body });
+    const loc = r.headers.get("Location");
+    for (;;) {
+      const job = await apiJson(loc);
+      $("fleet-status").textContent = `${job.status} ${job.progress} %`;
+      if (job.status === "successful") break;
+      if (job.status === "failed" || job.status === "dismissed") {
+        throw new ApiError(422, job.error || { title: `The fleet ${job.status}`, detail: job.message });
+      }
+      await new Promise((ok) => setTimeout(ok, 400));
+    }
+    const doc = await apiJson(`${loc}/results`);
+    drawFleet(doc);
+  });
+}
+
+function drawFleet(doc) {
+  leaf.fleet.clearLayers();
+  const feats = doc.geojson.features;
+  const colour = (k) => ["#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02", "#a6761d"][k % 7];
+  const flights = feats.map((f, k) => {
+    const ll = f.geometry.coordinates.map(([lon, lat]) => [lat, lon]);
+    L.polyline(ll, { color: colour(k), weight: 2, opacity: 0.6 }).bindTooltip(`${f.properties.id} (${f.properties.how}), ` +
+      `${f.properties.departure.slice(11, 19)}-${f.properties.arrival.slice(11, 19)} UTC`).addTo(leaf.fleet);
+    return { id: f.properties.id, ll, t: f.properties.times.map((x) => Date.parse(x)), colour: colour(k) };
+  });
+  const t0 = Math.min(...flights.map((f) => f.t[0])), t1 = Math.max(...flights.map((f) => f.t[f.t.length - 1]));
+  state.fleet = { flights, t0, t1, summary: doc.summary, airborne: 0 };
+  const slider = $("fleet-time");
+  slider.min = "0"; slider.max = String(Math.round((t1 - t0) / 1000)); slider.value = "0"; slider.disabled = false;
+  const sm = doc.summary;
+  $("fleet-status").textContent = `${sm.planned} of ${sm.missions} missions planned (alone ${sm.how.alone}, delayed ` +
+    `${sm.how.delayed}, layer ${sm.how.layer}, re-routed ${sm.how.rerouted}), ${sm.conflicts} conflicts`;
+  fleetAt(0);
+}
+
+// Every flight airborne at `sec` seconds after the first departure, as a dot where it is then.
+function fleetAt(sec) {
+  leaf.fleetNow.clearLayers();
+  const F = state.fleet;
+  if (!F) return;
+  const now = F.t0 + 1000 * sec;
+  let airborne = 0;
+  for (const f of F.flights) {
+    if (now < f.t[0] || now > f.t[f.t.length - 1]) continue;
+    let i = 1;
+    while (i < f.t.length - 1 && f.t[i] < now) i++;
+    const a = (now - f.t[i - 1]) / Math.max(f.t[i] - f.t[i - 1], 1);
+    const p = [f.ll[i - 1][0] + a * (f.ll[i][0] - f.ll[i - 1][0]), f.ll[i - 1][1] + a * (f.ll[i][1] - f.ll[i - 1][1])];
+    L.circleMarker(p, { radius: 6, color: "#000", weight: 1, fillColor: f.colour, fillOpacity: 1 })
+      .bindTooltip(f.id).addTo(leaf.fleetNow);
+    airborne++;
+  }
+  F.airborne = airborne;
+  $("fleet-clock").textContent = `${new Date(now).toISOString().slice(11, 19)} UTC: ${airborne} airborne`;
+}
+
 // -- wiring ---------------------------------------------------------------------------------------------
 function init() {
   initMap();
@@ -812,6 +886,8 @@ function init() {
   $("departure").addEventListener("change", () => guarded("Drawing zones", drawZones));
   $("check-form").addEventListener("submit", checkMission);
   $("repair-mission").addEventListener("click", repairMission);
+  $("fleet-form").addEventListener("submit", planFleet);
+  $("fleet-time").addEventListener("input", () => fleetAt(Number($("fleet-time").value)));
   Promise.all([loadCatalog(), loadCities(), loadMaps(), loadZoneSets()]).then(() => { state.ready = true; });
 }
 
