@@ -278,7 +278,7 @@ def test_ogc_processes_discovery_and_execution(client: httpx.Client, built: dict
     conf = client.get("/v1/conformance").json()["conformsTo"]
     assert "http://www.opengis.net/spec/ogcapi-processes-1/1.0/conf/core" in conf
     procs = {p["id"]: p for p in client.get("/v1/processes").json()["processes"]}
-    assert sorted(procs) == ["build-map", "plan-batch", "plan-path"]
+    assert sorted(procs) == ["build-map", "plan-batch", "plan-fleet", "plan-path"]
     assert procs["plan-path"]["jobControlOptions"] == ["sync-execute", "async-execute"]
     desc = client.get("/v1/processes/plan-path").json()
     assert desc["inputs"]["band"]["minOccurs"] == 1 and "path" in desc["outputs"]
