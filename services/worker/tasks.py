@@ -23,7 +23,7 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import redis
@@ -596,6 +596,15 @@ def _mission(body: dict[str, Any]) -> Any:  # noqa: ANN401 - covpath.loaders.mis
                    speed_mps=body.get("speed_mps"), notes=tuple(body.get("notes", ())))
 
 
+def _answer_json(query_key: str, compute: Callable[[], Any]) -> str:
+    """Store ``compute()`` as the JSON answer of a query, or its domain error."""
+    try:
+        _store_query(query_key, json.dumps(compute()).encode(), "application/json")
+    except CovpathError as e:
+        _store_query(query_key, error=error_record(e))
+    return "ok"
+
+
 @_task(queue.CHECK_ROUTE, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
 def check_route(self: Task, query_key: str, map_id: str, band: str, mission: dict[str, Any],
                 options: dict[str, Any]) -> str:
@@ -606,21 +615,19 @@ def check_route(self: Task, query_key: str, map_id: str, band: str, mission: dic
     from covpath.airspace.check import check_route as check
     from covpath.airspace.space import compile_airspace
 
-    try:
+    def compute() -> dict[str, Any]:
         cmap = R.hot.get(map_id, band)
         dep = datetime.fromisoformat(options["departure"]) if options.get("departure") else None
         airspace = None
         if options.get("zones"):
-            sets = zone_sets(options["zones"])
-            airspace = compile_airspace(cmap.city, sets, options.get("authorisations", ()), dep,
-                                        None if dep is None else dep + timedelta(days=2),
-                                        float(options.get("zone_buffer_m", 0.0)))
-        body = check(cmap, band, _mission(mission), airspace=airspace, departure=dep,
+            later = None if dep is None else dep + timedelta(days=2)
+            sets, auth = zone_sets(options["zones"]), options.get("authorisations", ())
+            buffer = float(options.get("zone_buffer_m", 0.0))
+            airspace = compile_airspace(cmap.city, sets, auth, dep, later, buffer)
+        return check(cmap, band, _mission(mission), airspace=airspace, departure=dep,
                      speed_mps=float(options["speed_mps"]))
-        _store_query(query_key, json.dumps(body).encode(), "application/json")
-    except CovpathError as e:
-        _store_query(query_key, error=error_record(e))
-    return "ok"
+
+    return _answer_json(query_key, compute)
 
 
 @_task(queue.REPAIR_ROUTE, reports="query", soft_time_limit=get_settings().batch_time_limit_s)
@@ -631,17 +638,14 @@ def repair_route(self: Task, query_key: str, map_id: str, band: str, mission: di
 
     from covpath.airspace.repair import repair_route as repair
 
-    try:
-        cmap = R.hot.get(map_id, band)
+    def compute() -> dict[str, Any]:
         dep = datetime.fromisoformat(options["departure"]) if options.get("departure") else None
-        body = repair(cmap, band, _mission(mission), zone_sets(options.get("zones", ())),
+        return repair(R.hot.get(map_id, band), band, _mission(mission), zone_sets(options.get("zones", ())),
                       options.get("authorisations", ()), dep, float(options["speed_mps"]),
                       options.get("planner", "caa3d"), float(options.get("corridor_m", 120.0)),
                       float(options.get("margin_m", 30.0)), float(options.get("zone_buffer_m", 10.0)))
-        _store_query(query_key, json.dumps(body).encode(), "application/json")
-    except CovpathError as e:
-        _store_query(query_key, error=error_record(e))
-    return "ok"
+
+    return _answer_json(query_key, compute)
 
 
 @_task(queue.RENDER_SLICE, reports="query", soft_time_limit=get_settings().plan_time_limit_s)

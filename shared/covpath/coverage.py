@@ -192,6 +192,17 @@ class CoverageMap:
         (one value per point: a path's samples read no whole columns)."""
         return self._gather(band, ri, ci, np.asarray(k, np.int64))
 
+    def at_points(self, band: str, cols: np.ndarray, rows: np.ndarray,
+                  z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """SINR and serving cell ``(n,)`` of the voxels nearest to grid points ``(cols, rows)`` at altitudes
+        ``z``, clipped to the area and the volume (a track's samples: a point off the area reads its
+        edge)."""
+        a = self.area
+        ri = np.clip(np.rint(np.asarray(rows, np.float64)).astype(np.int64) - a.row0, 0, a.shape[0] - 1)
+        ci = np.clip(np.rint(np.asarray(cols, np.float64)).astype(np.int64) - a.col0, 0, a.shape[1] - 1)
+        k = np.clip(np.rint(np.asarray(z, np.float64) - self.z0).astype(np.int64), 0, self.nz - 1)
+        return self.voxels(band, ri, ci, k)
+
     def _gather(self, band: str, ri: np.ndarray, ci: np.ndarray,
                 k: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         band = self._band(band)

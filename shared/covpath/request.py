@@ -30,7 +30,7 @@ PlannerName = Literal[tuple(PLANNERS)]  # type: ignore[valid-type]
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 
-__all__ = ["PLAN_VERSION", "MissionOptions", "PlanRequest", "PlannerName", "Position"]
+__all__ = ["PLAN_VERSION", "MissionOptions", "PlanRequest", "PlannerName", "Position", "problems"]
 
 
 def _error(field_name: str, message: str) -> PydanticCustomError:
@@ -169,15 +169,28 @@ class PlanRequest(Frozen):
                 return cls.model_validate_json(data)
             return cls.model_validate(data)
         except ValidationError as e:
-            err = e.errors()[0]
-            loc = [str(p) for p in err["loc"]]
-            ctx = err.get("ctx") or {}
-            if err["type"] == "covpath":
-                loc.append(str(ctx["field"]))
-                reason = str(ctx["reason"])
-            else:
-                reason = err["msg"]
-            raise InvalidInput(reason, ".".join(loc) or None) from None
+            field, reason = problems(e, 1)[0]
+            raise InvalidInput(reason, field) from None
+
+
+def problems(e: ValidationError, limit: int = 50) -> list[tuple[str | None, str]]:
+    """``(field, reason)`` of the first ``limit`` errors of a validation: the field a dotted path with list
+    indices in brackets (``missions[3].latest``, ``params.c_norm``), covpath's own errors (raised with
+    :func:`_error`) with the field and reason they name."""
+    out: list[tuple[str | None, str]] = []
+    for err in e.errors()[:limit]:
+        loc = [str(p) for p in err["loc"]]
+        ctx = err.get("ctx") or {}
+        if err["type"] == "covpath":
+            loc.append(str(ctx["field"]))
+            reason = str(ctx["reason"])
+        else:
+            reason = err["msg"]
+        path = ""
+        for part in loc:
+            path += f"[{part}]" if part.isdigit() else (f".{part}" if path else part)
+        out.append((path or None, reason))
+    return out
 
 
 _AIRSPACE_FIELDS = {"zones", "authorisations", "zone_buffer_m", "route"}

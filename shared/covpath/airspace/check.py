@@ -200,11 +200,10 @@ def check_route(
     outside = (ri < 0) | (ri >= ny) | (ci < 0) | (ci >= nx)
     if outside.all():
         raise InvalidInput("the mission lies entirely outside the map's area", "file")
-    k = np.clip(np.rint(tr.z - cmap.z0).astype(np.int64), 0, cmap.nz - 1)
     inside_idx = np.flatnonzero(~outside)
     sinr = np.full(tr.z.shape, np.nan, np.float64)
     serving = np.full(tr.z.shape, -1, np.int64)
-    s_in, v_in = cmap.voxels(band, ri[inside_idx], ci[inside_idx], k[inside_idx])
+    s_in, v_in = cmap.at_points(band, tr.col[inside_idx], tr.row[inside_idx], tr.z[inside_idx])
     sinr[inside_idx] = s_in.astype(np.float64)
     serving[inside_idx] = v_in
     ground, surface, floor, ceiling = cmap.column_limits(np.clip(tr.col, 0, cmap.city.dsm.shape[1] - 1),

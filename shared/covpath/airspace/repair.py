@@ -86,11 +86,7 @@ def repair_route(
     tr = mission_track(cmap, mission, speed_mps)
     seg = np.sqrt(np.diff(tr.col) ** 2 + np.diff(tr.row) ** 2 + np.diff(tr.z) ** 2)
     dist = np.concatenate([[0.0], np.cumsum(seg)])
-    a = cmap.area
-    ri = np.clip(np.rint(tr.row).astype(np.int64) - a.row0, 0, a.shape[0] - 1)
-    ci = np.clip(np.rint(tr.col).astype(np.int64) - a.col0, 0, a.shape[1] - 1)
-    k = np.clip(np.rint(tr.z - cmap.z0).astype(np.int64), 0, cmap.nz - 1)
-    sinr = cmap.voxels(band, ri, ci, k)[0].astype(np.float64)
+    sinr = cmap.at_points(band, tr.col, tr.row, tr.z)[0].astype(np.float64)
     free = ~tr.vertical_end
     horizontal = np.flatnonzero(free)
     bad = _failing(before, dist, sinr, free)
@@ -197,11 +193,8 @@ def _as_planned(cmap: CoverageMap, band: str, planner: str, mission: Any, check:
     ground = cmap.city.ground[np.clip(np.rint(row).astype(np.int64), 0, ny - 1),
                               np.clip(np.rint(col).astype(np.int64), 0, nx - 1)].astype(np.float64)
     n = len(amsl)
-    a = cmap.area
-    ri = np.clip(np.rint(row).astype(np.int64) - a.row0, 0, a.shape[0] - 1)
-    ci = np.clip(np.rint(col).astype(np.int64) - a.col0, 0, a.shape[1] - 1)
     k = np.clip(np.rint(amsl - cmap.z0).astype(np.int64), 0, cmap.nz - 1)
-    sinr, serving = cmap.voxels(band, ri, ci, k)
+    sinr, serving = cmap.at_points(band, col, row, amsl)
     speed = float(min(max(mission.speed_mps or speed_mps, 0.1), 50.0))
     req = PlanRequest(band=band, planner=planner if planner in ("caa3d", "caastar") else "caa3d",
                       start={"x": float(x[0]), "y": float(y[0])}, goal={"x": float(x[-1]), "y": float(y[-1])},

@@ -208,11 +208,7 @@ def _fly(path: PlannedPath, m: FleetMission) -> Flight:
 
 def _serving(cmap: CoverageMap, band: str, fl: Flight) -> np.ndarray:
     col, row = cmap.city.xy_to_grid(fl.x, fl.y)
-    a = cmap.area
-    ri = np.clip(np.rint(row).astype(np.int64) - a.row0, 0, a.shape[0] - 1)
-    ci = np.clip(np.rint(col).astype(np.int64) - a.col0, 0, a.shape[1] - 1)
-    k = np.clip(np.rint(fl.z - cmap.z0).astype(np.int64), 0, cmap.nz - 1)
-    return cmap.voxels(band, ri, ci, k)[1].astype(np.int64)
+    return cmap.at_points(band, col, row, fl.z)[1].astype(np.int64)
 
 
 class _Load:

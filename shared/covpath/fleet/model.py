@@ -17,7 +17,7 @@ from covpath.airspace.zones import ZoneSet
 from covpath.city import CONTENT_ID, Frozen
 from covpath.errors import InvalidInput
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints
-from covpath.request import PlannerName, Position
+from covpath.request import PlannerName, Position, problems
 from covpath.vehicle import VehicleName
 
 MAX_MISSIONS = 500
@@ -119,27 +119,10 @@ class FleetRequest(Frozen):
 
     @classmethod
     def parse(cls, data: str | bytes | dict[str, Any]) -> FleetRequest:
-        """Validate JSON text or a dict; errors become :class:`InvalidInput` naming the field."""
+        """Validate JSON text or a dict; errors become :class:`InvalidInput` naming every field."""
         try:
             if isinstance(data, str | bytes):
                 return cls.model_validate_json(data)
             return cls.model_validate(data)
         except ValidationError as e:
-            problems = []
-            for err in e.errors()[:50]:
-                loc = [str(p) for p in err["loc"]]
-                ctx = err.get("ctx") or {}
-                if err["type"] == "covpath":
-                    loc.append(str(ctx["field"]))
-                    reason = str(ctx["reason"])
-                else:
-                    reason = err["msg"]
-                problems.append((_dotted(loc) or None, reason))
-            raise InvalidInput.many(problems) from None
-
-
-def _dotted(loc: list[str]) -> str:
-    out = ""
-    for part in loc:
-        out += f"[{part}]" if part.isdigit() else (f".{part}" if out else part)
-    return out
+            raise InvalidInput.many(problems(e)) from None
