@@ -199,6 +199,8 @@ class Services:
             return info
         state = await self.in_thread(self.store.map_state, map_id)
         if state == "missing":
+            if await self._build_is_live(map_id, unknown=False):  # queued: no worker has created it yet
+                raise MapNotReady(f"map {map_id!r} is queued to be built", "map")
             raise NotFound(f"no map {map_id!r}", "map")
         if state != "complete":
             if not await self._build_is_live(map_id):
@@ -210,15 +212,15 @@ class Services:
         info = await self.in_thread(lambda: map_document(self.store.open_map(map_id)))
         return self.map_infos.put(map_id, info)
 
-    async def _build_is_live(self, map_id: str) -> bool:
-        """Whether a build job of ``map_id`` is accepted or running (True when Redis cannot tell)."""
+    async def _build_is_live(self, map_id: str, unknown: bool = True) -> bool:
+        """Whether a build job of ``map_id`` is accepted or running (``unknown`` when Redis cannot tell)."""
         try:
             job_id = await self.redis.get(keys.build(map_id))
             if job_id is None:
                 return False
             status = await self.redis.hget(keys.job(job_id.decode()), "status")
         except aioredis.RedisError:
-            return True
+            return unknown
         return status is not None and status.decode() in ("accepted", "running")
 
     # -- queue ---------------------------------------------------------------------------------------

@@ -276,8 +276,18 @@ def install(app: FastAPI) -> None:
             return problem(400, MalformedBody.title, MalformedBody.code, field="body",
                            reason=_unparsable(exc.__cause__), instance=request.url.path)
         code = {404: "not-found", 405: "method-not-allowed"}.get(exc.status_code, "http-error")
-        return problem(exc.status_code, str(exc.detail), code, instance=request.url.path,
+        resp = problem(exc.status_code, str(exc.detail), code, instance=request.url.path,
                        reason=str(exc.detail))
+        resp.headers.update(exc.headers or {})
+        if exc.status_code == 405:  # Allow (RFC 9110 15.5.6): every method some route takes on this path
+            from starlette.routing import Match
+
+            allowed = [m for m in ("GET", "POST", "PUT", "PATCH", "DELETE")
+                       if any(r.matches({**request.scope, "method": m})[0] == Match.FULL
+                              for r in request.app.routes)]
+            if allowed:
+                resp.headers["Allow"] = ", ".join(allowed)
+        return resp
 
     for cls in ERROR_STATUS:
         app.add_exception_handler(cls, handle)

@@ -237,3 +237,10 @@ def test_docs_pages_load_only_vendored_assets(client: TestClient) -> None:
             got = client.get(u)
             assert got.status_code == 200 and len(got.content) > 100, u
     assert "fonts.googleapis" not in client.get("/redoc").text
+
+
+def test_a_method_not_allowed_says_which_are(client: TestClient) -> None:
+    for path in ("/v1/cities", "/v1/zones", "/v1/fleets", "/v1/paths"):
+        r = client.request("TRACE", path)
+        assert r.status_code == 405 and r.headers["content-type"] == "application/problem+json"
+        assert "POST" in r.headers["allow"], (path, r.headers)

@@ -347,3 +347,22 @@ def test_health_ready_metrics_docs(client: httpx.Client, stack) -> None:
     spec = bare.get("/openapi.json").json()
     assert "/v1/paths" in spec["paths"] and "APIKeyHeader" in json.dumps(spec["components"])
     assert bare.get("/docs").status_code == 200 and "/static/vendor/swagger-ui/" in bare.get("/docs").text
+
+
+def test_a_queued_build_is_409_not_404(client: httpx.Client, stack, built: dict) -> None:  # noqa: ANN001
+    """While no worker has started a build (the worker paused), its map is 409 'queued', not 404."""
+    import signal
+
+    w = stack.workers[0]
+    w.signal_group(signal.SIGSTOP)
+    try:
+        r = client.post("/v1/maps", json={**MAP_REQUEST, "bands": ["nr3500"]})
+        assert r.status_code == 201, r.text
+        mid = r.json()["mapID"]
+        got = client.get(f"/v1/maps/{mid}")
+        assert got.status_code == 409 and got.json()["code"] == "map-not-ready", got.text
+        assert "queued" in got.json()["reason"]
+    finally:
+        w.signal_group(signal.SIGCONT)
+    assert wait_job(client, r.headers["Location"])["status"] == "successful"
+    assert client.get(f"/v1/maps/{mid}").status_code == 200
