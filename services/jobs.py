@@ -23,7 +23,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from services import keys
+from services import cache, keys
 
 FINAL = ("successful", "failed", "dismissed")
 
@@ -226,7 +226,9 @@ class AsyncJobs:
 
 
 class SyncJobs:
-    """The worker's side: state transitions and progress (``redis`` client, synchronous)."""
+    """The worker's side: state transitions and progress (``redis`` client, synchronous). A Redis too full
+    for a transition gets room made first (:func:`services.cache.with_room`): a finished job is never
+    left ``running`` because the cache filled Redis."""
 
     def __init__(self, redis: Any, job_ttl_s: int,
                  on_change: Callable[[str, str], None] | None = None) -> None:
@@ -253,7 +255,8 @@ class SyncJobs:
         ts = time.time()
         args = [job_id, "1" if publish else "0", only_if,
                 *_fields(updated=now_iso(), updated_ts=f"{ts:.3f}", **fields)]
-        return bool(self._update(keys=[keys.job(job_id), keys.DONE_CHANNEL], args=args))
+        return bool(cache.with_room(self.r, lambda: self._update(keys=[keys.job(job_id), keys.DONE_CHANNEL],
+                                                                 args=args)))
 
     def start(self, job_id: str, **fields: Any) -> bool:
         """accepted -> running (keeps the first start time when a task is redelivered)."""
@@ -288,9 +291,9 @@ class SyncJobs:
         """Record a written tile; returns how many tiles of the map are written. The set of written tiles
         lives as long as a job record (it is deleted when the map is finalized)."""
         ts = time.time()
-        return int(self._tile_done(keys=[keys.tiles_done(map_id), keys.job(job_id)],
-                                   args=[f"{tile[0]},{tile[1]}", total, now_iso(), f"{ts:.3f}",
-                                         self.job_ttl_s]))
+        return int(cache.with_room(self.r, lambda: self._tile_done(
+            keys=[keys.tiles_done(map_id), keys.job(job_id)],
+            args=[f"{tile[0]},{tile[1]}", total, now_iso(), f"{ts:.3f}", self.job_ttl_s])))
 
 
 PROCESS_TITLES = {

@@ -35,6 +35,9 @@ STATS = f"{PREFIX}:stats"
 BUILDS = f"{PREFIX}:builds"
 """Hash of the running map builds: job id -> JSON ``{"map_id", "tiles"}`` (the heartbeat's watch list)."""
 
+READY_PROBE = f"{PREFIX}:ready-probe"
+"""Written by ``/readyz`` (TTL 60 s): whether Redis takes writes, as queueing a job needs."""
+
 JOB_PREFIX = f"{PREFIX}:job:"
 
 

@@ -30,8 +30,11 @@ class Settings(BaseSettings):
     redis_url: str = Field(
         default="redis://127.0.0.1:6379/0",
         validation_alias=AliasChoices("COVPATH_REDIS_URL", "REDIS_URL"),
-        description="Redis: Celery broker and result backend, job states, path cache",
+        description="Redis: Celery broker, job states, and the caches unless COVPATH_CACHE_REDIS_URL is set",
     )
+    cache_redis_url: str = Field(
+        default="", description="Redis for the path and query caches only (e.g. an allkeys-lru instance "
+        "beside a noeviction main one); empty: the main Redis")
     store: str = Field(default="data/store", description="store root: a local folder or an fsspec URL (s3://)")
     store_options: dict[str, Any] = Field(
         default_factory=dict, description="fsspec storage options as JSON, e.g. an S3 endpoint_url"
@@ -81,6 +84,9 @@ class Settings(BaseSettings):
                                           "each)")] = 10_000
     cache_max_queries: Annotated[int, Field(ge=1, description="cached point/slice answers kept, oldest "
                                             "out (a slice PNG is ~100 KB)")] = 2_000
+    cache_max_bytes: Annotated[int, Field(ge=0, description="bytes each cache (paths, queries) keeps, "
+                                          "oldest out; 0: a quarter of Redis' maxmemory (256 MiB without "
+                                          "one)")] = 0
     job_ttl_s: Annotated[int, Field(ge=1)] = 7 * 24 * 3600
 
     # -- job callbacks (services/callbacks.py) --------------------------------------------------------
@@ -142,6 +148,11 @@ class Settings(BaseSettings):
 
             warnings.warn(f"the API listens on {self.host} without API keys", stacklevel=2)
         return self
+
+    @property
+    def cache_url(self) -> str:
+        """The Redis of the caches."""
+        return self.cache_redis_url or self.redis_url
 
     @property
     def queues(self) -> list[str]:

@@ -12,6 +12,7 @@ import contextlib
 import hashlib
 import hmac
 import json
+import logging
 import time
 from collections import OrderedDict
 from collections.abc import Callable
@@ -26,11 +27,12 @@ from kombu.exceptions import OperationalError as KombuOperationalError
 from starlette.concurrency import run_in_threadpool
 
 from covpath.errors import InvalidInput, MapNotReady, NotFound
-from services import keys, queue
+from services import cache, keys, queue
 from services.api.errors import (
     IdempotencyKeyReused,
     InvalidApiKey,
     MissingApiKey,
+    RedisFull,
     ServiceUnavailable,
     TooManyRequests,
 )
@@ -43,6 +45,18 @@ from services.settings import Settings
 
 T = TypeVar("T")
 API_KEY_HEADER = "X-API-Key"
+log = logging.getLogger("covpath.api")
+
+# KEYS: job, jobs index, watch, claim ('' when none), job owners, subscribers, done channel.
+# ARGV: job id, whether there is a claim. DEL first: a full Redis accepts a script that frees memory.
+_FORGET = """
+redis.call('DEL', KEYS[1], KEYS[5], KEYS[6])
+redis.call('ZREM', KEYS[2], ARGV[1])
+redis.call('HDEL', KEYS[3], ARGV[1])
+if ARGV[2] == '1' and redis.call('GET', KEYS[4]) == ARGV[1] then redis.call('DEL', KEYS[4]) end
+redis.call('PUBLISH', KEYS[7], ARGV[1])
+return 1
+"""
 
 
 class _Lru(OrderedDict):
@@ -67,6 +81,10 @@ class Services:
             settings.redis_url, socket_connect_timeout=1.0, socket_timeout=3.0, max_connections=256,
             health_check_interval=10,
         )
+        self.cache = self.redis if settings.cache_url == settings.redis_url else aioredis.Redis.from_url(
+            settings.cache_url, socket_connect_timeout=1.0, socket_timeout=3.0, max_connections=256,
+            health_check_interval=10)
+        """The Redis of the path and query caches (:mod:`services.cache`)."""
         self.jobs = AsyncJobs(self.redis, settings.job_ttl_s, stale_s=settings.visibility_timeout_s)
         self.celery = make_app()
         self.waiter = DoneWaiter(settings.redis_url)
@@ -81,6 +99,8 @@ class Services:
 
     async def stop(self) -> None:
         await self.waiter.stop()
+        if self.cache is not self.redis:
+            await self.cache.aclose()
         await self.redis.aclose()
 
     # -- store -------------------------------------------------------------------------------------
@@ -226,16 +246,41 @@ class Services:
     # -- queue ---------------------------------------------------------------------------------------
     async def send(self, name: str, args: list[Any]) -> None:
         """Enqueue task ``name`` (routed to its queue by :mod:`services.queue`). Any failure to publish
-        is a 503: Redis down, or full and refusing writes (which can leave kombu's pooled producer
-        connections broken, so they are dropped and the next send starts from fresh ones)."""
+        is a 503 (:class:`RedisFull` when Redis refused it for memory). The Celery producer's pools are
+        then dropped and re-made at the next send (:meth:`_new_producer`), never closed for good: kombu
+        leaves a pooled connection broken by an ``OOM`` reply, and a pool closed by ``force_close_all``
+        stays closed (every later send failed until a restart)."""
         try:
             await run_in_threadpool(self.celery.send_task, name, args=args)
-        except (KombuOperationalError, OSError) as e:
-            raise ServiceUnavailable(f"cannot queue the task: {e}") from e
-        except Exception as e:  # noqa: BLE001 - e.g. an OOM reply, then kombu's AttributeError on reuse
-            with contextlib.suppress(Exception):
-                self.celery.pool.force_close_all()
+        except Exception as e:  # noqa: BLE001 - Redis down, full (OOM reply), or a broken pooled connection
+            self._new_producer()
+            if cache.is_full(e):
+                raise RedisFull("Redis is full (maxmemory) and refused the task; retry shortly") from e
+            if isinstance(e, KombuOperationalError | OSError):
+                raise ServiceUnavailable(f"cannot queue the task: {e}") from e
             raise ServiceUnavailable(f"cannot queue the task ({type(e).__name__}); retry shortly") from e
+
+    def _new_producer(self) -> None:
+        """Drop the Celery producer -- its app, connection and producer pools -- for a new one: the next
+        send connects afresh (a pooled kombu connection that got an ``OOM`` reply is not reusable)."""
+        from kombu import pools
+
+        old, self.celery = self.celery, make_app()
+        with contextlib.suppress(Exception):
+            pools.reset()  # closes every pooled connection of this process and forgets the pools
+        with contextlib.suppress(Exception):
+            old.close()
+
+    async def make_room(self) -> int:
+        """Delete the oldest cache entries of the main Redis to make room for a refused write
+        (:func:`services.cache.make_room`); returns how many went."""
+        try:
+            n, freed = await cache.make_room(self.redis)
+        except aioredis.RedisError:
+            return 0
+        if n:
+            log.warning("Redis is full: %d cache entries (%d bytes) deleted to make room", n, freed)
+        return int(n)
 
     async def submit(
         self, process: str, task: str, args: Callable[[str], list[Any]], *, claim: str | None = None,
@@ -246,10 +291,15 @@ class Services:
 
         With ``claim`` (a key naming the work) the live job already doing it is returned instead
         (``created`` False, nothing queued). The job is put on the heartbeat's watch list
-        (:data:`services.keys.WATCH`), so a worker that dies running it does not leave it hanging. When the
-        task cannot be queued, the new job is failed, the claim released and :class:`ServiceUnavailable`
-        raised, so a retry starts afresh. A ``subscriber``'s URIs are checked first (422 naming the field) and
-        it is attached to the job, new or joined (:mod:`services.callbacks`).
+        (:data:`services.keys.WATCH`), so a worker that dies running it does not leave it hanging. A
+        ``subscriber``'s URIs are checked first (422 naming the field) and it is attached to the job, new
+        or joined (:mod:`services.callbacks`).
+
+        **No job left behind.** When the task cannot be queued, everything the submission wrote (the job
+        record, its claim, watch entry, owners and subscribers) is deleted -- with deletions only, which a
+        full Redis accepts -- and :class:`ServiceUnavailable` raised, so a retry starts afresh. A Redis
+        too full for the submission gets room made (:meth:`make_room`: the oldest cache entries go) and the
+        submission is tried once more before the 503.
 
         For a ``caller``: the ``Idempotency-Key`` it sent names the job of its first request (the same
         key with another ``fingerprint`` of the request is a 422); then the queue's depth
@@ -269,39 +319,70 @@ class Services:
                     return rec["job"], False
         if subscriber is not None:
             await self.in_thread(check_subscriber, subscriber, self.settings.callback_allow_private)
-        await self._admit(task, caller)
+        for attempt in range(2):
+            try:
+                await self._admit(task, caller)
+                job_id, created = await self._create(process, task, args, claim, dedupe_ttl_s, map_id,
+                                                     message, subscriber)
+                break
+            except Exception as e:
+                if attempt or not cache.is_full(e) or not await self.make_room():
+                    raise
+        if idem is not None:  # the key names the job once the job is sure to run (best effort when full)
+            try:
+                await self.redis.set(idem, json.dumps({"job": job_id, "fingerprint": fingerprint}),
+                                     ex=self.settings.idempotency_ttl_s, nx=True)
+            except aioredis.RedisError as e:
+                log.warning("job %s is queued, but its Idempotency-Key could not be recorded: %s", job_id, e)
+        return job_id, created
+
+    async def _create(
+        self, process: str, task: str, args: Callable[[str], list[Any]], claim: str | None, dedupe_ttl_s: int,
+        map_id: str | None, message: str, subscriber: Subscriber | None,
+    ) -> tuple[str, bool]:
+        """The job of :meth:`submit`, created (or joined through ``claim``) and its task queued; on any
+        failure once the job exists, :meth:`_forget` it and raise."""
         if claim is None:
             job_id, created = await self.jobs.add(process, map_id=map_id, message=message), True
         else:
             job_id, created = await self.jobs.claim(claim, process, map_id=map_id, dedupe_ttl_s=dedupe_ttl_s,
                                                     message=message)
-        await self.own("job", job_id)
-        if subscriber is not None:
-            await self._subscribe(job_id, subscriber)
-
-        async def remember() -> None:  # the key names the job once the job is sure to run
-            if idem is not None:
-                await self.redis.set(idem, json.dumps({"job": job_id, "fingerprint": fingerprint}),
-                                     ex=self.settings.idempotency_ttl_s, nx=True)
-
-        if not created:
-            await remember()
-            return job_id, False
-        JOBS_CREATED.labels(process).inc()
-        payload = args(job_id)
-        # watched by the workers' heartbeat: sent again if a worker dies while running it
-        await self.redis.hset(keys.WATCH, job_id, json.dumps({"task": task, "args": payload}))
         try:
+            await self.own("job", job_id)
+            if subscriber is not None:
+                await self._subscribe(job_id, subscriber)
+            if not created:
+                return job_id, False
+            payload = args(job_id)
+            # watched by the workers' heartbeat: sent again if a worker dies while running it
+            await self.redis.hset(keys.WATCH, job_id, json.dumps({"task": task, "args": payload}))
             await self.send(task, payload)
-        except ServiceUnavailable as e:
-            await self.jobs.fail(job_id, {"code": e.code, "reason": e.reason, "detail": str(e)})
-            await self.redis.hdel(keys.WATCH, job_id)
-            if claim is not None:
-                await self.redis.delete(claim)
+        except BaseException:
+            if created:
+                await self._forget(job_id, claim)
             raise
-        await remember()
+        JOBS_CREATED.labels(process).inc()
         return job_id, True
 
+    async def _forget(self, job_id: str, claim: str | None) -> None:
+        """Delete a job whose task was never queued, and everything naming it (deletions only, which a
+        full Redis accepts); waiters that joined it are woken and find it gone (503, retry)."""
+        try:
+            await self._forget_script(keys=[keys.job(job_id), keys.JOBS_INDEX, keys.WATCH, claim or "",
+                                            keys.owners("job", job_id), keys.subscribers(job_id),
+                                            keys.DONE_CHANNEL],
+                                      args=[job_id, 1 if claim else 0])
+            t = TENANT.get()
+            if t is not None:
+                await self.redis.zrem(keys.client_jobs(t.client), job_id)
+        except aioredis.RedisError as e:  # Redis away: the job record goes with it, or expires
+            log.warning("job %s was not queued and could not be deleted: %s", job_id, e)
+
+    @property
+    def _forget_script(self):  # noqa: ANN202 - redis.asyncio Script
+        if self.__dict__.get("_forget_lua") is None:
+            self.__dict__["_forget_lua"] = self.redis.register_script(_FORGET)
+        return self.__dict__["_forget_lua"]
 
     async def _admit(self, task: str, caller: Caller | None) -> None:
         """Backpressure and the per-client rate limit of new jobs (see :meth:`submit`)."""
@@ -365,8 +446,12 @@ async def get_services(request: Request) -> Services:  # async: no thread-pool h
 
 
 IDEMPOTENCY_DOC = "repeat a POST safely: the same key gives the same job (for 24 h)"
+IDEMPOTENCY_PATTERN = r"^[ -~]*[!-~][ -~]*$"
+"""1-255 printable ASCII characters, not all spaces (as :func:`caller_of` checks)."""
 IDEMPOTENCY_PARAM = {"name": "Idempotency-Key", "in": "header", "required": False,
-                     "description": IDEMPOTENCY_DOC, "schema": {"type": "string", "maxLength": 255}}
+                     "description": IDEMPOTENCY_DOC,
+                     "schema": {"type": "string", "minLength": 1, "maxLength": 255,
+                                "pattern": IDEMPOTENCY_PATTERN}}
 """The header's OpenAPI parameter, for routes that read it with :func:`caller_of` (no dependency cost)."""
 
 
@@ -383,8 +468,9 @@ def caller_of(request: Request) -> Caller:
 
 async def get_caller(
     request: Request,
-    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key",
-                                                  description=IDEMPOTENCY_DOC)] = None,
+    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", description=IDEMPOTENCY_DOC,
+                                                  json_schema_extra={"minLength": 1, "maxLength": 255,
+                                                                     "pattern": IDEMPOTENCY_PATTERN})] = None,
 ) -> Caller:
     return caller_of(request)
 

@@ -34,10 +34,13 @@ from covpath.errors import (
     OutsideArea,
     Unavailable,
 )
+from services.cache import is_full
 
 log = logging.getLogger("covpath.api")
 
 PROBLEM_JSON = "application/problem+json"
+MAX_ERRORS = 100
+"""Problems listed in one answer (``errors``); ``errors_total`` says how many there were beyond."""
 OGC_EXC = "http://www.opengis.net/def/exceptions/ogcapi-processes-1/1.0/"
 
 
@@ -84,6 +87,10 @@ class ServiceUnavailable(ServiceError):
     code, title = "service-unavailable", "Service temporarily unavailable"
 
 
+class RedisFull(ServiceUnavailable):
+    """Redis at ``maxmemory`` refused a write the request needed, even after room was made."""
+
+
 class TooManyRequests(ServiceError):
     code, title = "too-many-requests", "Too many requests"
 
@@ -124,7 +131,7 @@ ERROR_STATUS: dict[type[BaseException], int] = {
     redis.exceptions.ConnectionError: 503,
     redis.exceptions.TimeoutError: 503,
     redis.exceptions.OutOfMemoryError: 503,  # Redis at maxmemory refuses writes: retry when it frees
-    redis.exceptions.ResponseError: 500,  # but 503 when it is Redis refusing a script's write: _redis_full
+    redis.exceptions.ResponseError: 500,  # but 503 when it is Redis refusing a script's write: is_full
     KombuOperationalError: 503,
     ConnectionError: 503,
 }
@@ -152,16 +159,9 @@ CODE_STATUS: dict[str, tuple[int, str]] = {
 CODE_STATUS.setdefault("internal-error", (500, "Internal error"))
 
 
-def _redis_full(exc: BaseException) -> bool:
-    """Redis at ``maxmemory`` refusing a write: a command's ``OutOfMemoryError``, or a script's error
-    that wraps the same ``OOM command not allowed``."""
-    return isinstance(exc, redis.exceptions.OutOfMemoryError) or (
-        isinstance(exc, redis.exceptions.ResponseError) and "OOM command not allowed" in str(exc))
-
-
 def status_of(exc: BaseException) -> int:
     """The HTTP status of ``exc`` from :data:`ERROR_STATUS` (500 when no class matches)."""
-    if _redis_full(exc):
+    if is_full(exc):
         return 503
     for cls in type(exc).__mro__:
         if cls in ERROR_STATUS:
@@ -227,11 +227,12 @@ def problem_of(exc: BaseException, instance: str | None = None) -> JSONResponse:
             reason = f"not valid JSON: {e0.get('ctx', {}).get('error', e0.get('msg'))}"
             return problem(400, MalformedBody.title, MalformedBody.code, field="body", reason=reason,
                            instance=instance)
-        items = [_item(e) for e in errs]
+        items = [_item(e) for e in errs[:MAX_ERRORS]]
         first = items[0] if items else {"field": "body", "reason": "invalid"}
+        more = {"errors_total": len(errs)} if len(errs) > MAX_ERRORS else {}
         return problem(status, "Invalid request", "invalid-request", field=first["field"],
                        reason=first["reason"], detail=f"{first['field']}: {first['reason']}",
-                       instance=instance, errors=items)
+                       instance=instance, errors=items, **more)
     if isinstance(exc, CovpathError | ServiceError):
         title = getattr(exc, "title", None) if isinstance(exc, ServiceError) else None
         if title is None:
@@ -243,7 +244,7 @@ def problem_of(exc: BaseException, instance: str | None = None) -> JSONResponse:
         return problem(status, title, exc.code, detail=str(exc), field=exc.field, reason=exc.reason,
                        instance=instance, type_uri=getattr(exc, "type_uri", None),
                        retry_after=getattr(exc, "retry_after", None), **extra)
-    if _redis_full(exc):
+    if is_full(exc):
         return problem(503, ServiceUnavailable.title, ServiceUnavailable.code, instance=instance,
                        reason="Redis is full (maxmemory) and refuses new writes; retry shortly")
     if status == 503:

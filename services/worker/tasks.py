@@ -20,6 +20,7 @@ import gc
 import json
 import logging
 import os
+import signal
 import socket
 import threading
 import time
@@ -54,6 +55,8 @@ class _Resources:
 
     def reset(self) -> None:
         self._redis: redis.Redis | None = None
+        self._cache: redis.Redis | None = None
+        self.budget = cache.Budget(get_settings().cache_max_bytes)
         self._store = None
         self._hot = None
         self._jobs: SyncJobs | None = None
@@ -64,6 +67,19 @@ class _Resources:
             self._redis = redis.Redis.from_url(get_settings().redis_url, socket_connect_timeout=2,
                                                socket_timeout=10, health_check_interval=30)
         return self._redis
+
+    @property
+    def cache(self) -> redis.Redis:
+        """The Redis of the path and query caches (the main one unless ``COVPATH_CACHE_REDIS_URL``)."""
+        if self._cache is None:
+            s = get_settings()
+            self._cache = self.redis if s.cache_url == s.redis_url else redis.Redis.from_url(
+                s.cache_url, socket_connect_timeout=2, socket_timeout=10, health_check_interval=30)
+        return self._cache
+
+    def put(self, key: str, value: bytes, ttl_s: int) -> None:
+        """Write a job's result, making room in a full Redis (:func:`services.cache.with_room`)."""
+        cache.with_room(self.redis, lambda: self.redis.set(key, value, ex=ttl_s))
 
     @property
     def jobs(self) -> SyncJobs:
@@ -89,20 +105,74 @@ class _Resources:
         return self._hot
 
     def count_load(self, kind: str) -> None:
-        self.redis.hincrby(keys.STATS, f"{kind}_loads", 1)
+        self.count(f"{kind}_loads")
+
+    def count(self, name: str) -> None:
+        """Add one to the counter ``name`` of :data:`services.keys.STATS` (best effort: a full or absent
+        Redis loses the count, not the task)."""
+        with contextlib.suppress(redis.exceptions.RedisError):
+            self.redis.hincrby(keys.STATS, name, 1)
 
 
 R = _Resources()
 
 
+class CpuTimeExceeded(Exception):  # noqa: N818 - named as Celery's SoftTimeLimitExceeded
+    """A task used more CPU time than its limit (:func:`cpu_limit`)."""
+
+    def __init__(self, limit_s: float) -> None:
+        super().__init__(f"more than {limit_s:g} s of CPU time")
+        self.limit_s = limit_s
+
+
+STALL_FACTOR = 4.0
+"""A task's wall-clock limit is this many times its CPU-time limit, plus :data:`STALL_SLACK_S`."""
+STALL_SLACK_S = 60.0
+
+
+def wall_limit(cpu_s: float) -> float:
+    """The wall-clock (soft) time limit of a task whose CPU-time limit is ``cpu_s``: far enough above it
+    that only a stalled worker (stopped, starved, a frozen VM) reaches it."""
+    return STALL_FACTOR * cpu_s + STALL_SLACK_S
+
+
+@contextlib.contextmanager
+def cpu_limit(seconds: float | None) -> Iterator[None]:
+    """Raise :class:`CpuTimeExceeded` in the block once this process has used ``seconds`` of CPU time
+    in it (``ITIMER_PROF``: user + system time of all its threads, counted by the kernel, so a stopped
+    or starved process is not charged). Outside the main thread (a thread pool) no limit is set: signal
+    handlers run in the main thread only. The exception is raised between Python bytecodes, so a long
+    numba kernel finishes its call first."""
+    if not seconds or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def expired(signum: int, frame: Any) -> None:  # noqa: ARG001, ANN401 - signal handler signature
+        raise CpuTimeExceeded(float(seconds))
+
+    previous = signal.signal(signal.SIGPROF, expired)
+    signal.setitimer(signal.ITIMER_PROF, float(seconds))
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_PROF, 0.0)
+        signal.signal(signal.SIGPROF, previous)
+
+
 def error_record(exc: BaseException) -> dict[str, Any]:
-    """The JSON error a job or cache entry records (the API turns ``code`` into a status). A task over its
-    soft time limit is an :class:`InputTooLarge` (413): the request costs more than this server allows."""
+    """The JSON error a job or cache entry records (the API turns ``code`` into a status).
+
+    A task over its CPU-time limit (:class:`CpuTimeExceeded`) is an :class:`InputTooLarge` (413): the
+    request costs more than this server allows. A task over its wall-clock limit without having used its
+    CPU time (``SoftTimeLimitExceeded``: the worker was stopped or starved) is 503, to be retried: not the
+    request's fault."""
+    if isinstance(exc, CpuTimeExceeded):
+        exc = InputTooLarge(f"the work needed more than this server's limit of {exc.limit_s:g} s of CPU "
+                            "time: a shorter line, a narrower corridor or a larger lattice", "params")
     if isinstance(exc, SoftTimeLimitExceeded):
-        s = get_settings()
-        exc = InputTooLarge(f"the work took longer than this server's time limit ({s.plan_time_limit_s:g} s"
-                            f" for a plan or query, {s.batch_time_limit_s:g} s for a batch): a shorter "
-                            "line, a narrower corridor or a larger lattice", "params")
+        return {"code": "service-unavailable", "field": None,
+                "reason": "the worker stalled (it was stopped or starved of CPU past the task's wall-clock "
+                          "limit); retry", "detail": "wall-clock limit reached"}
     if isinstance(exc, CovpathError):
         return {"code": exc.code, "field": exc.field, "reason": exc.reason, "detail": str(exc)}
     if isinstance(exc, redis.exceptions.RedisError):  # down, or full and refusing writes: retry later
@@ -130,12 +200,16 @@ class CovpathTask(Task):
     reports = "job"
 
     max_retries = get_settings().task_max_retries
+    cpu_time_limit: float | None = None
+    """CPU seconds the task may use (:func:`cpu_limit`); its ``soft_time_limit`` (wall clock) is
+    :func:`wall_limit` of it."""
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        if self.reports != "job" or not args:
-            return super().__call__(*args, **kwargs)
-        with job_lease(R.redis, str(args[0]), get_settings().build_stall_s):
-            return super().__call__(*args, **kwargs)
+        with cpu_limit(self.cpu_time_limit):
+            if self.reports != "job" or not args:
+                return super().__call__(*args, **kwargs)
+            with job_lease(R.redis, str(args[0]), get_settings().build_stall_s):
+                return super().__call__(*args, **kwargs)
 
     def on_failure(self, exc: BaseException, task_id: str, args: tuple, kwargs: dict, einfo: Any) -> None:
         if not args:
@@ -149,7 +223,10 @@ class CovpathTask(Task):
             log.exception("could not record the failure of %s", self.name)
 
 
-def _task(name: str, reports: str = "job", **kw: Any):  # noqa: ANN202
+def _task(name: str, reports: str = "job", cpu_s: float | None = None, **kw: Any):  # noqa: ANN202
+    """A :class:`CovpathTask`; ``cpu_s``: its CPU-time limit (and a wall-clock one above it)."""
+    if cpu_s is not None:
+        kw.update(cpu_time_limit=cpu_s, soft_time_limit=wall_limit(cpu_s))
     return app.task(name=name, base=CovpathTask, bind=True, reports=reports, **kw)
 
 
@@ -206,7 +283,7 @@ def build_tile(self: Task, job_id: str, map_id: str, ti: int, tj: int, total: in
         R.jobs.fail(job_id, error_record(e))
         return "failed"
     n = R.jobs.tile_done(job_id, map_id, (ti, tj), total)
-    R.redis.hincrby(keys.STATS, "tiles", 1)
+    R.count("tiles")
     if n >= total:
         finalize_map.delay(job_id, map_id)
     return f"{n}/{total}"
@@ -395,12 +472,13 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str,
         else:
             fields = {"error": json.dumps(err).encode()}
         gj = None
-    cache.put(R.redis, keys.path(cache_key), keys.PATHS_INDEX, fields, s.cache_ttl_s, s.cache_max_paths)
-    R.redis.hincrby(keys.STATS, "plans", 1)
+    cache.put(R.cache, keys.path(cache_key), keys.PATHS_INDEX, fields, s.cache_ttl_s, s.cache_max_paths,
+              R.budget.bytes(R.cache))
+    R.count("plans")
     return gj, err
 
 
-@_task(queue.PLAN_PATH, soft_time_limit=get_settings().plan_time_limit_s)
+@_task(queue.PLAN_PATH, cpu_s=get_settings().plan_time_limit_s)
 def plan_path(self: Task, job_id: str, map_id: str, request: dict[str, Any], cache_key: str,
               formats: list[str] | None = None) -> str:
     """Plan one path (``request``: a :class:`covpath.request.PlanRequest` as JSON) on ``map_id``, with
@@ -417,7 +495,7 @@ def plan_path(self: Task, job_id: str, map_id: str, request: dict[str, Any], cac
     return "failed"
 
 
-@_task(queue.PLAN_BATCH, soft_time_limit=get_settings().batch_time_limit_s)
+@_task(queue.PLAN_BATCH, cpu_s=get_settings().batch_time_limit_s)
 def plan_batch(self: Task, job_id: str, items: list[dict[str, Any]]) -> str:
     """Plan many paths; the result is a FeatureCollection (one Feature per item, in order).
 
@@ -437,7 +515,7 @@ def plan_batch(self: Task, job_id: str, items: list[dict[str, Any]]) -> str:
         if item.get("error"):
             gj, err = None, item["error"]
         else:
-            cached = R.redis.hmget(keys.path(item["cache_key"]), ["geojson", "error"])
+            cached = R.cache.hmget(keys.path(item["cache_key"]), ["geojson", "error"])
             gj, err = cached[0], (json.loads(cached[1]) if cached[1] else None)
         if gj is None and err is None:
             gj, err = plan_and_cache(item["map"], item["request"], item["cache_key"])
@@ -451,7 +529,7 @@ def plan_batch(self: Task, job_id: str, items: list[dict[str, Any]]) -> str:
             return "skipped"  # dismissed (or expired) meanwhile
     body = (b'{"type":"FeatureCollection","properties":{"planned":%d,"failed":%d},"features":[' % (
         n_ok, len(items) - n_ok) + b",".join(features) + b"]}")
-    R.redis.set(keys.result(job_id), body, ex=s.job_ttl_s)
+    R.put(keys.result(job_id), body, s.job_ttl_s)
     jobs.succeed(job_id, result_key=job_id, message=f"{n_ok} of {len(items)} paths planned")
     return "ok"
 
@@ -460,7 +538,7 @@ _FLEETS: dict[str, Any] = {}
 """The last fleet results this worker planned, by job id (re-planning from one reuses its flights)."""
 
 
-@_task(queue.PLAN_FLEET, soft_time_limit=get_settings().batch_time_limit_s)
+@_task(queue.PLAN_FLEET, cpu_s=get_settings().batch_time_limit_s)
 def plan_fleet(self: Task, job_id: str, map_id: str, request: dict[str, Any], zips: list[str],
                previous: str | None = None) -> str:
     """Deconflict a fleet (:func:`covpath.fleet.plan_fleet`); the result is the fleet document
@@ -490,25 +568,25 @@ def plan_fleet(self: Task, job_id: str, map_id: str, request: dict[str, Any], zi
         res = deconflict(cmap, req, zone_sets(req.zones), _FLEETS.get(previous or ""), progress)
         doc = fleet_document(cmap, res)
         for fmt in zips:
-            R.redis.set(keys.fleet_zip(job_id, fmt), missions_zip(res, fmt), ex=s.job_ttl_s)
+            R.put(keys.fleet_zip(job_id, fmt), missions_zip(res, fmt), s.job_ttl_s)
     except CovpathError as e:
         jobs.fail(job_id, error_record(e))
         return "failed"
     _FLEETS[job_id] = res
     while len(_FLEETS) > 8:
         _FLEETS.pop(next(iter(_FLEETS)))
-    R.redis.set(keys.result(job_id), json.dumps(doc).encode(), ex=s.job_ttl_s)
+    R.put(keys.result(job_id), json.dumps(doc).encode(), s.job_ttl_s)
     sm = doc["summary"]
     jobs.succeed(job_id, result_key=job_id, message=f"{sm['planned']} of {sm['missions']} missions planned, "
                                                      f"{sm['conflicts']} conflicts")
     return "ok"
 
 
-@_task(queue.RENDER_PATH, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
+@_task(queue.RENDER_PATH, reports="query", cpu_s=get_settings().plan_time_limit_s)
 def render_path(self: Task, done_key: str, cache_key: str, fmt: str) -> str:
     """Add format ``fmt`` to the cached path ``cache_key``: plan its stored request again (paths are pure
     functions of map and request) and render it; publishes ``done_key`` when the field is written."""
-    h = R.redis.hmget(keys.path(cache_key), ["request", "map", fmt, f"{fmt}_error"])
+    h = R.cache.hmget(keys.path(cache_key), ["request", "map", fmt, f"{fmt}_error"])
     if h[0] is not None and h[2] is None and h[3] is None:
         plan_and_cache(h[1].decode(), json.loads(h[0]), cache_key, (fmt,), render_only=True)
     R.redis.publish(keys.DONE_CHANNEL, done_key)
@@ -545,7 +623,7 @@ def deliver_callback(self: Task, uri: str, body: str, headers: dict[str, str]) -
         raise self.retry(countdown=min(300, 2**n), max_retries=s.callback_retries)
     if outcome == "refused":
         log.warning("callback to %s refused: %s", uri, why)
-    R.redis.hincrby(keys.STATS, f"callbacks_{outcome}", 1)
+    R.count(f"callbacks_{outcome}")
     return outcome
 
 
@@ -554,11 +632,12 @@ def _store_query(query_key: str, body: bytes | None = None, media: str = "",
                  error: dict | None = None) -> None:
     s = get_settings()
     fields = {"body": body, "media": media} if error is None else {"error": json.dumps(error)}
-    cache.put(R.redis, keys.query(query_key), keys.QUERIES_INDEX, fields, s.cache_ttl_s, s.cache_max_queries)
+    cache.put(R.cache, keys.query(query_key), keys.QUERIES_INDEX, fields, s.cache_ttl_s, s.cache_max_queries,
+              R.budget.bytes(R.cache))
     R.redis.publish(keys.DONE_CHANNEL, query_key)
 
 
-@_task(queue.QUERY_POINT, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
+@_task(queue.QUERY_POINT, reports="query", cpu_s=get_settings().plan_time_limit_s)
 def query_point(self: Task, query_key: str, map_id: str, band: str, position: dict[str, float],
                 agl: float) -> str:
     """SINR, serving cell and flight feasibility at one voxel (:func:`covpath.query.point`)."""
@@ -573,7 +652,7 @@ def query_point(self: Task, query_key: str, map_id: str, band: str, position: di
     return "ok"
 
 
-@_task(queue.QUERY_PROFILE, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
+@_task(queue.QUERY_PROFILE, reports="query", cpu_s=get_settings().plan_time_limit_s)
 def query_profile(self: Task, query_key: str, map_id: str, band: str, start: dict[str, float],
                   goal: dict[str, float]) -> str:
     """The full-resolution vertical section along a line (:func:`covpath.query.section`)."""
@@ -605,7 +684,7 @@ def _answer_json(query_key: str, compute: Callable[[], Any]) -> str:
     return "ok"
 
 
-@_task(queue.CHECK_ROUTE, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
+@_task(queue.CHECK_ROUTE, reports="query", cpu_s=get_settings().plan_time_limit_s)
 def check_route(self: Task, query_key: str, map_id: str, band: str, mission: dict[str, Any],
                 options: dict[str, Any]) -> str:
     """A mission planned elsewhere flown through the map (:func:`covpath.airspace.check.check_route`):
@@ -630,7 +709,7 @@ def check_route(self: Task, query_key: str, map_id: str, band: str, mission: dic
     return _answer_json(query_key, compute)
 
 
-@_task(queue.REPAIR_ROUTE, reports="query", soft_time_limit=get_settings().batch_time_limit_s)
+@_task(queue.REPAIR_ROUTE, reports="query", cpu_s=get_settings().batch_time_limit_s)
 def repair_route(self: Task, query_key: str, map_id: str, band: str, mission: dict[str, Any],
                  options: dict[str, Any]) -> str:
     """A mission planned elsewhere with its failing spans re-planned (:func:`covpath.airspace.repair`)."""
@@ -648,7 +727,7 @@ def repair_route(self: Task, query_key: str, map_id: str, band: str, mission: di
     return _answer_json(query_key, compute)
 
 
-@_task(queue.RENDER_SLICE, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
+@_task(queue.RENDER_SLICE, reports="query", cpu_s=get_settings().plan_time_limit_s)
 def render_slice(self: Task, query_key: str, map_id: str, band: str, agl: float | None, fmt: str = "png",
                  amsl: float | None = None) -> str:
     """``band``'s SINR at ``agl`` m above ground: a PNG with a colour bar, or (``fmt="tif"``) a
@@ -669,7 +748,7 @@ def render_slice(self: Task, query_key: str, map_id: str, band: str, agl: float 
     return "ok"
 
 
-@_task(queue.RENDER_TILE, reports="query", soft_time_limit=get_settings().plan_time_limit_s)
+@_task(queue.RENDER_TILE, reports="query", cpu_s=get_settings().plan_time_limit_s)
 def render_tile(self: Task, query_key: str, map_id: str, layer: str, z: int, x: int, y: int,
                 band: str | None, agl: float) -> str:
     """A web map tile (PNG, Web Mercator) of a map's layer (:func:`covpath.tiles.render_tile`)."""

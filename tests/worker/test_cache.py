@@ -27,12 +27,68 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[int, Path
 
 def test_the_cache_keeps_the_newest_entries(server: tuple[int, Path]) -> None:
     r = redis.Redis(port=server[0])
+    r.flushdb()
     for k in range(7):
-        deleted = cache.put(r, keys.path(f"p{k}"), keys.PATHS_INDEX, {"geojson": f"{k}" * 100}, 60, 4)
+        deleted = cache.put(r, keys.path(f"p{k}"), keys.PATHS_INDEX, {"geojson": f"{k}" * 100}, 60, 4, 10**9)
         assert deleted == (1 if k >= 4 else 0)
     assert r.zcard(keys.PATHS_INDEX) == 4
     assert [r.exists(keys.path(f"p{k}")) for k in range(7)] == [0, 0, 0, 1, 1, 1, 1]
     assert 0 < r.ttl(keys.path("p6")) <= 60 and r.hget(keys.path("p6"), "geojson") == b"6" * 100
+    one = cache.entry_bytes(keys.path("p6"), {"geojson": "6" * 100})
+    assert int(r.get(cache.total(keys.PATHS_INDEX))) == 4 * one  # the byte count follows the deletions
+    assert r.hlen(cache.sizes(keys.PATHS_INDEX)) == 4
+
+
+def test_the_cache_is_bounded_by_bytes(server: tuple[int, Path]) -> None:
+    r = redis.Redis(port=server[0])
+    r.flushdb()
+    body = {"geojson": "x" * 10_000}
+    one = cache.entry_bytes(keys.path("q00"), body)
+    for k in range(20):
+        cache.put(r, keys.path(f"q{k:02d}"), keys.PATHS_INDEX, body, 60, 10**6, 5 * one)
+        assert int(r.get(cache.total(keys.PATHS_INDEX))) <= 5 * one
+    kept = [k.decode() for k in r.zrange(keys.PATHS_INDEX, 0, -1)]
+    assert kept == [keys.path(f"q{k}") for k in range(15, 20)]
+    assert sum(r.exists(keys.path(f"q{k:02d}")) for k in range(20)) == 5
+
+
+def test_a_full_redis_makes_room_by_dropping_the_oldest_entries(server: tuple[int, Path]) -> None:
+    r = redis.Redis(port=server[0])
+    r.flushdb()
+    body = {"geojson": "y" * 50_000}
+    for k in range(100):  # 5 MB of cache
+        cache.put(r, keys.path(f"f{k:02d}"), keys.PATHS_INDEX, body, 60, 10**6, 10**9)
+    r.config_set("maxmemory", str(int(r.info("memory")["used_memory"])))
+    try:
+        with pytest.raises(redis.exceptions.OutOfMemoryError):
+            r.set("covpath:probe", "z" * 100_000)  # full indeed
+        # a new entry: room is made (the oldest entries go), then it is written
+        cache.put(r, keys.path("new"), keys.PATHS_INDEX, body, 60, 10**6, 10**9)
+        assert r.hget(keys.path("new"), "geojson") == body["geojson"].encode()
+        assert not r.exists(keys.path("f00")) and r.exists(keys.path("f99"))
+        # any other write, the same way
+        assert cache.with_room(r, lambda: r.set("covpath:probe", "z" * 100_000)) is True
+        left = r.zcard(keys.PATHS_INDEX)
+        assert 0 < left < 100
+        assert int(r.get(cache.total(keys.PATHS_INDEX))) == left * cache.entry_bytes(keys.path("f00"), body)
+        # with nothing left to free, the refusal reaches the caller
+        cache.make_room(r, 10**9)
+        assert r.zcard(keys.PATHS_INDEX) == 0
+        with pytest.raises(redis.exceptions.OutOfMemoryError):
+            cache.with_room(r, lambda: r.set("covpath:probe2", "z" * 10**7))
+    finally:
+        r.config_set("maxmemory", "0")
+
+
+def test_the_budget_is_a_share_of_maxmemory(server: tuple[int, Path]) -> None:
+    r = redis.Redis(port=server[0])
+    assert cache.Budget(12345).bytes(r) == 12345
+    r.config_set("maxmemory", str(64 << 20))
+    try:
+        assert cache.Budget().bytes(r) == int((64 << 20) * cache.BUDGET_SHARE)
+    finally:
+        r.config_set("maxmemory", "0")
+    assert cache.Budget().bytes(r) == cache.BUDGET_UNLIMITED
 
 
 def test_redis_full_is_503_and_recovers(server: tuple[int, Path], monkeypatch: pytest.MonkeyPatch) -> None:

@@ -165,20 +165,36 @@ def test_hot_maps_lru(tmp_path: Path) -> None:
     assert loads == ["map"] + ["chunk"] * 4 + ["map"] + ["chunk"] * 4
 
 
-def test_a_task_over_its_time_limit_is_recorded_as_too_costly() -> None:
+def test_time_limits_count_cpu_time_and_a_stall_is_retryable() -> None:
     from celery.exceptions import SoftTimeLimitExceeded
 
     from services.api.errors import CODE_STATUS
     from services.worker.app import app
-    from services.worker.tasks import error_record
+    from services.worker.tasks import CpuTimeExceeded, cpu_limit, error_record, wall_limit
 
-    rec = error_record(SoftTimeLimitExceeded())
-    assert rec["code"] == "input-too-large" and rec["field"] == "params" and "time limit" in rec["reason"]
+    rec = error_record(CpuTimeExceeded(60.0))
+    assert rec["code"] == "input-too-large" and rec["field"] == "params" and "CPU time" in rec["reason"]
     assert CODE_STATUS[rec["code"]][0] == 413
-    limits = {n: app.tasks[n].soft_time_limit for n in ("covpath.plan_path", "covpath.plan_batch",
-                                                         "covpath.query_point", "covpath.render_slice")}
-    assert limits["covpath.plan_path"] == 60.0 and limits["covpath.plan_batch"] == 1800.0, limits
-    assert limits["covpath.query_point"] == limits["covpath.render_slice"] == 60.0
+    stalled = error_record(SoftTimeLimitExceeded())  # the wall clock ran out: the worker stalled
+    assert CODE_STATUS[stalled["code"]][0] == 503 and "retry" in stalled["reason"]
+    with cpu_limit(0.2):  # waiting uses no CPU time: no limit reached
+        time.sleep(0.5)
+    spun = 0
+    with pytest.raises(CpuTimeExceeded), cpu_limit(0.2):
+        while True:
+            spun += sum(range(1000))
+    with cpu_limit(0.05):  # the timer is disarmed on leaving the block
+        pass
+    time.sleep(0.01)
+    t0 = time.process_time()
+    while time.process_time() - t0 < 0.1:
+        spun += 1
+    tasks = {n: app.tasks[n] for n in ("covpath.plan_path", "covpath.plan_batch", "covpath.query_point",
+                                       "covpath.render_slice")}
+    cpu = {n: t.cpu_time_limit for n, t in tasks.items()}
+    assert cpu["covpath.plan_path"] == cpu["covpath.query_point"] == cpu["covpath.render_slice"] == 60.0
+    assert cpu["covpath.plan_batch"] == 1800.0
+    assert all(t.soft_time_limit == wall_limit(cpu[n]) > 2 * cpu[n] for n, t in tasks.items())
 
 
 def test_a_job_whose_worker_died_is_sent_again(worker_env: dict) -> None:

@@ -108,16 +108,16 @@ def _below_top(info: dict[str, Any], agl: float) -> None:
 
 async def answer_query(svc: Services, qk: str, task: str, args: list[Any]) -> Response:
     """Answer a point/slice query from the cache, or from a worker within ``query_wait_s``."""
-    h = await svc.redis.hgetall(keys.query(qk))
+    h = await svc.cache.hgetall(keys.query(qk))
     if not h:
         await svc.send(task, [qk, *args])
 
         async def ready() -> bool:
-            return bool(await svc.redis.exists(keys.query(qk)))
+            return bool(await svc.cache.exists(keys.query(qk)))
 
         if not await svc.waiter.wait(qk, svc.settings.query_wait_s, ready):
             raise ServiceUnavailable(f"no worker answered within {svc.settings.query_wait_s:g} s")
-        h = await svc.redis.hgetall(keys.query(qk))
+        h = await svc.cache.hgetall(keys.query(qk))
     if b"error" in h:
         return problem_from_record(json.loads(h[b"error"]))
     return Response(h[b"body"], media_type=h[b"media"].decode(), headers={"Cache-Control": "max-age=86400"})

@@ -66,24 +66,24 @@ async def cached_path(svc: Services, ck: str, format: str) -> list[bytes | None]
     the path is not in the cache; a :class:`Response`: the problem of a render that failed."""
     pkey = keys.path(ck)
     fields = [format, f"{format}_error", "error"]
-    h = await svc.redis.hmget(pkey, fields)
+    h = await svc.cache.hmget(pkey, fields)
     if any(v is not None for v in h):
         return h
-    if not await svc.redis.hexists(pkey, "request"):
+    if not await svc.cache.hexists(pkey, "request"):
         return None
     done = keys.digest("render", ck, format)
 
     async def ready() -> bool:
-        got = await svc.redis.hmget(pkey, fields[:2])
-        return any(v is not None for v in got) or bool(await svc.redis.exists(keys.query(done)))
+        got = await svc.cache.hmget(pkey, fields[:2])
+        return any(v is not None for v in got) or bool(await svc.cache.exists(keys.query(done)))
 
     if not await ready():
         await svc.send(queue.RENDER_PATH, [done, ck, format])
         if not await svc.waiter.wait(done, svc.settings.query_wait_s, ready):
             raise ServiceUnavailable(f"no worker rendered the path within {svc.settings.query_wait_s:g} s")
-    h = await svc.redis.hmget(pkey, fields)
+    h = await svc.cache.hmget(pkey, fields)
     if all(v is None for v in h):
-        err = await svc.redis.hget(keys.query(done), "error")
+        err = await svc.cache.hget(keys.query(done), "error")
         if err is not None:
             return problem_from_record(json.loads(err), instance="/v1/paths")
         return None  # expired meanwhile
