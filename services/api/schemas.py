@@ -15,6 +15,7 @@ from covpath.bands import DEFAULT_BANDS
 from covpath.city import CONTENT_ID
 from covpath.formats import FORMATS
 from covpath.request import PlanRequest
+from covpath.volume import CHUNK
 from services.api.errors import PROBLEM_JSON
 from services.callbacks import Subscriber
 
@@ -66,20 +67,44 @@ PROBLEMS: dict[int | str, dict[str, Any]] = {
 }
 
 
-class MapRequest(BaseModel):
-    """What to build: a city, bands, antennas, an optional area and the volume's top."""
+MAP_RULES: dict[str, Any] = {"allOf": [
+    {"description": "the area is area (map CRS) or area_lonlat (WGS 84), not both",
+     "anyOf": [{"properties": {"area": {"type": "null"}}},
+               {"properties": {"area_lonlat": {"type": "null"}}}]},
+    {"description": f"a tile is at most {CHUNK} columns or a multiple of {CHUNK} (covpath.volume.MapSpec)",
+     "anyOf": [{"properties": {"tile": {"maximum": CHUNK}}},
+               {"properties": {"tile": {"multipleOf": CHUNK}}}]},
+    {"description": "bands are built-in band ids (covpath.bands.resolve_bands: others are 404)",
+     "properties": {"bands": {"items": {"enum": list(DEFAULT_BANDS)}}}},
+]}
+"""What ``POST /v1/maps`` checks of :class:`MapRequest` beyond its fields' own schemas, as JSON Schema
+(2020-12): the rules across fields (given means present and not null) and those of the map's spec. Kept
+out of the properties' schemas, so a generated client keeps their types (``int``, ``list[str]``)."""
+LONLAT_BOX = [{"minimum": -180.0, "maximum": 180.0}, {"minimum": -90.0, "maximum": 90.0},
+              {"minimum": -180.0, "maximum": 180.0}, {"minimum": -90.0, "maximum": 90.0}]
+"""The ranges of ``[lon0, lat0, lon1, lat1]`` (:func:`covpath.crs.lonlat_box`), as ``prefixItems``."""
 
-    model_config = ConfigDict(extra="forbid")
+
+class MapRequest(BaseModel):
+    """What to build: a city, bands, antennas, an optional area (``area`` or ``area_lonlat``, not both) and
+    the volume's top."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=MAP_RULES)
 
     city: CityRef = "demo"
     bands: list[str] = Field(default_factory=lambda: list(DEFAULT_BANDS), min_length=1, max_length=16,
-                             description=f"band ids; built in: {', '.join(DEFAULT_BANDS)}")
+                             description=f"band ids, each once; built in: {', '.join(DEFAULT_BANDS)}",
+                             json_schema_extra={"uniqueItems": True})
     antenna: Literal["omni", "sector3"] = "omni"
     area: tuple[Finite, Finite, Finite, Finite] | None = Field(
-        None, description="[xmin, ymin, xmax, ymax] in the city's CRS; default: the city's evaluation area"
+        None, description="[xmin, ymin, xmax, ymax] in the city's CRS (xmin < xmax, ymin < ymax, inside the "
+                          "city, at least 8 m x 8 m); not with area_lonlat; default: the city's evaluation "
+                          "area"
     )
     area_lonlat: tuple[Finite, Finite, Finite, Finite] | None = Field(
-        None, description="the area as [lon0, lat0, lon1, lat1] (WGS 84): the map-CRS box enclosing it"
+        None, description="the area as [lon0, lat0, lon1, lat1] (WGS 84, lon0 < lon1, lat0 < lat1): the "
+                          "map-CRS box enclosing it; not with area",
+        json_schema_extra={"prefixItems": LONLAT_BOX},
     )
     top_agl: float = Field(120.0, gt=10.0, le=500.0, allow_inf_nan=False,
                            description="volume top above the highest ground, m")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 from typing import Annotated, Any, Literal
 
-from pydantic import AwareDatetime, Field, ValidationError, model_validator
+from pydantic import AwareDatetime, ConfigDict, Field, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
 from covpath.airspace.space import DEFAULT_BUFFER_M
@@ -37,10 +37,35 @@ def _error(field_name: str, message: str) -> PydanticCustomError:
     return PydanticCustomError("covpath", "{field}: {reason}", {"field": field_name, "reason": message})
 
 
+# The cross-field rules of the validators below, in JSON Schema (2020-12, as OpenAPI 3.1 reads it), so the
+# OpenAPI document states them: a field counts as given when present and not null (the validators test
+# ``is not None``), so "absent" is ``{"type": "null"}`` under ``properties`` (missing or null).
+_NUMBER: dict[str, Any] = {"type": "number"}
+_NULL: dict[str, Any] = {"type": "null"}
+
+POSITION_RULES: dict[str, Any] = {"allOf": [
+    {"description": "a position is x, y (map CRS) or lon, lat (WGS 84): one pair, both of its members",
+     "oneOf": [
+         {"title": "x, y", "required": ["x", "y"],
+          "properties": {"x": _NUMBER, "y": _NUMBER, "lon": _NULL, "lat": _NULL}},
+         {"title": "lon, lat", "required": ["lon", "lat"],
+          "properties": {"lon": _NUMBER, "lat": _NUMBER, "x": _NULL, "y": _NULL}},
+     ]},
+    {"description": "at most one altitude: agl (above ground) or z (AMSL)",
+     "anyOf": [{"properties": {"agl": _NULL}}, {"properties": {"z": _NULL}}]},
+]}
+"""What :meth:`Position._one_form` checks, as JSON Schema (the model's ``json_schema_extra``)."""
+
+YEAR_2000_2200 = r"^(20[0-9]{2}|21[0-9]{2}|2200)-"
+"""A date-time string whose year is 2000-2200 (what the departure checks ask), as a JSON Schema pattern."""
+
+
 class Position(Frozen):
     """A start or goal: ``x``, ``y`` in the map's CRS or ``lon``, ``lat`` (WGS84), and optionally an
     altitude, ``agl`` (m above ground) or ``z`` (m AMSL, the map's vertical datum). Without one the
     lowest feasible altitude is used."""
+
+    model_config = ConfigDict(json_schema_extra=POSITION_RULES)
 
     x: Finite | None = None
     y: Finite | None = None
@@ -83,7 +108,9 @@ class MissionOptions(Frozen):
     max_items: Annotated[int, Field(ge=2, le=100_000)] = 500
     speed_mps: Annotated[float, Field(gt=0.0, le=50.0, allow_inf_nan=False)] = 10.0
     end: Literal["land", "rtl", "hover"] = "land"
-    departure: AwareDatetime | None = None
+    departure: Annotated[AwareDatetime | None, Field(
+        description="take-off time, RFC 3339 with a time zone, in the years 2000-2200",
+        json_schema_extra={"pattern": YEAR_2000_2200})] = None
     lateral_buffer_m: Annotated[float, Field(ge=0.0, le=1000.0, allow_inf_nan=False)] = 20.0
     vertical_buffer_m: Annotated[float, Field(ge=0.0, le=500.0, allow_inf_nan=False)] = 10.0
     time_buffer_s: Annotated[float, Field(ge=0.0, le=3600.0, allow_inf_nan=False)] = 30.0
@@ -97,6 +124,12 @@ class MissionOptions(Frozen):
         return self
 
 
+def _with_params_rules(schema: dict[str, Any]) -> None:
+    """Add :func:`params_rules` to :class:`PlanRequest`'s JSON Schema (built when the schema is, from the
+    planner registry as it is then)."""
+    schema.update(params_rules())
+
+
 class PlanRequest(Frozen):
     """One path request: band, planner and its parameters, start, goal, flight constraints, mission options.
 
@@ -104,6 +137,8 @@ class PlanRequest(Frozen):
     ``caastar``: ``sinr_threshold_db=-3``, ``c_norm=1.5``, ``allow_backward=False``) and stored with every
     default filled in, so equal requests have equal JSON and equal :meth:`cache_key`.
     """
+
+    model_config = ConfigDict(json_schema_extra=_with_params_rules)
 
     band: Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[a-z0-9_]+$")]
     planner: PlannerName = "caastar"
@@ -128,10 +163,12 @@ class PlanRequest(Frozen):
     def _normalise_params(cls, data: Any) -> Any:
         if not isinstance(data, dict):
             return data
-        spec = PLANNERS.get(data.get("planner", "caastar"))
+        name = data.get("planner", "caastar")
+        spec = PLANNERS.get(name) if isinstance(name, str) else None
         if not isinstance(spec, PlannerSpec):
             return data  # the planner field reports it
-        raw = data.get("params") or {}
+        raw = data.get("params")
+        raw = {} if raw is None else raw
         if isinstance(raw, Frozen):
             raw = raw.model_dump()
         try:
@@ -171,6 +208,20 @@ class PlanRequest(Frozen):
         except ValidationError as e:
             field, reason = problems(e, 1)[0]
             raise InvalidInput(reason, field) from None
+
+
+def params_rules() -> dict[str, Any]:
+    """What :meth:`PlanRequest._normalise_params` checks, as JSON Schema: ``params`` is an object of the
+    parameters of ``planner`` (``caastar`` when no planner is given), one ``anyOf`` branch per planner."""
+    branches = []
+    for name, spec in PLANNERS.items():
+        params = spec.params.model_json_schema()
+        branch: dict[str, Any] = {"title": name, "properties": {"planner": {"const": name}, "params": params}}
+        if name != PlanRequest.model_fields["planner"].default:
+            branch["required"] = ["planner"]
+        branches.append(branch)
+    return {"allOf": [{"description": "params are the parameters of the planner (GET /v1/planners)",
+                       "anyOf": branches}]}
 
 
 def problems(e: ValidationError, limit: int = 50) -> list[tuple[str | None, str]]:

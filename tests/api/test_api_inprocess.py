@@ -170,6 +170,10 @@ def test_ids_and_non_finite_numbers_are_refused_at_the_boundary(client: TestClie
     body["start"] = {"lon": "NaN", "lat": 51.0}
     r = client.post("/v1/paths", json=body)
     assert r.status_code == 422 and r.json()["field"] == "start.lon", r.text
+    for planner, params in (([], {}), ({}, {}), ("caastar", 0), ("caastar", []), ("caastar", "")):
+        r = client.post("/v1/paths", json={**path_body(), "planner": planner, "params": params})
+        assert r.status_code == 422, (planner, params, r.text)  # an unhashable planner was a 500
+        assert r.json()["field"] in ("planner", "params"), r.text
 
 
 def test_the_store_refuses_what_is_not_an_id(tmp_path) -> None:  # noqa: ANN001
