@@ -1,4 +1,5 @@
-"""Request body size limits (a pure ASGI middleware, so it costs nothing on bodiless requests).
+"""Request size limits, checked before the work: body bytes (a pure ASGI middleware, so it costs nothing on
+bodiless requests) and the length of a body's arrays (before its items are validated).
 
 JSON bodies are limited to ``COVPATH_MAX_BODY_BYTES``, uploads (``POST /v1/cities``) to
 ``COVPATH_MAX_UPLOAD_BYTES``. A declared ``Content-Length`` over the limit is refused before any byte is
@@ -8,8 +9,12 @@ the client disconnect and the answer is the same 413.
 
 from __future__ import annotations
 
+from typing import Any
+
+from fastapi import Depends, Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from covpath.errors import InputTooLarge
 from services.api.errors import BodyTooLarge, problem
 
 
@@ -80,3 +85,35 @@ class BodySizeLimit:
                 raise
         if over:
             await refuse()
+
+
+ARRAY_LIMITS: dict[str, tuple[str, str]] = {
+    "plan-batch": ("requests", "max_batch"),
+    "plan-fleet": ("missions", "max_fleet"),
+}
+"""Process -> (its body's array, the setting that bounds its length)."""
+
+
+def check_array_length(body: Any, process: str, settings: Any) -> None:  # noqa: ANN401 - parsed JSON
+    """Refuse a body whose array (:data:`ARRAY_LIMITS`) is longer than the setting allows, before any
+    item is validated (``{"requests": [{}] * 100000}`` took 4.6 s of validation and a 23 MB 422 when the
+    limit was checked after it): :class:`~covpath.errors.InputTooLarge` naming the array."""
+    field, setting = ARRAY_LIMITS[process]
+    items = body.get(field) if isinstance(body, dict) else None
+    limit = getattr(settings, setting)
+    if isinstance(items, list) and len(items) > limit:
+        raise InputTooLarge(f"{len(items)} {field}; the limit is {limit} (COVPATH_{setting.upper()})", field)
+
+
+def array_limit(process: str) -> Any:  # noqa: ANN401 - a FastAPI Depends
+    """A route dependency that runs :func:`check_array_length` on the raw JSON body. FastAPI solves a
+    route's dependencies before it validates the body, on the body it has parsed once already."""
+
+    async def guard(request: Request) -> None:
+        try:
+            body = await request.json()
+        except Exception:  # noqa: BLE001 - not JSON: the body's own validation says so
+            return
+        check_array_length(body, process, request.app.state.services.settings)
+
+    return Depends(guard)

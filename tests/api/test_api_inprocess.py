@@ -213,8 +213,18 @@ def test_cost_limits_are_413_naming_the_field(tmp_path_factory: pytest.TempPathF
         sites = "id,x,y,height\n" + "".join(f"s{k},{100050 + k},200050,20\n" for k in range(4))
         r = c.post("/v1/cities", files={"dsm": ("d.tif", tif(200)), "sites": ("s.csv", sites)})
         assert r.status_code == 413 and r.json()["field"] == "sites", r.text
-        r = c.post("/v1/cities", files={"dsm": ("d.tif", tif(300)), "sites": ("s.csv", sites)})
+        three = "".join(sites.splitlines(keepends=True)[:4])
+        r = c.post("/v1/cities", files={"dsm": ("d.tif", tif(300)), "sites": ("s.csv", three)})
         assert r.status_code == 413 and r.json()["field"] == "dsm", r.text
+        # an array's length is checked before its items are validated: one error, not 100 000
+        for url, body in (("/v1/paths/batch", {"requests": [{}] * 100_000}),
+                          ("/v1/fleets", {"map": "0" * 24, "band": "lte1800", "missions": [{}] * 600}),
+                          ("/v1/processes/plan-batch/execution", {"inputs": {"requests": [{}] * 100_000}})):
+            r = c.post(url, json=body)
+            assert r.status_code == 413 and r.json()["field"] in ("requests", "missions"), r.text
+            assert "errors" not in r.json() and len(r.content) < 2000
+        r = c.post("/v1/paths/batch", json={"requests": [{}] * 500})  # within the limit: problems capped
+        assert r.status_code == 422 and len(r.json()["errors"]) == 100 and r.json()["errors_total"] > 500
 
 
 def test_metrics_label_full_route_templates(client: TestClient) -> None:

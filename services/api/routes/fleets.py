@@ -10,11 +10,12 @@ from fastapi import APIRouter, Path, Query
 from fastapi.responses import JSONResponse, Response
 from pydantic import Field
 
-from covpath.errors import InputTooLarge, NotFound
+from covpath.errors import NotFound
 from covpath.fleet.model import FleetRequest
 from covpath.formats import FORMATS
 from services import keys, queue
 from services.api.deps import CallerDep, ServicesDep
+from services.api.limits import array_limit, check_array_length
 from services.api.routes.paths import _check_map
 from services.api.routes.zones import check_zone_sets
 from services.api.schemas import PROBLEMS, SUBSCRIBER_DOC, MapId, PathFormat
@@ -58,11 +59,10 @@ class FleetBody(FleetRequest):
         "this fleet: missions whose flight still fits keep it."
     ),
     responses={**PROBLEMS, 201: {"description": "the fleet job (OGC statusInfo)"}},
+    dependencies=[array_limit("plan-fleet")],
 )
 async def plan_fleet(body: FleetBody, svc: ServicesDep, caller: CallerDep) -> JSONResponse:
-    n = len(body.missions)
-    if n > svc.settings.max_fleet:
-        raise InputTooLarge(f"{n} missions; the limit is {svc.settings.max_fleet}", "missions")
+    check_array_length({"missions": body.missions}, "plan-fleet", svc.settings)
     await _check_map(svc, body.map, body.band)
     await check_zone_sets(svc, body.zones)
     if body.previous is not None and (not await svc.owns("job", body.previous)
@@ -72,8 +72,9 @@ async def plan_fleet(body: FleetBody, svc: ServicesDep, caller: CallerDep) -> JS
     zips = list(dict.fromkeys(body.zips))
     job_id, _ = await svc.submit("plan-fleet", queue.PLAN_FLEET,
                                  lambda jid: [jid, body.map, req, zips, body.previous],
-                                 map_id=body.map, message=f"{n} missions", subscriber=body.subscriber,
-                                 caller=caller, fingerprint=keys.digest(body.map, req, body.zips))
+                                 map_id=body.map, message=f"{len(body.missions)} missions",
+                                 subscriber=body.subscriber, caller=caller,
+                                 fingerprint=keys.digest(body.map, req, body.zips))
     job = await svc.jobs.get(job_id)
     return JSONResponse(status_info(job), status_code=201, headers={"Location": f"/v1/jobs/{job_id}"})
 

@@ -13,12 +13,13 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Header, Request
 from fastapi.responses import JSONResponse, Response
 
-from covpath.errors import InputTooLarge, MapNotReady, NotFound
+from covpath.errors import MapNotReady, NotFound
 from covpath.formats import FORMATS
 from covpath.planners import PLANNERS
 from services import keys, queue
 from services.api.deps import IDEMPOTENCY_PARAM, CallerDep, Services, ServicesDep, caller_of
 from services.api.errors import ServiceUnavailable, problem_from_record
+from services.api.limits import array_limit, check_array_length
 from services.api.metrics import PATH_CACHE
 from services.api.routes.zones import check_zone_sets
 from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, PathRequest
@@ -164,11 +165,11 @@ async def plan_path(
     ),
     status_code=201,
     responses={**PROBLEMS, 201: {"description": "the batch job (OGC statusInfo)"}},
+    dependencies=[array_limit("plan-batch")],
 )
 async def plan_batch(body: BatchRequest, svc: ServicesDep, caller: CallerDep) -> JSONResponse:
     n = len(body.requests)
-    if n > svc.settings.max_batch:
-        raise InputTooLarge(f"{n} requests; the limit is {svc.settings.max_batch}", "requests")
+    check_array_length({"requests": body.requests}, "plan-batch", svc.settings)
     # a request on an unknown (or unfinished) map or band cannot be planned: it becomes an error Feature
     # of the result, like any other unplannable request, and the rest of the batch is planned
     problems: dict[tuple[str, str, tuple[str, ...]], dict[str, Any] | None] = {}

@@ -21,6 +21,7 @@ from fastapi.responses import Response
 
 from covpath.errors import NotFound
 from services.api.deps import CallerDep, ServicesDep
+from services.api.limits import ARRAY_LIMITS, check_array_length
 from services.api.routes import fleets, maps, paths
 from services.api.routes.fleets import FleetBody
 from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, MapRequest, PathRequest
@@ -132,6 +133,8 @@ async def execute(
     if not isinstance(inputs, dict):
         raise RequestValidationError([{"type": "missing", "loc": ("body", "inputs"), "msg": "an object of "
                                        "the process's inputs is required", "input": None}])
+    if pid in ARRAY_LIMITS:
+        check_array_length(inputs, pid, svc.settings)
     sub = body.get("subscriber")
     try:
         req = model.model_validate({**inputs, **({"subscriber": sub} if sub is not None else {})})
