@@ -151,6 +151,20 @@ def _record_fields(job_id: str, process: str, map_id: str | None, message: str) 
                        created=iso, updated=iso, updated_ts=f"{ts:.3f}", map_id=map_id)
 
 
+def _claim_call(dedupe_key: str, process: str, map_id: str | None, dedupe_ttl_s: int, message: str,
+                job_ttl_s: int, stale_s: int) -> dict[str, list[Any]]:
+    """The keys and arguments of :data:`_CLAIM` for a new job."""
+    job_id = new_job_id()
+    ts, fields = _record_fields(job_id, process, map_id, message)
+    return {"keys": [dedupe_key, keys.job(job_id), keys.JOBS_INDEX],
+            "args": [job_id, job_ttl_s, dedupe_ttl_s, f"{ts:.3f}", stale_s, keys.JOB_PREFIX, *fields]}
+
+
+def _claimed(reply: list[Any]) -> tuple[str, bool]:
+    cur, created = reply
+    return (cur.decode() if isinstance(cur, bytes) else cur), bool(created)
+
+
 class AsyncJobs:
     """The API's side: create, read, list and dismiss jobs (``redis.asyncio``)."""
 
@@ -166,13 +180,8 @@ class AsyncJobs:
         message: str = "",
     ) -> tuple[str, bool]:
         """The live job doing the work named ``dedupe_key``, or a new one: ``(job_id, created)``."""
-        job_id = new_job_id()
-        ts, fields = _record_fields(job_id, process, map_id, message)
-        cur, created = await self._claim(
-            keys=[dedupe_key, keys.job(job_id), keys.JOBS_INDEX],
-            args=[job_id, self.job_ttl_s, dedupe_ttl_s, f"{ts:.3f}", self.stale_s, keys.JOB_PREFIX, *fields],
-        )
-        return (cur.decode() if isinstance(cur, bytes) else cur), bool(created)
+        return _claimed(await self._claim(**_claim_call(dedupe_key, process, map_id, dedupe_ttl_s, message,
+                                                         self.job_ttl_s, self.stale_s)))
 
     async def add(self, process: str, *, map_id: str | None = None, message: str = "") -> str:
         """A new job (no de-duplication)."""
@@ -238,6 +247,14 @@ class SyncJobs:
         """Called with ``(job_id, status)`` after a job starts running, succeeds or fails (callbacks)."""
         self._update = redis.register_script(_UPDATE)
         self._tile_done = redis.register_script(_TILE_DONE)
+        self._claim = redis.register_script(_CLAIM)
+
+    def claim(self, dedupe_key: str, process: str, *, map_id: str | None = None, dedupe_ttl_s: int = 0,
+              message: str = "", stale_s: int = 3600) -> tuple[str, bool]:
+        """As :meth:`AsyncJobs.claim`, for a job a worker starts itself (a build resumed after a loss of
+        Redis)."""
+        return _claimed(self._claim(**_claim_call(dedupe_key, process, map_id, dedupe_ttl_s, message,
+                                                  self.job_ttl_s, stale_s)))
 
     def _changed(self, job_id: str, status: str) -> None:
         if self.on_change is not None:

@@ -2,7 +2,8 @@
 
 Redis holds only what may be lost: the Celery queues, job records, the path and query caches, worker
 heartbeats and counters. Built maps live in the store. Every key here carries a TTL except the
-heartbeat set and the counters, so Redis can run with ``maxmemory-policy noeviction``.
+heartbeat set, the counters, the epoch and the owners of cities, so Redis can run with
+``maxmemory-policy noeviction``.
 """
 
 from __future__ import annotations
@@ -34,6 +35,11 @@ STATS = f"{PREFIX}:stats"
 
 BUILDS = f"{PREFIX}:builds"
 """Hash of the running map builds: job id -> JSON ``{"map_id", "tiles"}`` (the heartbeat's watch list)."""
+
+EPOCH = f"{PREFIX}:epoch"
+"""When this Redis first saw a covpath worker (no TTL): its absence means Redis lost its data, and the
+worker that sets it again resumes the store's unfinished builds
+(:func:`services.worker.tasks.resume_builds`)."""
 
 READY_PROBE = f"{PREFIX}:ready-probe"
 """Written by ``/readyz`` (TTL 60 s): whether Redis takes writes, as queueing a job needs."""

@@ -256,7 +256,16 @@ def build_map(self: Task, job_id: str, spec: dict[str, Any]) -> str:
     except CovpathError as e:
         jobs.fail(job_id, error_record(e))
         return "failed"
+    # tiles written by an earlier attempt: as Redis counted them, and as the store shows them (Redis may
+    # have lost its count, which the last tile compares with the total)
     done = {m.decode() for m in R.redis.smembers(keys.tiles_done(map_id))}
+    lost = {f"{a},{b}" for a, b in store.written_tiles(map_id)} - done
+    if lost:
+        with R.redis.pipeline(transaction=False) as p:
+            p.sadd(keys.tiles_done(map_id), *lost)
+            p.expire(keys.tiles_done(map_id), get_settings().job_ttl_s)
+            p.execute()
+        done |= lost
     todo = [t for t in tiles if f"{t[0]},{t[1]}" not in done]
     jobs.start(job_id, tiles_total=len(tiles), tiles_done=len(tiles) - len(todo),
                progress=int(99 * (len(tiles) - len(todo)) / len(tiles)), message="computing tiles")
@@ -396,6 +405,34 @@ def heal_jobs(client: redis.Redis, stall_s: float) -> int:
         log.warning("job %s (%s): its worker stopped for %.0f s; sending its task again", job_id, w["task"],
                     stall_s)
         app.tasks[w["task"]].apply_async(args=w["args"])
+        n += 1
+    return n
+
+
+def resume_builds(client: redis.Redis) -> int:
+    """Resume the store's unfinished builds when Redis holds no record of them: Redis restarted without
+    persistence (or was flushed, or is new) and took the job records, queued tiles and counts with it.
+
+    Such a Redis has no :data:`services.keys.EPOCH`; the first heartbeat that sets it (one worker, ``SET
+    NX``) starts a build job for every created, unfinished map of the store that was not abandoned
+    (dismissed; :meth:`covpath.store.Store.abandon`) and has no build job, as ``POST /v1/maps`` would:
+    ``build_map`` then computes only the tiles the store lacks (:meth:`~covpath.store.Store.written_tiles`).
+    The client's old job id is gone with Redis; the map completes without a retry. Returns how many builds
+    it resumed."""
+    if not client.set(keys.EPOCH, f"{time.time():.3f}", nx=True):
+        return 0
+    s = get_settings()
+    jobs = SyncJobs(client, s.job_ttl_s)
+    n = 0
+    for map_id, spec in R.store.unfinished_maps():
+        job_id, created = jobs.claim(keys.build(map_id), "build-map", map_id=map_id, dedupe_ttl_s=s.job_ttl_s,
+                                     message="resumed: Redis lost its record of this build",
+                                     stale_s=s.visibility_timeout_s)
+        if not created:
+            continue
+        client.hset(keys.WATCH, job_id, json.dumps({"task": queue.BUILD_MAP, "args": [job_id, spec]}))
+        build_map.apply_async(args=[job_id, spec])
+        log.warning("Redis holds no record of the build of map %s: resumed as job %s", map_id, job_id)
         n += 1
     return n
 
@@ -800,6 +837,7 @@ def _start_heartbeat(sender: Any = None, **_: Any) -> None:
             with contextlib.suppress(redis.exceptions.RedisError):
                 client.zadd(keys.WORKERS, {name: time.time()})
             try:
+                resume_builds(client)
                 heal_builds(client, stall_s)
                 heal_jobs(client, stall_s)
             except Exception:  # noqa: BLE001 - the heartbeat must outlive any fault of the healer

@@ -231,6 +231,8 @@ class Store:
         grid = VolumeGrid.for_city(city, spec)
         path = f"maps/{map_id}"
         if path in self.root and self.root[path].attrs.get("created"):
+            if self.root[path].attrs.get("abandoned"):  # asked for again: its build is wanted once more
+                self.root[path].attrs["abandoned"] = False
             return grid
         t0 = time.perf_counter()
         g = self.root.require_group(path)
@@ -302,6 +304,37 @@ class Store:
         spec = MapSpec.model_validate(g.attrs["spec"])
         return VolumeGrid(area=spec.area, z0=g.attrs["z0"], nz=g.attrs["nz"], tile=spec.tile,
                           res=spec.resolution_m).tiles()
+
+    def written_tiles(self, map_id: str) -> set[tuple[int, int]]:
+        """The tiles of a created map that are written in every band: a tile writes its per-height sums
+        (``stats``) last, after all its chunks, and every tile has voxels above ground, so a tile whose
+        count of such voxels is not 0 in every band is complete. The store's own record of a build's
+        progress, which survives the loss of Redis."""
+        g = self._map_group(map_id)
+        spec = MapSpec.model_validate(g.attrs["spec"])
+        tiles = self.tiles(map_id)
+        done = np.ones(len(tiles), bool)
+        for band in spec.bands:
+            done &= g[f"{band.id}/stats"][...][:, :, 0].sum(axis=1) > 0
+        return {t for t, ok in zip(tiles, done, strict=True) if ok}
+
+    def abandon(self, map_id: str) -> None:
+        """Record that nobody wants the build of ``map_id`` any more (its job was dismissed), so it is not
+        resumed after a loss of Redis (:meth:`unfinished_maps`); :meth:`create_map` clears it."""
+        if self.map_state(map_id) == "building":
+            self._map_group(map_id).attrs["abandoned"] = True
+
+    def unfinished_maps(self) -> list[tuple[str, dict[str, Any]]]:
+        """``(map_id, spec as JSON)`` of every created, unfinished and not abandoned map: the builds to
+        resume when the job records that drove them are gone."""
+        out = []
+        for map_id in self.list_maps():
+            if self.map_state(map_id) != "building":
+                continue
+            at = self.root[f"maps/{map_id}"].attrs
+            if at.get("created") and not at.get("abandoned"):
+                out.append((map_id, dict(at["spec"])))
+        return out
 
     def _tile_context(self, map_id: str, city: City | None) -> tuple:
         ctx = self._build_ctx.get(map_id)

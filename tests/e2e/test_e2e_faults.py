@@ -1,4 +1,5 @@
-"""Faults: a worker SIGKILLed mid-build, Redis stopped and restarted, 20 identical concurrent builds."""
+"""Faults: a worker SIGKILLed mid-build, Redis stopped and restarted (also mid-build), 20 identical
+concurrent builds."""
 
 from __future__ import annotations
 
@@ -109,6 +110,24 @@ def test_redis_restart_503_then_recovers(tmp_path: Path) -> None:
         r = c.post("/v1/paths", json=body)  # the cache is gone: planned again by the reconnected worker
         assert r.status_code == 200 and r.headers["x-covpath-cache"] == "miss"
         assert c.post("/v1/paths", json=body).headers["x-covpath-cache"] == "hit"
+        # a Redis restart mid-build (no persistence): the job, its queued tiles and their count are gone;
+        # a worker resumes the build from the store, and the map completes without the client asking again
+        r = c.post("/v1/maps", json={"city": "demo", "bands": ["nr3500"], "tile": 16})
+        assert r.status_code == 201
+        loc, new_map = r.headers["location"], r.json()["mapID"]
+        deadline = time.monotonic() + 120
+        while (c.get(loc).json().get("tiles") or {}).get("done", 0) < 5:
+            assert time.monotonic() < deadline, "the build did not progress"
+            time.sleep(0.01)
+        stack.redis.stop()
+        stack.start_redis()
+        deadline = time.monotonic() + 120
+        while (got := c.get(f"/v1/maps/{new_map}")).status_code != 200:
+            assert got.status_code in (404, 409, 503), got.text
+            assert time.monotonic() < deadline, got.text
+            time.sleep(0.2)
+        assert c.get(loc).status_code == 404  # the old job went with Redis
+        assert "resumed as job" in stack.workers[0].tail(400)
     except Exception:
         print(stack.logs())
         raise

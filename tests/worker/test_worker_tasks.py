@@ -35,6 +35,7 @@ def worker_env(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
 
     tasks.R.reset()
     app.conf.task_always_eager = True
+    app.conf.task_eager_propagates = True
     try:
         yield {"redis": redis.Redis(port=port), "store": Store(str(root / "store")), "tasks": tasks}
     finally:
@@ -117,6 +118,34 @@ def test_a_stalled_build_gets_its_missing_tiles_again(worker_env: dict) -> None:
     r.hset(keys.job(gone), "status", "dismissed")
     r.hset(keys.BUILDS, gone, json.dumps({"map_id": spec.map_id, "tiles": [list(t) for t in tiles]}))
     assert tasks.heal_builds(r, stall_s=30) == 0 and not r.hexists(keys.BUILDS, gone)
+
+
+def test_builds_are_resumed_from_the_store_after_redis_lost_them(worker_env: dict) -> None:
+    # Redis restarted without persistence: the job record, the queued tiles and the count of written
+    # tiles are gone; the store still has the map, half written, and knows which tiles are complete
+    r, store, tasks = worker_env["redis"], worker_env["store"], worker_env["tasks"]
+    city = demo_city(200, n_sites=2, seed=6)
+    store.put_city(city)
+    spec = MapSpec(city_id=city.city_id, bands=resolve_bands(["lte1800", "nr3500"]), area=city.meta.area,
+                   tile=64)
+    store.create_map(city, spec)
+    tiles = store.tiles(spec.map_id)
+    for t in tiles[:3]:
+        store.build_tile(spec.map_id, t)
+    assert store.written_tiles(spec.map_id) == {tuple(t) for t in tiles[:3]} and len(tiles) > 3
+    dropped = MapSpec(city_id=city.city_id, bands=resolve_bands(["mmw28"]), area=city.meta.area, tile=64)
+    store.create_map(city, dropped)
+    store.abandon(dropped.map_id)  # its job was dismissed: not resumed
+    r.set(keys.EPOCH, "1")  # this Redis has been serving the workers all along: nothing to resume
+    assert tasks.resume_builds(r) == 0 and store.map_state(spec.map_id) == "building"
+    r.flushdb()  # ... until it loses everything
+    before = store.written_tiles(spec.map_id)
+    assert tasks.resume_builds(r) == 1
+    assert store.map_state(spec.map_id) == "complete" and store.map_state(dropped.map_id) == "building"
+    job_id = r.get(keys.build(spec.map_id)).decode()
+    assert r.hget(keys.job(job_id), "status") == b"successful"
+    assert int(r.hget(keys.STATS, "tiles")) == len(tiles) - len(before)  # only the missing tiles computed
+    assert tasks.resume_builds(r) == 0
 
 
 def test_invalid_input_fails_the_job_without_retry(worker_env: dict) -> None:

@@ -95,4 +95,5 @@ async def dismiss_job(job_id: JobIdPath, svc: ServicesDep) -> dict[str, Any]:
         cur = await svc.redis.get(keys.build(job.map_id))
         if cur is not None and cur.decode() == job_id:
             await svc.redis.delete(keys.build(job.map_id))
+        await svc.in_thread(svc.store.abandon, job.map_id)  # not resumed after a loss of Redis
     return status_info(await _job(svc, job_id))
