@@ -2,7 +2,7 @@
 
 Redis holds only what may be lost: the Celery queues, job records, the path and query caches, worker
 heartbeats and counters. Built maps live in the store. Every key here carries a TTL except the
-heartbeat set, the counters, the epoch and the owners of cities, so Redis can run with
+heartbeat set, the counters, the epoch, the owners of cities and maps and their names, so Redis can run with
 ``maxmemory-policy noeviction``.
 """
 
@@ -134,8 +134,14 @@ def idempotency(client: str, token: str) -> str:
 
 
 def owners(kind: str, ident: str) -> str:
-    """Set of the clients that own a ``city`` or a ``job`` (tenants, :mod:`services.api.deps`)."""
+    """Set of the clients that own a ``city``, a ``map`` (asked for it), a ``job`` or ``zones``
+    (tenants, :mod:`services.api.deps`)."""
     return f"{PREFIX}:owners:{kind}:{ident}"
+
+
+def city_names(city_id: str) -> str:
+    """Hash of the names the owners of a city gave it: client -> name (a shared city keeps each one's)."""
+    return f"{PREFIX}:city-names:{city_id}"
 
 
 def client_jobs(client: str) -> str:

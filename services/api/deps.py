@@ -127,6 +127,34 @@ class Services:
             return True
         return bool(await self.redis.sismember(keys.owners(kind, ident), t.client))
 
+    async def owns_map(self, map_id: str, city_id: str) -> bool:
+        """Whether the request's tenant may see the map ``map_id`` of ``city_id``: it may see the city and
+        it asked for the map (``POST /v1/maps``; a map of the built-in demo city, or one that nobody is
+        recorded as having asked for, goes with its city). Two tenants that upload the same bytes share
+        one content-addressed city, but each sees only the maps it asked for."""
+        if not await self.owns("city", city_id):
+            return False
+        t = TENANT.get()
+        if t is None or not t.scoped or city_id == await self.demo_city_id():
+            return True
+        owners = keys.owners("map", map_id)
+        return bool(await self.redis.sismember(owners, t.client)) or not await self.redis.exists(owners)
+
+    async def name_city(self, city_id: str, name: str) -> None:
+        """Record the request's tenant's own name of a city (a shared content-addressed city keeps each
+        owner's name; :meth:`city_name`)."""
+        t = TENANT.get()
+        if t is not None:
+            await self.redis.hset(keys.city_names(city_id), t.client, name)
+
+    async def city_name(self, city_id: str, stored: str) -> str:
+        """The name the request's tenant gave the city, else ``stored`` (the first upload's)."""
+        t = TENANT.get()
+        if t is None:
+            return stored
+        name = await self.redis.hget(keys.city_names(city_id), t.client)
+        return name.decode() if name is not None else stored
+
     async def own(self, kind: str, ident: str) -> None:
         """Record the request's tenant as an owner of a ``city`` or a ``job``."""
         t = TENANT.get()
@@ -209,9 +237,10 @@ class Services:
         """Metadata of a complete map the tenant may see (its city's); cached: a complete map never
         changes. A map of another tenant's city is ``NotFound``, as a missing one."""
         info = await self._map_info(map_id)
-        if not await self.owns("city", info["city_id"]):
+        if not await self.owns_map(map_id, info["city_id"]):
             raise NotFound(f"no map {map_id!r}", "map")
-        return info
+        name = await self.city_name(info["city_id"], info["city"])
+        return info if name == info["city"] else {**info, "city": name}
 
     async def _map_info(self, map_id: str) -> dict[str, Any]:
         info = self.map_infos.get(map_id)

@@ -57,14 +57,14 @@ def map_document(cmap: Any) -> dict[str, Any]:
     return info
 
 
-def city_document(city_id: str, meta: Any, builtin: bool = False) -> dict[str, Any]:
-    """A city's metadata (no rasters)."""
+def city_document(city_id: str, meta: Any, builtin: bool = False, name: str | None = None) -> dict[str, Any]:
+    """A city's metadata (no rasters); ``name``: the asking tenant's name for it, if not the stored one."""
     a = meta.area
     rows, cols = meta.shape
     bbox = area_bbox(meta.transform, 0, rows, 0, cols)
     return {
         "id": city_id,
-        "name": meta.name,
+        "name": meta.name if name is None else name,
         "builtin": builtin,
         "crs_epsg": meta.crs_epsg,
         "shape": list(meta.shape),

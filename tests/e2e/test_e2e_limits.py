@@ -150,6 +150,15 @@ def test_tenants_see_their_own_cities_maps_and_jobs(stack: Stack, tmp_path: Path
         every = admin.get("/v1/jobs", params={"limit": 1000}).json()["jobs"]
         assert job["jobID"] in [j["jobID"] for j in every]
         # the same upload by the other key makes it an owner too (content-addressed: one city)
-        r = e.post("/v1/cities", files=files, data={"crs_epsg": "31370", "name": "d-private"})
-        assert r.status_code == 200 and r.json()["id"] == cid
+        r = e.post("/v1/cities", files=files, data={"crs_epsg": "31370", "name": "e-copy"})
+        assert r.status_code == 200 and r.json()["id"] == cid and r.json()["name"] == "e-copy"
+        # ... but each keeps its own name, and sees only the maps it asked for
+        assert e.get(f"/v1/cities/{cid}").json()["name"] == "e-copy"
+        assert d.get(f"/v1/cities/{cid}").json()["name"] == "d-private"
+        assert {c["id"]: c["name"] for c in e.get("/v1/cities").json()["cities"]}[cid] == "e-copy"
+        assert e.get(f"/v1/maps/{mid}").status_code == 404
+        assert mid not in [m["map_id"] for m in e.get("/v1/maps").json()["maps"]]
+        again = e.post("/v1/maps", json={"city": cid, "bands": ["lte1800"], "tile": 64})
+        assert again.status_code == 200 and again.json()["city"] == "e-copy"  # built already: at once
         assert e.get(f"/v1/maps/{mid}").status_code == 200
+        assert d.get(f"/v1/maps/{mid}").json()["city"] == "d-private"

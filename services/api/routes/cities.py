@@ -24,8 +24,8 @@ async def list_cities(svc: ServicesDep) -> dict[str, Any]:
         if not await svc.owns("city", cid):  # another tenant's
             continue
         meta = await svc.city_meta(cid)
-        out.append({"id": cid, "name": meta.name, "builtin": cid == demo, "sites": len(meta.sites),
-                    "links": [{"rel": "self", "href": f"/v1/cities/{cid}"}]})
+        out.append({"id": cid, "name": await svc.city_name(cid, meta.name), "builtin": cid == demo,
+                    "sites": len(meta.sites), "links": [{"rel": "self", "href": f"/v1/cities/{cid}"}]})
     return {"cities": out}
 
 
@@ -34,7 +34,8 @@ async def list_cities(svc: ServicesDep) -> dict[str, Any]:
 async def get_city(city_id: Annotated[CityRef, Path()], svc: ServicesDep) -> dict[str, Any]:
     demo = await svc.demo_city_id()
     cid = await svc.city_id(city_id)
-    return city_document(cid, await svc.city_meta(cid), builtin=cid == demo)
+    meta = await svc.city_meta(cid)
+    return city_document(cid, meta, builtin=cid == demo, name=await svc.city_name(cid, meta.name))
 
 
 async def _read(f: UploadFile | None) -> bytes | None:
@@ -104,9 +105,11 @@ async def create_city(
     existed = await svc.in_thread(svc.store.has_city, city.city_id)
     response.headers["Location"] = f"/v1/cities/{city.city_id}"
     await svc.own("city", city.city_id)  # the same inputs uploaded by two keys: both own the city
-    if existed:  # the same inputs: the stored city, as it is (its name is the first upload's)
+    await svc.name_city(city.city_id, name)  # ... and each keeps its own name for it
+    if existed:  # the same inputs: the stored city (under this key's name, with tenants)
         response.status_code = 200
-        return city_document(city.city_id, await svc.city_meta(city.city_id))
+        meta = await svc.city_meta(city.city_id)
+        return city_document(city.city_id, meta, name=await svc.city_name(city.city_id, meta.name))
     cid = await svc.in_thread(svc.store.put_city, city)
     svc.city_metas.put(cid, city.meta)
     return city_document(cid, city.meta)

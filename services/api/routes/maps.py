@@ -55,6 +55,7 @@ async def build_map(body: MapRequest, svc: ServicesDep, caller: CallerDep) -> JS
                    far_field=None if body.exact else FarField(), resolution_m=body.resolution_m)
     check_map_cost(spec, len(meta.sites), svc.settings.max_cells, svc.settings.max_map_voxels)
     map_id = spec.map_id
+    await svc.own("map", map_id)  # a tenant sees the maps it asked for (deps.Services.owns_map)
     if await svc.map_state(map_id) == "complete":
         info = await svc.map_info(map_id)
         return JSONResponse(info, status_code=200, headers={"Content-Location": f"/v1/maps/{map_id}"})
