@@ -1,4 +1,5 @@
-# covpath: Redis, the API and N workers over one shared store volume.
+# covpath: Redis (queues and job records, noeviction), a cache Redis (allkeys-lru), the API and N workers over
+# one shared store volume.
 #
 #   docker compose -f deploy/docker-compose.yml up -d --build --scale worker=4
 #   curl localhost:8000/readyz
@@ -10,6 +11,7 @@ name: covpath
 
 x-covpath-env: &covpath-env
   COVPATH_REDIS_URL: redis://redis:6379/0
+  COVPATH_CACHE_REDIS_URL: redis://redis-cache:6379/0
   COVPATH_STORE: /data/store
   COVPATH_API_KEYS: ${COVPATH_API_KEYS:-}
   COVPATH_LOG_LEVEL: INFO
@@ -25,6 +27,8 @@ x-covpath-image: &covpath-image
   depends_on:
     redis:
       condition: service_healthy
+    redis-cache:
+      condition: service_healthy
 
 services:
   redis:
@@ -35,6 +39,19 @@ services:
     restart: unless-stopped
     volumes:
       - redis-data:/data
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 5s
+      timeout: 3s
+      retries: 20
+
+  redis-cache:
+    image: redis:7-alpine
+    # the path and query caches only: allkeys-lru, so a full cache drops its least recently used entries
+    # by itself, never refusing a write; no persistence (a lost cache is replanned on demand)
+    command: ["redis-server", "--maxmemory", "512mb", "--maxmemory-policy", "allkeys-lru", "--save", "",
+              "--appendonly", "no"]
+    restart: unless-stopped
     healthcheck:
       test: ["CMD", "redis-cli", "ping"]
       interval: 5s

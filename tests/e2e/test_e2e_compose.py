@@ -67,7 +67,7 @@ def test_every_variable_is_a_setting(compose: dict[str, Any]) -> None:
     seen = set()
     for name, svc in compose["services"].items():
         env = svc.get("environment") or {}
-        if name == "redis":
+        if name in ("redis", "redis-cache"):
             assert not env
             continue
         for var, value in env.items():
@@ -82,13 +82,15 @@ def test_every_variable_is_a_setting(compose: dict[str, Any]) -> None:
 
 def test_topology(compose: dict[str, Any]) -> None:
     s = compose["services"]
-    assert {"redis", "api", "worker"} <= set(s)
+    assert {"redis", "redis-cache", "api", "worker"} <= set(s)
     redis_cmd = shlex.join(s["redis"]["command"])
-    assert "--maxmemory-policy noeviction" in redis_cmd
+    assert "--maxmemory-policy noeviction" in redis_cmd  # queues and job records are never dropped
+    assert "--maxmemory-policy allkeys-lru" in shlex.join(s["redis-cache"]["command"])  # caches drop theirs
     for name in ("api", "worker"):
         assert "store:/data" in s[name]["volumes"], name  # one store shared by the API and all workers
         assert s[name]["environment"]["COVPATH_STORE"].startswith("/data")
         assert s[name]["depends_on"]["redis"]["condition"] == "service_healthy"
+        assert s[name]["environment"]["COVPATH_CACHE_REDIS_URL"].startswith("redis://redis-cache")
     assert "ports" not in s["worker"] and "container_name" not in s["worker"]  # --scale worker=N
     assert s["api"]["environment"]["COVPATH_HOST"] == "0.0.0.0"
     assert (ROOT / s["api"]["build"]["context"].replace("..", ".") / s["api"]["build"]["dockerfile"]).exists()

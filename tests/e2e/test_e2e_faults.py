@@ -10,6 +10,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+import redis
 from e2e_support import SMALL, build, pair, redis_client, wait_job
 
 from covpath.bands import resolve_bands
@@ -17,7 +18,7 @@ from covpath.demo import demo_city
 from covpath.store import Store
 from covpath.volume import MapSpec
 from services import keys
-from services.procs import Stack
+from services.procs import Stack, free_port, start_redis
 
 KILL_MAP = {"city": "demo", "bands": ["lte1800", "nr3500", "mmw28"], "tile": 16}  # 169 tiles
 
@@ -80,7 +81,11 @@ def test_worker_killed_mid_build_then_restarted(tmp_path: Path, lost: bool) -> N
 
 
 def test_redis_restart_503_then_recovers(tmp_path: Path) -> None:
-    stack = Stack(tmp_path / "redis", workers=1, path_wait_s=30, **SMALL)
+    # the caches live in a Redis of their own (COVPATH_CACHE_REDIS_URL), as in deploy/docker-compose.yml
+    cache_port = free_port()
+    cache_redis = start_redis(cache_port, tmp_path / "cache-redis")
+    stack = Stack(tmp_path / "redis", workers=1, path_wait_s=30,
+                  cache_redis_url=f"redis://127.0.0.1:{cache_port}/0", **SMALL)
     try:
         stack.start()
         c = httpx.Client(base_url=stack.base_url, timeout=30)
@@ -90,8 +95,8 @@ def test_redis_restart_503_then_recovers(tmp_path: Path) -> None:
         body = {"map": mid, "band": "lte1800", "planner": "caastar", "start": start, "goal": goal}
         assert c.post("/v1/paths", json=body).status_code == 200
         stack.redis.stop()
-        for call in (lambda: c.post("/v1/paths", json=body),
-                     lambda: c.post("/v1/paths", json={**body, "planner": "och"}),
+        assert c.post("/v1/paths", json=body).status_code == 200  # served by the cache's own Redis
+        for call in (lambda: c.post("/v1/paths", json={**body, "planner": "och"}),
                      lambda: c.get("/v1/jobs"),
                      lambda: c.get("/readyz")):
             r = call()
@@ -107,9 +112,12 @@ def test_redis_restart_503_then_recovers(tmp_path: Path) -> None:
         assert c.get("/v1/maps/" + mid).json()["map_id"] == mid
         again = c.post("/v1/maps", json={"city": "demo", "bands": ["lte1800"], "tile": 64})
         assert again.status_code == 200 and again.json()["map_id"] == mid
-        r = c.post("/v1/paths", json=body)  # the cache is gone: planned again by the reconnected worker
-        assert r.status_code == 200 and r.headers["x-covpath-cache"] == "miss"
-        assert c.post("/v1/paths", json=body).headers["x-covpath-cache"] == "hit"
+        r = c.post("/v1/paths", json=body)  # the cache lives in its own Redis: it survived
+        assert r.status_code == 200 and r.headers["x-covpath-cache"] == "hit"
+        och = c.post("/v1/paths", json={**body, "planner": "och"})  # planned by the reconnected worker
+        assert och.status_code == 200 and och.headers["x-covpath-cache"] == "miss"
+        cached = redis.Redis(port=cache_port)
+        assert cached.zcard(keys.PATHS_INDEX) == 2 and not redis_client(stack).exists(keys.PATHS_INDEX)
         # a Redis restart mid-build (no persistence): the job, its queued tiles and their count are gone;
         # a worker resumes the build from the store, and the map completes without the client asking again
         r = c.post("/v1/maps", json={"city": "demo", "bands": ["nr3500"], "tile": 16})
@@ -133,6 +141,7 @@ def test_redis_restart_503_then_recovers(tmp_path: Path) -> None:
         raise
     finally:
         stack.stop()
+        cache_redis.stop()
 
 
 @pytest.mark.parametrize("n", [20])
