@@ -78,6 +78,8 @@ class Conn:
         self.host, self.port = host, port
         self.r: asyncio.StreamReader | None = None
         self.w: asyncio.StreamWriter | None = None
+        self.last_head = b""
+        """The status line and headers of the last answer."""
 
     async def post(self, path: str, body: bytes) -> tuple[int, bytes]:
         if self.w is None:
@@ -88,13 +90,16 @@ class Conn:
         status_line = await self.r.readline()
         status = int(status_line.split()[1])
         length = 0
+        head = [status_line]
         while True:
             line = await self.r.readline()
             if line in (b"\r\n", b""):
                 break
+            head.append(line)
             k, _, v = line.partition(b":")
             if k.lower() == b"content-length":
                 length = int(v)
+        self.last_head = b"".join(head)
         return status, await self.r.readexactly(length)
 
     def close(self) -> None:
