@@ -50,6 +50,16 @@ BUDGET_TTL_S = 5.0
 """Seconds a :class:`Budget` keeps the ``maxmemory`` it read."""
 
 
+TRANSIENT_ERROR_S = 60.0
+"""Seconds a path format's error caused by the server (:class:`~covpath.errors.Unavailable`: a part it
+lacks) stays cached (its ``<format>_error_until`` field), so the error does not outlive its cause."""
+
+
+def error_expired(until: bytes | None) -> bool:
+    """Whether a cached ``<format>_error_until`` has passed (the error is then ignored and redone)."""
+    return until is not None and float(until) < time.time()
+
+
 def sizes(index: str) -> str:
     """Hash of the entries of the cache ``index`` -> their size in bytes."""
     return f"{index}:sizes"

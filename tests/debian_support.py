@@ -26,12 +26,13 @@ def unpack_deb(package: str, tmp: Path, wanted: str) -> Path | None:
 
 
 def find_egm96(tmp: Path) -> str | None:
-    """A folder holding PROJ's EGM96 grid (``egm96_15.gtx``): the installed one, or Debian's ``proj-data``
-    unpacked under ``tmp``; ``None`` where neither works."""
+    """A folder holding PROJ's EGM96 grid (``egm96_15.gtx``, which PROJ itself reads, unlike the copy covpath
+    ships): the installed one, or Debian's ``proj-data`` unpacked under ``tmp``; ``None`` where neither
+    works."""
     from covpath import geoid
 
     found = geoid.available()
-    if found is not None:
+    if found is not None and found.name == geoid.GRID_NAME:  # PROJ's own, not the copy covpath ships
         return str(found.parent)
     grid = unpack_deb("proj-data", tmp, f"usr/share/proj/{geoid.GRID_NAME}")
     return str(grid.parent) if grid is not None else None

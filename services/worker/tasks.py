@@ -32,7 +32,7 @@ from celery import Task
 from celery.exceptions import SoftTimeLimitExceeded
 from celery.signals import worker_process_init, worker_ready, worker_shutdown
 
-from covpath.errors import CovpathError, InputTooLarge, MapNotReady
+from covpath.errors import CovpathError, InputTooLarge, MapNotReady, Unavailable
 from services import cache, keys, queue
 from services.jobs import SyncJobs, status_info
 from services.settings import get_settings
@@ -475,10 +475,14 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str,
     format renders it here again (:func:`render_path`) without the API having to know the request.
 
     Returns ``(geojson bytes, None)`` or ``(None, problem)``. Only :class:`CovpathError` is cached (it
-    is a property of the request), except :class:`InputTooLarge`, which depends on this server's limits
-    (``COVPATH_MAX_SEARCH_NODES``) and is only returned; other exceptions propagate. A format the map
-    cannot give (a .plan or KML needs a CRS) is cached as ``<format>_error``. Formats are rendered on
-    demand, not all at once: a long ``och`` path's KML alone takes ~90 ms and 160 KB.
+    is a property of the request), except :class:`InputTooLarge` and :class:`Unavailable`, which depend
+    on this server (its limits, ``COVPATH_MAX_SEARCH_NODES``; an optional part it lacks) and are only
+    returned; other exceptions propagate. A format the map cannot give (a .plan or KML needs a CRS) is
+    cached as ``<format>_error`` -- for :data:`~services.cache.TRANSIENT_ERROR_S` only
+    (``<format>_error_until``) when the cause is the server's (:class:`Unavailable`), so an error never
+    outlives its cause for long.
+    Formats are rendered on demand, not all at once: a long ``och`` path's KML alone takes ~90 ms and
+    160 KB.
     """
     from covpath.formats import FORMATS
     from covpath.planning import plan
@@ -499,8 +503,10 @@ def plan_and_cache(map_id: str, request: dict[str, Any], cache_key: str,
                 fields[name] = FORMATS[name].render(path)
             except CovpathError as e:
                 fields[f"{name}_error"] = json.dumps(error_record(e)).encode()
+                if isinstance(e, Unavailable):  # this server lacks a part: retried once it may have it
+                    fields[f"{name}_error_until"] = f"{time.time() + cache.TRANSIENT_ERROR_S:.0f}".encode()
         err = None
-    except InputTooLarge as e:
+    except (InputTooLarge, Unavailable) as e:
         return None, error_record(e)
     except CovpathError as e:
         err = error_record(e)
@@ -623,8 +629,8 @@ def plan_fleet(self: Task, job_id: str, map_id: str, request: dict[str, Any], zi
 def render_path(self: Task, done_key: str, cache_key: str, fmt: str) -> str:
     """Add format ``fmt`` to the cached path ``cache_key``: plan its stored request again (paths are pure
     functions of map and request) and render it; publishes ``done_key`` when the field is written."""
-    h = R.cache.hmget(keys.path(cache_key), ["request", "map", fmt, f"{fmt}_error"])
-    if h[0] is not None and h[2] is None and h[3] is None:
+    h = R.cache.hmget(keys.path(cache_key), ["request", "map", fmt, f"{fmt}_error", f"{fmt}_error_until"])
+    if h[0] is not None and h[2] is None and (h[3] is None or cache.error_expired(h[4])):
         plan_and_cache(h[1].decode(), json.loads(h[0]), cache_key, (fmt,), render_only=True)
     R.redis.publish(keys.DONE_CHANNEL, done_key)
     return "ok"

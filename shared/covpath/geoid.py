@@ -2,10 +2,14 @@
 
 ``h = H + N(lon, lat)``: ellipsoidal height ``h`` (m, WGS 84, what GeoJSON (RFC 7946) and ASTM F3548
 ``W84`` altitudes mean), orthometric height ``H`` (m above the geoid), geoid undulation ``N`` (m) of
-EGM96 (NGA), bilinear in the 15' grid ``egm96_15.gtx`` of PROJ's data (Debian ``proj-data``:
-``/usr/share/proj``; or a folder named by ``COVPATH_GEOID_DIR``). NOAA's GTX format: a big-endian header
-(south latitude, west longitude, latitude and longitude step in degrees; rows, columns) and float32
-rows from the south.
+EGM96 (NGA), bilinear in its 15' grid: PROJ's ``egm96_15.gtx`` where one is installed (a folder named by
+``COVPATH_GEOID_DIR``, Debian ``proj-data``'s ``/usr/share/proj``, pyproj's data folder), else the copy
+that ships with covpath (:data:`PACKAGED`), so intents and ellipsoidal heights work on any machine.
+NOAA's GTX format: a big-endian header (south latitude, west longitude, latitude and longitude step in
+degrees; rows, columns) and float32 rows from the south. The packaged copy is the same 721 x 1440 grid
+(from Debian's proj-data 9.1.1; EGM96 is public domain, NGA) rounded to whole centimetres, each row stored
+as int16 differences, LZMA-compressed (717 KB instead of 4.2 MB): it differs from the GTX grid by at most
+0.5 cm (``tests/core/test_geoid.py``), far below EGM96's own ~1 m.
 
 Approximation, stated where it is used: a map's altitudes are in the city's own vertical datum (AMSL as
 its data give it, e.g. EPSG:5717 N60 or Belgium's Ostend heights), not EGM96. Treating them as EGM96
@@ -25,6 +29,10 @@ import numpy as np
 GRID_NAME = "egm96_15.gtx"
 SEARCH = ("/usr/share/proj", "/usr/local/share/proj")
 MODEL = "EGM96 (egm96_15.gtx)"
+PACKAGED = Path(__file__).parent / "data" / "egm96_15.cm.xz"
+"""The EGM96 grid that ships with covpath (see the module docstring), used where no GTX grid is found."""
+_PACKAGED_GRID = (-90.0, -180.0, 0.25, 0.25, 721, 1440)
+"""South latitude, west longitude, steps (degrees), rows and columns of :data:`PACKAGED`."""
 
 
 def _candidates() -> list[Path]:
@@ -35,7 +43,7 @@ def _candidates() -> list[Path]:
         dirs.append(pyproj.datadir.get_data_dir())
     except Exception:  # noqa: BLE001 - pyproj's data folder is only one more place to look
         pass
-    return [Path(d) / GRID_NAME for d in dirs if d]
+    return [*(Path(d) / GRID_NAME for d in dirs if d), PACKAGED]
 
 
 def available() -> Path | None:
@@ -45,6 +53,13 @@ def available() -> Path | None:
 
 @lru_cache(maxsize=2)
 def _grid(path: str) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+    if path.endswith(".cm.xz"):
+        import lzma
+
+        lat0, lon0, dlat, dlon, rows, cols = _PACKAGED_GRID
+        with lzma.open(path) as f:
+            deltas = np.frombuffer(f.read(), dtype="<i2").reshape(rows, cols)
+        return np.cumsum(deltas, axis=1, dtype=np.int32) / 100.0, (lat0, lon0, dlat, dlon)
     head = np.fromfile(path, dtype=">f8", count=4)
     rows, cols = (int(v) for v in np.fromfile(path, dtype=">i4", count=2, offset=32))
     data = np.fromfile(path, dtype=">f4", offset=40).reshape(rows, cols).astype(np.float64)

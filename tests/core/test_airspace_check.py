@@ -14,7 +14,7 @@ from covpath.airspace.space import compile_airspace
 from covpath.airspace.zones import TimeWindow, Zone, ZoneSet
 from covpath.coverage import CoverageMap
 from covpath.crs import to_lonlat
-from covpath.errors import InvalidInput
+from covpath.errors import Unavailable
 from covpath.formats import FORMATS
 from covpath.loaders.missions import read_mission
 from covpath.planning import plan
@@ -87,6 +87,6 @@ def test_constraint_violations_and_bad_altitudes(small_map: CoverageMap, without
     assert {v["kind"] for v in high["violations"]} == {"ceiling"}
     flat = read_mission(_line(small_map, 40.0, "agl").replace(b'"agl"', b'"AGL"'), "m.geojson")
     assert check_route(small_map, "lte1800", flat)["metrics"]["length_m"] > 150
-    with pytest.raises(InvalidInput) as e:  # ellipsoidal heights need the geoid grid
+    with pytest.raises(Unavailable) as e:  # ellipsoidal heights need the geoid grid
         check_route(small_map, "lte1800", read_mission(_line(small_map, 80.0, "WGS84"), "m.geojson"))
     assert e.value.field.startswith("points[")

@@ -245,15 +245,15 @@ def test_operational_intent_needs_a_departure_and_the_geoid(planned: PlannedPath
                                                             without_geoid: None) -> None:
     from datetime import UTC, datetime
 
-    from covpath.errors import InvalidInput
+    from covpath.errors import InvalidInput, Unavailable
 
     with pytest.raises(InvalidInput) as e:
         formats.render(planned, "intent")
     assert e.value.field == "mission.departure"
     p = replan(planned, small_map, departure=datetime(2026, 12, 17, tzinfo=UTC))
-    with pytest.raises(InvalidInput) as e:
+    with pytest.raises(Unavailable) as e:  # the server's lack (501, not cached for long), not the client's
         formats.render(p, "intent")
-    assert e.value.field == "format" and "proj-data" in str(e.value)
+    assert e.value.field == "format" and "EGM96" in str(e.value)
 
 
 def test_an_intent_needs_a_landing_and_volumes_stay_short(planned: PlannedPath, small_map: CoverageMap,

@@ -19,11 +19,8 @@ from services.procs import Stack
 
 @pytest.fixture(scope="session")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
-    from debian_support import find_egm96
-
-    geoid_dir = find_egm96(tmp_path_factory.getbasetemp() / "proj-data")  # intents need it; else they 422
-    with session_stack(tmp_path_factory.mktemp("stack"), geoid_dir) as s:
-        s.geoid_dir = geoid_dir
+    # the services use the EGM96 grid covpath ships (no COVPATH_GEOID_DIR), as after `make run`
+    with session_stack(tmp_path_factory.mktemp("stack")) as s:
         yield s
 
 

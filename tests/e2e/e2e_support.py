@@ -28,11 +28,9 @@ MAP_REQUEST = {"city": "demo", "bands": ["lte1800", "mmw28"], "tile": 32}
 
 
 @contextmanager
-def session_stack(root: Path, geoid_dir: str | None = None) -> Iterator[Stack]:
-    """One worker's stack with the session settings, started; its logs printed if anything fails.
-    ``geoid_dir``: where the services find the EGM96 grid (``COVPATH_GEOID_DIR``), when there is one."""
-    extra = {"geoid_dir": geoid_dir} if geoid_dir else {}
-    with started_stack(root, **SESSION_SETTINGS, **extra) as s:
+def session_stack(root: Path) -> Iterator[Stack]:
+    """One worker's stack with the session settings, started; its logs printed if anything fails."""
+    with started_stack(root, **SESSION_SETTINGS) as s:
         yield s
 
 

@@ -54,7 +54,6 @@ def test_the_integration_guide_runs(client: httpx.Client, built: dict[str, Any],
                                                     str(SESSION_SETTINGS["callback_secret"]))
         good = signature(b"x", "k")
         assert ns["verify"](b"x", good, "k") and not ns["verify"](b"y", good, "k")
-        if stack.geoid_dir:  # with the EGM96 grid the intent example took its 200 branch
-            assert "intent" in ns
+        assert "intent" in ns  # the EGM96 grid ships with covpath: the intent example got its 200
     finally:
         server.shutdown()

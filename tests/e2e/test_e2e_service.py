@@ -62,11 +62,10 @@ def test_every_planner_and_cache_hit(client: httpx.Client, built: dict, stack, p
     coords = f["geometry"]["coordinates"]
     p = f["properties"]
     assert len(coords[0]) == 3 and len(coords) == len(p["agl"]) == len(p["amsl"]) == len(p["sinr_db"])
-    # heights above the WGS 84 ellipsoid where the services have the EGM96 grid, else AMSL (and said)
-    want = "WGS 84 ellipsoid" if stack.geoid_dir else "AMSL"
-    assert p["vertical_reference"] == want and "agl" in p["vertical_reference_note"]
+    # heights above the WGS 84 ellipsoid: the EGM96 grid ships with covpath
+    assert p["vertical_reference"] == "WGS 84 ellipsoid" and "agl" in p["vertical_reference_note"]
     lift = coords[0][2] - p["amsl"][0]  # the EGM96 undulation at Ghent, ~45.5 m
-    assert (40 < lift < 50) if stack.geoid_dir else lift == pytest.approx(0, abs=0.01)
+    assert 40 < lift < 50
     assert p["planner"] == planner and p["agl"][0] == pytest.approx(30, abs=0.6)
     assert {"mean_sinr_db", "outage_probability", "length_m", "handovers"} <= set(p["metrics"])
     before = stats(stack)
@@ -92,8 +91,7 @@ def test_repeat_plan_on_hot_map_touches_no_zarr(client: httpx.Client, built: dic
 
 def test_path_matches_the_core(client: httpx.Client, built: dict, store_of, stack,  # noqa: ANN001
                                monkeypatch: pytest.MonkeyPatch) -> None:
-    if stack.geoid_dir:  # the same geoid model as the services
-        monkeypatch.setenv("COVPATH_GEOID_DIR", stack.geoid_dir)
+    monkeypatch.delenv("COVPATH_GEOID_DIR", raising=False)  # the grid the services use: the packaged one
     start, goal = pair(built, 0.15)
     body = {"map": built["map_id"], "band": "mmw28", "planner": "och", "start": start, "goal": goal}
     f = client.post("/v1/paths", json=body).json()

@@ -24,6 +24,7 @@ from services.api.metrics import PATH_CACHE
 from services.api.routes.zones import check_zone_sets
 from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, PathRequest
 from services.api.views import path_response
+from services.cache import error_expired
 from services.jobs import FINAL, status_info
 
 router = APIRouter()
@@ -61,13 +62,23 @@ async def _check_map(svc: Services, map_id: str, band: str, where: str = "") -> 
         raise NotFound(f"map {map_id} has no band {band!r}; it has {bands}", f"{where}band")
 
 
+def _fresh(h: list[bytes | None]) -> list[bytes | None]:
+    """``[format, format_error, error]`` of the cached ``[format, format_error, error, error_until]``: a
+    format's error is dropped once the format is rendered, or once it outlived its time (the server's
+    own error, :func:`services.cache.error_expired`)."""
+    body, fmt_err, err, until = h
+    if fmt_err is not None and (body is not None or error_expired(until)):
+        fmt_err = None
+    return [body, fmt_err, err]
+
+
 async def cached_path(svc: Services, ck: str, format: str) -> list[bytes | None] | Response | None:
     """The cached ``[format, format_error, error]`` of path ``ck``; a cached path that lacks ``format``
     gets it rendered by a worker (:data:`services.queue.RENDER_PATH`, within ``query_wait_s``). ``None``:
     the path is not in the cache; a :class:`Response`: the problem of a render that failed."""
     pkey = keys.path(ck)
     fields = [format, f"{format}_error", "error"]
-    h = await svc.cache.hmget(pkey, fields)
+    h = _fresh(await svc.cache.hmget(pkey, [*fields, f"{format}_error_until"]))
     if any(v is not None for v in h):
         return h
     if not await svc.cache.hexists(pkey, "request"):
@@ -75,14 +86,15 @@ async def cached_path(svc: Services, ck: str, format: str) -> list[bytes | None]
     done = keys.digest("render", ck, format)
 
     async def ready() -> bool:
-        got = await svc.cache.hmget(pkey, fields[:2])
-        return any(v is not None for v in got) or bool(await svc.cache.exists(keys.query(done)))
+        got = await svc.cache.hmget(pkey, [*fields[:2], f"{format}_error_until"])
+        fresh = got[0] is not None or (got[1] is not None and not error_expired(got[2]))
+        return fresh or bool(await svc.cache.exists(keys.query(done)))
 
     if not await ready():
         await svc.send(queue.RENDER_PATH, [done, ck, format])
         if not await svc.waiter.wait(done, svc.settings.query_wait_s, ready):
             raise ServiceUnavailable(f"no worker rendered the path within {svc.settings.query_wait_s:g} s")
-    h = await svc.cache.hmget(pkey, fields)
+    h = _fresh(await svc.cache.hmget(pkey, [*fields, f"{format}_error_until"]))
     if all(v is None for v in h):
         err = await svc.cache.hget(keys.query(done), "error")
         if err is not None:

@@ -35,7 +35,7 @@ from covpath import geoid
 from covpath.airspace.space import Airspace
 from covpath.coverage import CoverageMap
 from covpath.crs import from_lonlat, to_lonlat
-from covpath.errors import InvalidInput, NotFound
+from covpath.errors import InvalidInput, NotFound, Unavailable
 from covpath.metrics import OUTAGE_DB, outage_runs, path_metrics
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints
 
@@ -105,8 +105,9 @@ def mission_track(cmap: CoverageMap, mission: Any, speed_mps: float = 10.0) -> T
             z[i] = p.alt
         else:
             if geoid.available() is None:
-                raise InvalidInput("ellipsoidal heights need the EGM96 geoid grid (Debian proj-data, "
-                                   "egm96_15.gtx, or COVPATH_GEOID_DIR)", f"points[{p.index}].alt")
+                raise Unavailable("ellipsoidal heights need the EGM96 geoid grid, which is missing (covpath "
+                                  "ships one; or Debian proj-data, or COVPATH_GEOID_DIR)",
+                                  f"points[{p.index}].alt")
             z[i] = p.alt - float(geoid.undulation(p.lon, p.lat))
     speed = float(mission.speed_mps or speed_mps)
     # the flown polyline: take-off from the ground, the points, landing on the ground

@@ -48,7 +48,7 @@ from covpath import geoid
 from covpath.airspace.zones import Zone, ZoneSet
 from covpath.city import City
 from covpath.crs import to_lonlat, transformer
-from covpath.errors import InvalidInput
+from covpath.errors import InvalidInput, Unavailable
 
 EPS = 1e-3
 """Margin (m) that keeps a level exactly at a zone's limit out of the feasible interval."""
@@ -255,8 +255,8 @@ def _limit(city: City, ground: np.ndarray, value: float, ref: str, centre_lonlat
     if centre_lonlat is None:
         raise InvalidInput("a WGS 84 (ellipsoidal) limit needs a map with a CRS", where)
     if geoid.available() is None:
-        raise InvalidInput("a WGS 84 (ellipsoidal) limit needs the EGM96 geoid grid (Debian proj-data, "
-                           "egm96_15.gtx, or COVPATH_GEOID_DIR) to compare with the map's altitudes", where)
+        raise Unavailable("a WGS 84 (ellipsoidal) limit needs the EGM96 geoid grid, which is missing "
+                          "(covpath ships one; or Debian proj-data, or COVPATH_GEOID_DIR)", where)
     n = float(geoid.undulation(*centre_lonlat))
     return np.full(ground.shape, value - n, np.float32)
 

@@ -37,7 +37,7 @@ from shapely.geometry import LineString, Point
 
 from covpath import geoid
 from covpath.crs import to_lonlat
-from covpath.errors import InvalidInput
+from covpath.errors import InvalidInput, Unavailable
 from covpath.formats._base import Format
 from covpath.path import PlannedPath
 from covpath.vehicle import VEHICLES, fly
@@ -62,8 +62,9 @@ def timeline(path: PlannedPath) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     nodes = path.mission_nodes()
     path.require_lonlat("an operational intent")
     if geoid.available() is None:
-        raise InvalidInput("an operational intent needs heights above the WGS 84 ellipsoid: install the "
-                           "EGM96 grid (Debian proj-data, egm96_15.gtx) or set COVPATH_GEOID_DIR", "format")
+        raise Unavailable("an operational intent needs heights above the WGS 84 ellipsoid, and the EGM96 "
+                          "grid is missing (covpath ships one; or Debian proj-data, or COVPATH_GEOID_DIR)",
+                          "format")
     pts = np.stack([path.x[nodes], path.y[nodes], path.amsl[nodes]], axis=1)
     ground0 = float(path.amsl[0] - path.agl[0])
     ground1 = float(path.amsl[-1] - path.agl[-1]) if opts.end == "land" else None
