@@ -2,23 +2,31 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
+SERVICE := $(VENV)/.service
+TESTS := $(VENV)/.tests
 
-.PHONY: run test lint bench clean
-
-# uv (from PyPI) installs the same versions as pip in ~20 s where pip takes ~2.5 min (2026-12-18); pip
-# does it when uv cannot be had
-$(STAMP): pyproject.toml
+# uv (from PyPI) installs the same versions as pip in ~20 s where pip takes ~2.5 min; pip does it when uv
+# cannot be had. `make run` installs what the service needs (.[service]); `make test` adds the tests'
+# tools and the ray-tracing extra (.[test])
+define install
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	($(BIN)/python -m pip install -q uv && $(BIN)/uv pip install -q --python $(BIN)/python -e '.[test]') \
-	  || ($(BIN)/python -m pip install -q --upgrade pip && $(BIN)/python -m pip install -q -e '.[test]')
-	touch $(STAMP)
+	($(BIN)/python -m pip install -q uv && $(BIN)/uv pip install -q --python $(BIN)/python -e '.[$(1)]') \
+	  || ($(BIN)/python -m pip install -q --upgrade pip && $(BIN)/python -m pip install -q -e '.[$(1)]')
+endef
+
+$(SERVICE): pyproject.toml
+	$(call install,service)
+	touch $(SERVICE)
+
+$(TESTS): pyproject.toml $(SERVICE)
+	$(call install,test)
+	touch $(TESTS)
 
 # numba's on-disk cache of the kernels, compiled once here rather than in the first build, plan or test
 # (covpath/jit.py: a process that compiled a kernel also runs it slower than one that loaded it); again
 # whenever a kernel's source changes
 WARM := $(VENV)/.kernels
-$(WARM): $(STAMP) shared/covpath/_kernels.py shared/covpath/_path_kernels.py shared/covpath/planners/_kernels.py
+$(WARM): $(SERVICE) shared/covpath/_kernels.py shared/covpath/_path_kernels.py shared/covpath/planners/_kernels.py
 	$(BIN)/covpath warm-up
 	touch $(WARM)
 
@@ -27,11 +35,11 @@ $(WARM): $(STAMP) shared/covpath/_kernels.py shared/covpath/_path_kernels.py sha
 run: $(WARM)
 	$(BIN)/python -m services.run
 
-test: $(WARM)
+test: $(TESTS) $(WARM)
 	$(BIN)/ruff check shared services tests bench
 	$(BIN)/python -m pytest -q
 
-bench: $(WARM)
+bench: $(TESTS) $(WARM)
 	$(BIN)/python bench/build_map.py
 
 clean:

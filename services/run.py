@@ -106,6 +106,7 @@ def banner(base: str, info: dict[str, Any] | None, body: dict[str, Any] | None) 
     key = (get_settings().api_keys or [None])[0]
     hdr = f" -H 'X-API-Key: {key}'" if key else ""
     print("\ncovpath is running.")
+    print(f"  the map page:        {base}/   (coverage, paths, zones and fleets in the browser)")
     print(f"  API docs (OpenAPI):  {base}/docs   (spec: {base}/openapi.json; guide: docs/service.md)")
     print(f"  health / readiness:  {base}/healthz  {base}/readyz   metrics: {base}/metrics")
     print(f"  logs:                {DATA / 'logs'}/")

@@ -25,16 +25,17 @@ from __future__ import annotations
 
 import tempfile
 import time
+from collections.abc import Callable
 
 
-def warm_up() -> dict[str, float]:
+def warm_up(progress: Callable[[str], None] | None = None) -> dict[str, float]:
     """Compile (or load) every numba kernel: build a small map, plan a path with every planner on it and
     evaluate two pairs.
 
     The map: a 400 m demo city, 4 sites, the default bands, with near, far and coarse-tier cells (the
     horizons, SINR, far-field, block-maximum and encoding kernels). The plans and the evaluation cover
     the search, profile, chunk-reading and metrics kernels. Returns the seconds the build and the
-    planning took."""
+    planning took. ``progress`` is told each step as it starts (the first run compiles for ~1 min)."""
     from covpath.bands import DEFAULT_BANDS
     from covpath.demo import demo_city
     from covpath.evaluation import evaluate
@@ -50,17 +51,21 @@ def warm_up() -> dict[str, float]:
                    far_field=FarField(radius_m=50.0, min_near=1, coarse_radius_m=150.0))
     x0, y0 = city.grid_to_xy(a.col0 + 10, a.row0 + 10)
     x1, y1 = city.grid_to_xy(a.col1 - 10, a.row1 - 10)
+    say = progress or (lambda _msg: None)
     with tempfile.TemporaryDirectory(prefix="covpath-warm-up-") as tmp:
         store = Store(tmp)
         t0 = time.perf_counter()
+        say(f"map kernels: a {len(spec.bands)}-band map of a 400 m city (horizons, SINR, far field, encoder)")
         store.build_map(city, spec)
         t1 = time.perf_counter()
         cmap = store.open_map(spec.map_id)
         for name in PLANNERS:
+            say(f"planner {name}")
             req = PlanRequest.parse({"band": spec.bands[0].id, "planner": name,
                                      "start": {"x": float(x0), "y": float(y0)},
                                      "goal": {"x": float(x1), "y": float(y1)}})
             plan(cmap, req)
+        say("evaluation metrics")
         evaluate(cmap, n_pairs=2, bands=(spec.bands[0].id,), workers=1)
         t2 = time.perf_counter()
     return {"build_s": t1 - t0, "plans_s": t2 - t1}

@@ -257,9 +257,13 @@ def _warm_up(args: argparse.Namespace) -> int:
     pairs: ~70 s the first time on 2 cores, ~3 s once the cache holds the kernels. make's setup and
     the service image run it.
     """
+    import time
+
     from covpath.jit import warm_up
 
-    t = warm_up()
+    t0 = time.perf_counter()
+    say("compiling covpath's numba kernels into numba's cache (about a minute the first time, seconds after)")
+    t = warm_up(lambda step: say(f"  [{time.perf_counter() - t0:5.1f} s] {step}"))
     say(f"numba kernels ready: build {t['build_s']:.1f} s, plans {t['plans_s']:.1f} s")
     return 0
 
