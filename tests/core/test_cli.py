@@ -59,7 +59,9 @@ def test_errors_exit_2_with_a_message(tmp_path: Path) -> None:
     r = run("build-map", "--city", "demo", "--bands", "lte900", store=tmp_path)
     assert r.returncode == 2 and "bands" in r.stderr and "lte900" in r.stderr and "Traceback" not in r.stderr
     r = run("info", "0123456789abcdef", store=tmp_path)
-    assert r.returncode == 2 and "no map" in r.stderr
+    assert r.returncode == 2 and "no map" in r.stderr and "covpath maps" in r.stderr
+    r = run("info", "demo", store=tmp_path)  # the alias, and the command that builds what is missing
+    assert r.returncode == 2 and "covpath build-map --city demo" in r.stderr
     r = run("import-city", "--dsm", str(tmp_path / "missing.tif"), "--sites", "x.csv", store=tmp_path)
     assert r.returncode == 2 and "Traceback" not in r.stderr
 
@@ -94,6 +96,8 @@ def test_help_version_and_every_option_documented() -> None:
         for action in p._actions:
             assert action.help, f"{name} {action.option_strings or action.dest} has no help"
     assert "(default: caastar)" in sub.choices["plan"].format_help()
+    summaries = {c.dest: c.help for c in sub._choices_actions}
+    assert all(h.rstrip().endswith((".", ")")) for h in summaries.values()), summaries  # whole sentences
     r = subprocess.run([sys.executable, "-m", "covpath.cli", "--version"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.startswith("covpath ")
 

@@ -68,7 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (configure, fn) in COMMANDS.items():
         doc = inspect.cleandoc(fn.__doc__ or "")
-        p = sub.add_parser(name, help=doc.splitlines()[0], description=doc, formatter_class=HelpFormatter)
+        summary = " ".join(doc.split("\n\n", 1)[0].split())  # the first paragraph: a whole sentence
+        p = sub.add_parser(name, help=summary, description=doc, formatter_class=HelpFormatter)
         configure(p)
         p.set_defaults(_fn=fn)
     return parser

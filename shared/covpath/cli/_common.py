@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[Configure, Handler]] = {}
 
 def command(name: str, configure: Configure) -> Callable[[Handler], Handler]:
     """Register ``fn(args) -> int`` as subcommand ``name``; ``configure`` adds its arguments. The first
-    line of ``fn``'s docstring is the command's help line, the whole docstring its description."""
+    paragraph of ``fn``'s docstring is the command's help line, the whole docstring its description."""
 
     def deco(fn: Handler) -> Handler:
         if not (fn.__doc__ or "").strip():
@@ -86,12 +86,22 @@ def map_spec(city, bands: str = DEFAULT_BANDS, antenna: str = "omni", top_agl: f
 
 
 def open_map_ref(store, ref: str):  # noqa: ANN001, ANN201 - Store -> CoverageMap
-    """A map id, or ``demo``: the map ``covpath build-map --city demo`` builds with its defaults."""
-    if ref == "demo":
+    """A map id, or ``demo``: the map ``covpath build-map --city demo`` builds with its defaults. A map
+    the store lacks is a :class:`~covpath.errors.NotFound` that says which command builds or lists maps."""
+    from covpath.errors import NotFound
+
+    demo = ref == "demo"
+    if demo:
         from covpath.demo import demo_city
 
         ref = map_spec(demo_city()).map_id
-    return store.open_map(ref)
+    try:
+        return store.open_map(ref)
+    except NotFound:
+        hint = ("the demo map is not built in this store: `covpath build-map --city demo` builds it "
+                "(or `make run`, through the service)" if demo else
+                "`covpath maps` lists the maps of this store; `covpath build-map` builds one")
+        raise NotFound(f"no map {ref!r} in {store.url}: {hint}", "map") from None
 
 
 def parse_bands(text: str) -> tuple:

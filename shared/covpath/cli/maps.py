@@ -269,13 +269,15 @@ def _warm_up(args: argparse.Namespace) -> int:
 
 
 def _cfg_info(p: argparse.ArgumentParser) -> None:
-    p.add_argument("map_id", help="a map id (covpath maps lists them)")
+    p.add_argument("map_id", help="a map id (covpath maps lists them), or demo")
 
 
 @command("info", _cfg_info)
 def _info(args: argparse.Namespace) -> int:
     """Print a map's metadata as JSON: bands, grid, cells, timings, SINR and outage per height."""
-    m = open_store(args).open_map(args.map_id)
+    from covpath.cli._common import open_map_ref
+
+    m = open_map_ref(open_store(args), args.map_id)
     info = m.info()
     info["height_summary"] = {
         b: [h for h in m.height_summary(b) if h["agl"] in (10, 22, 30, 60, 90, 120)] for b in m.bands
