@@ -56,6 +56,10 @@ def _pool() -> ThreadPoolExecutor:
 os.register_at_fork(after_in_child=_pool.cache_clear)  # a forked child (a prefork worker) has no threads
 
 
+SURFACE_BLOCK = 32
+"""Pixels per side of the blocks :meth:`CoverageMap.highest_surface` takes maxima over."""
+
+
 @dataclass
 class CoverageMap:
     """A complete map: metadata plus band volumes read chunk by chunk, on demand.
@@ -97,6 +101,29 @@ class CoverageMap:
     @property
     def attrs(self) -> dict[str, Any]:
         return dict(self.group.attrs)
+
+    @functools.cached_property
+    def _surface_blocks(self) -> np.ndarray:
+        """The highest DSM value of each :data:`SURFACE_BLOCK` x :data:`SURFACE_BLOCK` pixel block."""
+        dsm = self.city.dsm
+        b = SURFACE_BLOCK
+        ny, nx = -(-dsm.shape[0] // b), -(-dsm.shape[1] // b)
+        padded = np.full((ny * b, nx * b), -np.inf, np.float32)
+        padded[: dsm.shape[0], : dsm.shape[1]] = dsm
+        return padded.reshape(ny, b, nx, b).max(axis=(1, 3))
+
+    def highest_surface(self, rows: np.ndarray, cols: np.ndarray, margin_px: int) -> float:
+        """The highest surface (DSM, m in the map's vertical datum) in the bounding box of the pixels
+        ``(rows, cols)`` widened by ``margin_px``, by whole :data:`SURFACE_BLOCK` blocks: an upper bound of
+        every surface a vehicle flying straight between any two of them, ``margin_px`` wide, passes over
+        (what a return-to-home height must clear). Microseconds once the block maxima exist."""
+        b = SURFACE_BLOCK
+        blocks = self._surface_blocks
+        r0 = max(0, (int(np.min(rows)) - margin_px) // b)
+        c0 = max(0, (int(np.min(cols)) - margin_px) // b)
+        r1 = min(blocks.shape[0], (int(np.max(rows)) + margin_px) // b + 1)
+        c1 = min(blocks.shape[1], (int(np.max(cols)) + margin_px) // b + 1)
+        return float(blocks[r0:r1, c0:c1].max())
 
     @functools.cached_property
     def cells(self) -> tuple[str, ...]:

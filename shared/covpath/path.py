@@ -27,6 +27,10 @@ from covpath.simplify import Simplified
 __all__ = ["PlannedPath", "build_path"]
 
 
+SURFACE_MARGIN_M = 50.0
+"""Metres around a path within which :attr:`PlannedPath.surface_max_amsl` takes the highest surface."""
+
+
 @dataclass(frozen=True)
 class PlannedPath:
     """A planned path with per-node data and metrics.
@@ -65,6 +69,9 @@ class PlannedPath:
     """The mission's waypoints (:func:`covpath.simplify.simplify`), set by :func:`covpath.planning.plan`."""
     mission_error: InvalidInput | None = None
     """Why there is no mission within ``mission.max_items`` (the mission formats raise it)."""
+    surface_max_amsl: float | None = None
+    """The highest surface within :data:`SURFACE_MARGIN_M` of the path's bounding box (blockwise, an upper
+    bound; :meth:`covpath.coverage.CoverageMap.highest_surface`): what a return-to-home height clears."""
 
     @property
     def band(self) -> str:
@@ -170,6 +177,8 @@ def build_path(
         crs_epsg=epsg,
         vertical_crs=cmap.city.meta.vertical_crs,
         home_ground_amsl=float(profile.ground[0]),
+        surface_max_amsl=cmap.highest_surface(np.asarray(rows), np.asarray(cols),
+                                              int(SURFACE_MARGIN_M / abs(cmap.city.meta.transform[0]))),
         expanded=path.expanded,
         grid=np.stack([cols, rows, lv.astype(np.float64)], axis=1) if isinstance(path, VolumePath) else None,
     )

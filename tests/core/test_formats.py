@@ -13,7 +13,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from covpath import formats
+from covpath import formats, geoid
 from covpath.coverage import CoverageMap
 from covpath.formats import qgc, wpml
 from covpath.path import PlannedPath
@@ -50,6 +50,8 @@ def test_qgc_plan(planned: PlannedPath) -> None:
     assert q["fileType"] == "Plan" and q["version"] == 1 and q["groundStation"] == "QGroundControl"
     m = q["mission"]
     assert m["version"] == 2 and m["cruiseSpeed"] == 12 and len(m["plannedHomePosition"]) == 3
+    assert m["hoverSpeed"] == m["cruiseSpeed"] and m["firmwareType"] == qgc.FIRMWARE_PX4
+    assert m["vehicleType"] == 2
     items = m["items"]
     assert all(set(it) >= ITEM_KEYS and len(it["params"]) == 7 and it["type"] == "SimpleItem" for it in items)
     assert [it["doJumpId"] for it in items] == list(range(1, len(items) + 1))
@@ -107,6 +109,10 @@ def test_dji_wpml_kmz(planned: PlannedPath) -> None:
                           ("executeRCLostAction", "goBack"), ("globalTransitionalSpeed", "12")):
             assert mc.find(f"wpml:{tag}", ns).text == want, tag
         assert mc.find("wpml:droneInfo/wpml:droneEnumValue", ns).text == "67"
+        assert mc.find("wpml:payloadInfo/wpml:payloadEnumValue", ns).text == "52"
+        rth = float(mc.find("wpml:globalRTHHeight", ns).text)  # clears the highest surface near the route
+        assert rth >= planned.surface_max_amsl - planned.home_ground_amsl + wpml.RTH_MARGIN_M - 1e-6
+        assert 20 <= rth <= 1500 and planned.surface_max_amsl >= float(np.max(planned.amsl - planned.agl))
         folder = root.find("k:Document/k:Folder", ns)
         pms = folder.findall("k:Placemark", ns)
         assert [int(p.find("wpml:index", ns).text) for p in pms] == list(range(len(nodes)))
@@ -115,9 +121,27 @@ def test_dji_wpml_kmz(planned: PlannedPath) -> None:
             assert lon == pytest.approx(planned.lon[k], abs=1e-7)
             assert lat == pytest.approx(planned.lat[k], abs=1e-7)
             assert float(p.find(height, ns).text) == pytest.approx(h, abs=0.01)
+            if name.endswith("kml"):  # the template's waypoints also give their ellipsoidal height
+                e = float(p.find("wpml:ellipsoidHeight", ns).text)
+                assert e == pytest.approx(planned.amsl[k] + geoid.undulation(planned.lon[k], planned.lat[k]),
+                                          abs=0.01)
+            else:
+                assert p.find("wpml:waypointHeadingParam/wpml:waypointHeadingPathMode", ns).text == \
+                    "followBadArc"
         mode = ("wpml:waylineCoordinateSysParam/wpml:heightMode" if name.endswith("kml")
                 else "wpml:executeHeightMode")
         assert folder.find(mode, ns).text == "relativeToStartPoint"
+
+
+def test_wpml_speeds_stay_within_the_spec(planned: PlannedPath, small_map: CoverageMap) -> None:
+    fast = replan(planned, small_map, speed_mps=22.0)
+    text = zipfile.ZipFile(io.BytesIO(formats.render(fast, "wpml"))).read("wpmz/waylines.wpml").decode()
+    assert "covpath: the mission's 22 m/s is outside WPML's 1-15 m/s; flown at 15 m/s" in text
+    root = ET.fromstring(text)
+    ns = {"k": wpml.KML_NS, "wpml": wpml.WPML_NS}
+    speeds = [float(e.text) for tag in ("autoFlightSpeed", "waypointSpeed", "globalTransitionalSpeed")
+              for e in root.iter(f"{{{wpml.WPML_NS}}}{tag}")]
+    assert speeds and max(speeds) == 15.0 and root.find("k:Document", ns) is not None
 
 
 def colour(folder, placemark) -> str:  # noqa: ANN001 - fastkml objects

@@ -2,7 +2,9 @@
 
 Home (``plannedHomePosition``) is the ground at the start; the items are those of
 :mod:`covpath.formats._mission` (take-off, cruise speed, the simplified waypoints, land or return to
-launch), as ``SimpleItem`` entries; ``cruiseSpeed`` is the mission's speed. ``altitude="relative"``
+launch), as ``SimpleItem`` entries; ``cruiseSpeed`` and ``hoverSpeed`` are the mission's speed (a
+multirotor flies its waypoint legs at the hover speed); ``firmwareType`` is PX4 (12) or ArduPilot (3) as
+the request's ``mission.vehicle`` says; ``vehicleType`` multirotor (2). ``altitude="relative"``
 (default): frame 3, altitudes above home; ``"amsl"``: frame 0, the map's vertical datum. A map without CRS
 has no lon/lat and gives :class:`~covpath.errors.InvalidInput` (field ``format``).
 """
@@ -37,9 +39,9 @@ def mission(path: PlannedPath, altitude: Altitude = "relative") -> dict[str, Any
         "groundStation": "QGroundControl",
         "mission": {
             "cruiseSpeed": speed,
-            "firmwareType": 12,
+            "firmwareType": FIRMWARE.get(path.request.mission.vehicle, FIRMWARE_PX4),
             "globalPlanAltitudeMode": mode,
-            "hoverSpeed": 5,
+            "hoverSpeed": speed,  # a multirotor flies its mission at this speed: the same as the cruise
             "items": out,
             "plannedHomePosition": [round(lat0, 8), round(lon0, 8), round(h0, 2)],
             "vehicleType": 2,
@@ -48,6 +50,11 @@ def mission(path: PlannedPath, altitude: Altitude = "relative") -> dict[str, Any
         "rallyPoints": {"points": [], "version": 2},
         "version": 1,
     }
+
+
+FIRMWARE_PX4, FIRMWARE_ARDUPILOT = 12, 3
+FIRMWARE = {"px4-multirotor": FIRMWARE_PX4, "ardupilot-copter": FIRMWARE_ARDUPILOT}
+"""MAVLink ``MAV_AUTOPILOT`` per vehicle profile (:data:`covpath.vehicle.VEHICLES`); PX4 otherwise."""
 
 
 def render(path: PlannedPath) -> bytes:
