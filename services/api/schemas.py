@@ -133,6 +133,11 @@ class PathRequest(PlanRequest):
         """The path cache key: :meth:`PlanRequest.cache_key` on the map (a hash of every field)."""
         return self.cache_key(self.map)
 
+    @property
+    def download_name(self) -> str:
+        """The file name (without extension) a download of this path gets: ``<planner>-<band>``."""
+        return f"{self.planner}-{self.band}"
+
 
 class BatchRequest(BaseModel):
     """Many path requests at once (fleet software); the job's result is a FeatureCollection."""

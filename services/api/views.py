@@ -81,14 +81,17 @@ def city_document(city_id: str, meta: Any, builtin: bool = False, name: str | No
     }
 
 
-def path_response(h: list[bytes | None], fmt: str, cache_key: str, cache: str) -> Response:
+def path_response(h: list[bytes | None], fmt: str, cache_key: str, cache: str, name: str | None = None
+                  ) -> Response:
     """The answer for the cached fields ``[fmt, fmt_error, error]`` of a path: the body in its media type
-    (a download named ``covpath-<key>.<ext>`` for an attachment format), or the cached problem."""
+    (a download named ``<name>.<ext>`` for an attachment format -- e.g. ``caastar-lte1800.plan``, or
+    ``covpath-<key>.<ext>`` without a name), or the cached problem."""
     body, fmt_err, err = h
     if err is not None or fmt_err is not None:
         return problem_from_record(json.loads(err or fmt_err))
     f = FORMATS[fmt]
     headers = {"X-Covpath-Cache": cache, "X-Covpath-Path": cache_key}
     if f.attachment:
-        headers["Content-Disposition"] = f'attachment; filename="covpath-{cache_key[:12]}{f.extension}"'
+        stem = name or f"covpath-{cache_key[:12]}"
+        headers["Content-Disposition"] = f'attachment; filename="{stem}{f.extension}"'
     return Response(body, media_type=f.media_type, headers=headers)

@@ -121,6 +121,8 @@ def test_every_format_on_demand(client: httpx.Client, built: dict, stack) -> Non
         assert r.status_code == 200 and r.headers["content-type"].startswith(f.media_type.split(";")[0]), name
         assert r.headers["x-covpath-cache"] == "hit" and len(r.content) > 100, name
         assert (name == "geojson") != ("attachment" in r.headers.get("content-disposition", "")), name
+        if f.attachment:  # named after what it is, not a hash
+            assert f'filename="caastar-lte1800{f.extension}"' in r.headers["content-disposition"], name
         again = client.post(f"/v1/paths?format={name}", json=body)
         if name not in ("wpml",):  # the KMZ stamps its creation time
             assert again.content == r.content, name

@@ -135,7 +135,7 @@ async def plan_path(
     h = await cached_path(svc, ck, format)
     if h is not None:
         PATH_CACHE.labels("hit").inc()
-        return h if isinstance(h, Response) else path_response(h, format, ck, "hit")
+        return h if isinstance(h, Response) else path_response(h, format, ck, "hit", body.download_name)
     PATH_CACHE.labels("miss").inc()
     await _check_map(svc, body.map, body.band)
     req = body.plan_request()
@@ -151,7 +151,7 @@ async def plan_path(
     if await svc.waiter.wait(job_id, wait_seconds(prefer, svc.settings.path_wait_s), finished):
         h = await cached_path(svc, ck, format)  # a concurrent request's job may have rendered another format
         if h is not None:
-            return h if isinstance(h, Response) else path_response(h, format, ck, "miss")
+            return h if isinstance(h, Response) else path_response(h, format, ck, "miss", body.download_name)
     job = await svc.jobs.get(job_id)
     if job is None:
         raise ServiceUnavailable("the job record vanished (Redis restarted?); retry")
