@@ -70,6 +70,8 @@ class Settings(BaseSettings):
     max_dsm_pixels: Annotated[int, Field(ge=1, description="pixels of an uploaded DSM or DTM, natively "
                                          "and at 1 m")] = 25_000_000
     max_sites: Annotated[int, Field(ge=1, le=100_000, description="sites per uploaded city")] = 2000
+    max_decompressed_bytes: Annotated[int, Field(ge=1, description="bytes a compressed OSM upload (.bz2, "
+                                                 ".gz, PBF blocks) may decompress to")] = 512 * MiB
     max_cells: Annotated[int, Field(ge=1, le=32_767, description="cells per map (sites x sectors)")] = 6000
     max_map_voxels: Annotated[int, Field(ge=1, description="voxels per map, all bands")] = 20_000_000_000
     max_search_nodes: Annotated[int, Field(ge=1, description="estimated search nodes of one 3D plan "

@@ -141,18 +141,21 @@ class Services:
         return bool(await self.redis.sismember(owners, t.client)) or not await self.redis.exists(owners)
 
     async def name_city(self, city_id: str, name: str) -> None:
-        """Record the request's tenant's own name of a city (a shared content-addressed city keeps each
-        owner's name; :meth:`city_name`)."""
+        """Record the request's tenant's own name of a city, its first upload's (a shared content-addressed
+        city keeps each owner's name; :meth:`city_name`)."""
         t = TENANT.get()
         if t is not None:
-            await self.redis.hset(keys.city_names(city_id), t.client, name)
+            await self.redis.hsetnx(keys.city_names(city_id), t.client, name)
 
     async def city_name(self, city_id: str, stored: str) -> str:
         """The name the request's tenant gave the city, else ``stored`` (the first upload's)."""
         t = TENANT.get()
         if t is None:
             return stored
-        name = await self.redis.hget(keys.city_names(city_id), t.client)
+        try:
+            name = await self.redis.hget(keys.city_names(city_id), t.client)
+        except aioredis.RedisError:  # Redis away: the stored name (what the store alone can tell)
+            return stored
         return name.decode() if name is not None else stored
 
     async def own(self, kind: str, ident: str) -> None:

@@ -1,7 +1,9 @@
-"""Tests of covpath.loaders.geotiff: GeoTIFF DSM/DTM inputs, resampling and their CRS (docs/design.md 2.1)."""
+"""Tests of covpath.loaders.geotiff: GeoTIFF DSM/DTM inputs, resampling and their CRS (docs/design.md 2.1);
+the size limits checked from the header and the copies made while decoding."""
 
 from __future__ import annotations
 
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +14,7 @@ from rasterio.transform import Affine
 
 from covpath.city import MAX_HOLE_SHARE, Area, City, Site
 from covpath.errors import InputTooLarge, InvalidInput
-from covpath.loaders import ground_method, load_geotiff_city
+from covpath.loaders import geotiff, ground_method, load_geotiff_city
 
 
 def write_tif(
@@ -270,3 +272,92 @@ def test_geotiff_with_sites_file_resolves_roof_heights(tmp_path: Path) -> None:
     assert roof.height_agl == pytest.approx(35.0, abs=1e-3)
     assert mast.height_agl == 25.0
     np.testing.assert_allclose(city.site_grid()[:, 2], [135.0, 125.0], atol=1e-3)
+
+
+def test_sizes_are_checked_from_the_header_before_decoding(tmp_path: Path, monkeypatch) -> None:
+    """A sparse 40 000 x 40 000 GeoTIFF (1.6 Gpx in a few hundred KB: no tile written) is refused from its
+    header, as a DSM and as a DTM, before any pixel of either is decoded."""
+    big = tmp_path / "big.tif"
+    with rasterio.open(big, "w", driver="GTiff", height=40_000, width=40_000, count=1, dtype="float32",
+                       crs=f"EPSG:{EPSG}", transform=Affine(1, 0, X0, 0, -1, Y0), tiled=True,
+                       compress="deflate", sparse_ok=True):
+        pass
+    assert big.stat().st_size < 2**20
+    small = write_tif(tmp_path / "dsm.tif", surface())
+
+    def no_decoding(src):  # noqa: ANN001, ANN202
+        raise AssertionError("decoded")
+
+    monkeypatch.setattr(geotiff, "_decode", no_decoding)
+    for dsm, dtm, field in ((big.read_bytes(), None, "dsm"), (small, big, "dtm")):
+        tracemalloc.start()
+        try:
+            with pytest.raises(InputTooLarge) as ei:
+                load_geotiff_city(dsm, dtm=dtm, sites=[site()])
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert_invalid(ei, field)
+        assert "40000 x 40000" in ei.value.reason and peak < 8 * 2**20, peak
+
+
+def test_blocks_decoded_for_band_one_are_limited(tmp_path: Path, monkeypatch) -> None:
+    """Reading band 1 decodes whole blocks, and every band of a block when they are interleaved by pixel:
+    those values are held to 2 x max_pixels (+ BLOCK_SLACK, 0 here)."""
+    monkeypatch.setattr(geotiff, "BLOCK_SLACK", 0)
+    arr = np.stack([surface(64, 64)] * 3)
+    for interleave, ok in (("pixel", False), ("band", True)):
+        path = tmp_path / f"{interleave}.tif"
+        with rasterio.open(path, "w", driver="GTiff", height=64, width=64, count=3, dtype="float32",
+                           crs=f"EPSG:{EPSG}", transform=Affine(1, 0, X0, 0, -1, Y0),
+                           interleave=interleave) as dst:
+            dst.write(arr)
+        if ok:
+            city = load_geotiff_city(path, sites=[site()], max_pixels=4096)
+            np.testing.assert_array_equal(city.dsm, arr[0])
+        else:
+            with pytest.raises(InputTooLarge) as ei:
+                load_geotiff_city(path, sites=[site()], max_pixels=4096)
+            assert_invalid(ei, "dsm")
+            assert "3 bands interleaved by pixel" in ei.value.reason
+    path = tmp_path / "tile.tif"  # a 40 x 40 raster in one 512 x 512 tile
+    with rasterio.open(path, "w", driver="GTiff", height=40, width=40, count=1, dtype="float32",
+                       crs=f"EPSG:{EPSG}", transform=Affine(1, 0, X0, 0, -1, Y0), tiled=True,
+                       blockxsize=512, blockysize=512) as dst:
+        dst.write(surface(40, 40), 1)
+    with pytest.raises(InputTooLarge) as ei:
+        load_geotiff_city(path, sites=[site()], max_pixels=10_000)
+    assert_invalid(ei, "dsm")
+    assert "blocks of 512 x 512" in ei.value.reason
+
+
+def _traced_peak(fn) -> tuple[object, int]:  # noqa: ANN001
+    tracemalloc.start()
+    try:
+        out = fn()
+        return out, tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_decoding_makes_no_needless_copies(tmp_path: Path) -> None:
+    """A float32 band is used as GDAL decodes it; another type or scale/offset tags add the float32 copy,
+    converted by rows (values as ``(band as float64) * scale + offset`` rounded to float32); flips are
+    in place."""
+    rows, cols = 1200, 1000
+    dsm = surface(rows, cols)
+    data = write_tif(tmp_path / "f32.tif", dsm).read_bytes()
+    raster, peak = _traced_peak(lambda: geotiff._read_geotiff(data, "dsm", 25_000_000))
+    np.testing.assert_array_equal(raster.values, dsm)
+    assert peak < 1.3 * dsm.nbytes, peak / dsm.nbytes
+    counts = np.random.default_rng(3).integers(-30000, 30000, (rows, cols)).astype(np.int16)
+    with rasterio.open(tmp_path / "i16.tif", "w", driver="GTiff", height=rows, width=cols, count=1,
+                       dtype="int16", crs=f"EPSG:{EPSG}", transform=Affine(-1, 0, X0 + cols, 0, 1, Y0 - rows),
+                       nodata=-32768) as dst:  # east-to-west and south-up, heights in cm
+        dst.write(counts, 1)
+        dst.scales, dst.offsets = (0.01,), (100.0,)
+    raster, peak = _traced_peak(lambda: geotiff._read_geotiff(tmp_path / "i16.tif", "dsm", 25_000_000))
+    want = (counts.astype(np.float64) * 0.01 + 100.0).astype(np.float32)[::-1, ::-1]
+    np.testing.assert_array_equal(raster.values, want)
+    assert raster.transform == Affine(1, 0, X0, 0, -1, Y0)
+    assert peak < 2.8 * dsm.nbytes, peak / dsm.nbytes  # int16 band, float32 raster, float64 rows

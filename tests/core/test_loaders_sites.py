@@ -1,8 +1,10 @@
-"""Tests of covpath.loaders.sites: base-station sites from CSV and GeoJSON (docs/design.md 2.1)."""
+"""Tests of covpath.loaders.sites: base-station sites from CSV and GeoJSON (docs/design.md 2.1), OpenCelliD
+exports, and the sites limit counted as a file is read."""
 
 from __future__ import annotations
 
 import json
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -10,8 +12,10 @@ import pytest
 from loaders_support import EPSG, assert_invalid, fc
 from pyproj import Transformer
 
-from covpath.errors import InvalidInput
+from covpath.errors import InputTooLarge, InvalidInput
 from covpath.loaders import SitesOptions, load_sites
+from covpath.loaders.opencellid import _clusters
+from covpath.loaders.sites import check_sites_count
 
 SITES_XY = [
     ("A1", 150_123.25, 169_876.5, 30.0),
@@ -272,3 +276,74 @@ def test_opencellid_export_is_filtered_merged_and_given_heights() -> None:
         load_sites(header + rows[0].replace(",206,", ",x,"), crs_epsg=EPSG, dsm=dsm, ground=ground,
                    transform=t, options=opts)
     assert ei.value.field == "sites[0]" and "line 2" in ei.value.reason
+
+
+def _traced_peak(fn) -> tuple[object, int]:  # noqa: ANN001
+    """What ``fn()`` returns (or the InvalidInput it raises) and the peak of memory traced meanwhile."""
+    tracemalloc.start()
+    try:
+        try:
+            out = fn()
+        except InvalidInput as exc:
+            out = exc
+        return out, tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_sites_past_the_limit_are_refused_as_they_are_read() -> None:
+    """100 000 CSV rows or 20 000 GeoJSON features with a limit of 2000: refused at the first site past
+    it (a bad row after it is never read), holding little more than the decoded text."""
+    rows = "".join(f"s{k},{150_000 + k % 500},{169_500 + k % 400},25\n" for k in range(100_000))
+    csv_bytes = ("id,x,y,height\n" + rows + "bad,row\n").encode()
+    point = '{"type": "Feature", "properties": {"id": "s%d", "height": 25}, ' \
+            '"geometry": {"type": "Point", "coordinates": [4.4, 50.8]}}'
+    geojson = ('{"type": "FeatureCollection", "features": [' + ", ".join(point % k for k in range(20_000))
+               + "]}").encode()
+    for data, reason in ((csv_bytes, "at least 2001 sites (line 2002)"),
+                         (geojson, "more than 2000 features")):
+        exc, peak = _traced_peak(lambda data=data: load_sites(data, crs_epsg=EPSG, max_sites=2000))
+        assert isinstance(exc, InputTooLarge) and exc.field == "sites" and reason in exc.reason, exc
+        assert peak < len(data) + 8 * 2**20, (peak, len(data))
+        with pytest.raises(InputTooLarge):
+            check_sites_count(data, 2000)
+    for other in (b"id,x,y,height\na,1,2\n", b"\xff\xfe junk", b'{"type": "Feature"'):
+        check_sites_count(other, 10)  # other problems are left to load_sites
+
+
+def test_city_loaders_count_the_sites_before_their_rasters(tmp_path: Path, monkeypatch) -> None:
+    from covpath.loaders import geotiff, load_footprints_city, load_geotiff_city, load_osm_city
+
+    def never(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        raise AssertionError("the rasters were read before the sites were counted")
+
+    monkeypatch.setattr(geotiff, "_read_geotiff", never)
+    too_many = "id,x,y,height\n" + "".join(f"s{k},150100,169900,25\n" for k in range(6))
+    square = {"type": "Feature", "properties": {"height": 10},
+              "geometry": {"type": "Polygon", "coordinates": [[[0, 0], [9, 0], [9, 9], [0, 9], [0, 0]]]}}
+    for call in (lambda: load_geotiff_city(b"junk", sites=too_many.encode(), max_sites=5),
+                 lambda: load_osm_city(b"junk", sites=too_many.encode(), max_sites=5),
+                 lambda: load_footprints_city(fc(square), sites=too_many, coords="map", max_sites=5)):
+        with pytest.raises(InputTooLarge) as ei:
+            call()
+        assert_invalid(ei, "sites")
+
+
+def test_opencellid_merge_does_not_list_every_pair() -> None:
+    """5000 cells of one network within a 60 m square (some 10^7 pairs within merge_m) merge into
+    one site without the list of pairs; on sparse cells the grid method agrees with the list."""
+    dsm, ground, t = _ocid_city()
+    rng = np.random.default_rng(5)
+    xy = rng.uniform(0, 60, (5_000, 2)) + (150_300, 169_500)
+    to_ll = Transformer.from_crs(f"EPSG:{EPSG}", "EPSG:4326", always_xy=True)
+    lon, lat = to_ll.transform(xy[:, 0], xy[:, 1])
+    text = "".join(f"LTE,206,1,1001,{k},0,{a:.7f},{b:.7f},500,1,1,0,0,0\n"
+                   for k, (a, b) in enumerate(zip(lon, lat, strict=True)))
+    sites, peak = _traced_peak(lambda: load_sites(text, crs_epsg=EPSG, dsm=dsm, ground=ground, transform=t))
+    assert [s.id for s in sites] == ["206-1-1001-0"] and peak < len(text) + 32 * 2**20, peak
+    for n, span in ((2000, 5000.0), (3000, 1500.0)):
+        x, y = rng.uniform(0, span, (2, n))
+        x[:50], y[:50] = x[50:100], y[50:100]  # duplicates
+        listed = _clusters(x, y, 50.0)
+        assert np.array_equal(listed, _clusters(x, y, 50.0, max_pairs=-1))
+        assert listed[0] == 0 and np.all(np.diff(np.maximum.accumulate(listed)) <= 1)  # in order of first

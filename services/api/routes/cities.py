@@ -98,7 +98,8 @@ async def create_city(
     elif osm is not None:
         box = lonlat_box(bbox, "bbox") if bbox and bbox.strip() else None
         city = await svc.in_thread(load_osm_city, await _read(osm), bbox=box, crs_epsg=crs_epsg,
-                                   dtm=await _read(dtm), **common)
+                                   dtm=await _read(dtm), max_decompressed_bytes=lim.max_decompressed_bytes,
+                                   **common)
     else:
         fp_b = await _read(footprints)
         city = await svc.in_thread(load_footprints_city, fp_b, crs_epsg=crs_epsg, **common)

@@ -10,6 +10,9 @@ Rules:
 - The grid is 1 m north-up over ``bounds`` (default: the footprints plus a margin, snapped outwards to
   whole metres); a footprint raises the pixels whose centre it covers, the tallest wins where they
   overlap, and the roof follows the terrain under it.
+- A sites file of more than ``max_sites`` sites is refused before the footprints are read
+  (:func:`~covpath.loaders.sites.check_sites_count`), a grid of more than ``max_pixels`` before it is
+  rasterised.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ from covpath.loaders._common import (
     _resolve_coords,
     _short,
 )
-from covpath.loaders.sites import MAX_SITES, SitesOptions, _make_city
+from covpath.loaders.sites import MAX_SITES, SitesOptions, _make_city, check_sites_count
 
 METRES_PER_LEVEL = 3.0
 """Building height per storey when a footprint gives ``building:levels`` instead of ``height``."""
@@ -111,9 +114,11 @@ def load_footprints_city(
         no features, a non-polygon geometry, a missing or invalid height, no footprint on the grid;
         ``"terrain"``, ``"bounds"``, ``"crs_epsg"`` for those parameters.
     InputTooLarge
-        The grid has more than ``max_pixels`` pixels.
+        The grid has more than ``max_pixels`` pixels (``"bounds"``); the sites file more than
+        ``max_sites`` sites (``"sites"``, checked first).
     """
     field = "footprints"
+    check_sites_count(sites, max_sites, sites_options)
     doc = _load_json(geojson, field)
     features = _feature_list(doc, field)
     coords = _resolve_coords(doc, coords, crs_epsg, field)

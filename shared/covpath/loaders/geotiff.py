@@ -14,6 +14,14 @@ Rules:
   above the DSM; without one the ground is :func:`~covpath.loaders.ground.estimate_ground`.
 - Errors from rasterio, GDAL and pyproj are raised as :class:`~covpath.errors.InvalidInput` (``field``
   ``"dsm"`` or ``"dtm"``), sizes over ``max_pixels`` as :class:`~covpath.errors.InputTooLarge`.
+
+Costs are checked before the work: the sites file is counted
+(:func:`~covpath.loaders.sites.check_sites_count`) and the headers of the DSM and the DTM are checked
+before any pixel is decoded: at most ``max_pixels`` pixels (width x height), and the blocks that hold
+band 1 (tiles or strips, times the bands when they are interleaved by pixel, since GDAL then decodes
+them all) at most ``2 x max_pixels`` + :data:`BLOCK_SLACK` values. Decoding holds about two copies of
+the raster at its peak (the band and GDAL's cache of its blocks); a type other than float32, or
+scale/offset tags, adds the float32 copy, converted by rows.
 """
 
 from __future__ import annotations
@@ -21,6 +29,8 @@ from __future__ import annotations
 import math
 import re
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,7 +60,14 @@ from covpath.loaders._common import (
     _short,
 )
 from covpath.loaders.ground import estimate_ground, ground_method
-from covpath.loaders.sites import MAX_SITES, SitesOptions, _make_city
+from covpath.loaders.sites import MAX_SITES, SitesOptions, _make_city, check_sites_count
+
+BLOCK_SLACK = 2**22
+"""Values beyond ``2 x max_pixels`` that the blocks holding band 1 may cover (tiles overhanging the
+raster's edge): 4 Mi values, 16 MB of float32."""
+
+_CONVERT_VALUES = 2**18
+"""Values converted to float32 at a time (rows of the band; 2 MB of float64)."""
 
 
 @dataclass(frozen=True)
@@ -136,7 +153,10 @@ def load_geotiff_city(
         no EPSG code, rotated transform, non-square pixels, too many holes, a DTM in another CRS or not
         covering the DSM. Other fields from the sites, the area and the name.
     InputTooLarge
-        The DSM (or DTM) has more than ``max_pixels`` pixels, natively or at 1 m.
+        The DSM (or DTM) has more than ``max_pixels`` pixels, natively or at 1 m, or band 1 is stored in
+        blocks that would decode more than ``2 x max_pixels`` + :data:`BLOCK_SLACK` values (both from the
+        header, before any pixel is decoded); the sites file has more than ``max_sites`` sites (checked
+        first).
 
     Notes
     -----
@@ -147,24 +167,29 @@ def load_geotiff_city(
     """
     if max_pixels < 1:
         raise InvalidInput("must be at least 1", "max_pixels")
+    check_sites_count(sites, max_sites, sites_options)
+    if dtm is not None:
+        _check_geotiff_header(dtm, "dtm", max_pixels)
     surf = _read_geotiff(dsm, "dsm", max_pixels)
     grid, shape = _one_metre_grid(surf, "dsm", max_pixels)
     surface = _resample(surf, grid, shape, "dsm", fine=Resampling.max)
+    epsg, vertical = surf.epsg, surf.vertical
+    del surf  # its pixels, when resampling made a new raster
     if dtm is not None:
         terr = _read_geotiff(dtm, "dtm", max_pixels)
-        if terr.epsg != surf.epsg:
-            raise InvalidInput(f"CRS EPSG:{terr.epsg} differs from the DSM's EPSG:{surf.epsg}", "dtm")
+        if terr.epsg != epsg:
+            raise InvalidInput(f"CRS EPSG:{terr.epsg} differs from the DSM's EPSG:{epsg}", "dtm")
         _check_covers(terr, grid, shape)
         ground = _resample(terr, grid, shape, "dtm", fine=Resampling.average)
+        del terr
         ground_source = "dtm"
     else:
         ground = estimate_ground(surface, window_m=window_m)
         ground_source = ground_method(window_m)
-    ground = np.minimum(ground, surface)
     transform = (1.0, 0.0, float(grid.c), 0.0, -1.0, float(grid.f))
-    return _make_city(
+    return _make_city(  # clips the ground to the surface
         name=name,
-        crs_epsg=surf.epsg,
+        crs_epsg=epsg,
         transform=transform,
         dsm=surface,
         ground=ground,
@@ -173,33 +198,64 @@ def load_geotiff_city(
         area=area,
         max_sites=max_sites,
         ground_source=ground_source,
-        vertical_crs=surf.vertical,
+        vertical_crs=vertical,
     )
 
 
+@contextmanager
+def _open(data: str | Path | bytes, field: str) -> Iterator[Any]:
+    """The GeoTIFF of a path or bytes, opened with the GTiff driver only (its pixels are not read)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
+        if isinstance(data, bytes | bytearray | memoryview):
+            if len(data) == 0:
+                raise InvalidInput("is empty", field)
+            with MemoryFile(bytes(data)) as mem, mem.open(driver="GTiff") as src:
+                yield src
+        else:
+            with rasterio.open(_local_file(data, field), driver="GTiff") as src:
+                yield src
+
+
+def _wrapped(exc: Exception, field: str) -> InvalidInput:
+    """The :class:`InvalidInput` (or :class:`InputTooLarge`) of an error of rasterio, GDAL or numpy."""
+    if isinstance(exc, MemoryError):
+        return InputTooLarge("does not fit in memory", field)
+    reason = re.sub(r"'?/vsimem/[^\s']*'?\s*", "", _short(exc))
+    return InvalidInput(f"cannot be read as a GeoTIFF raster: {reason}", field)
+
+
 def _read_geotiff(data: str | Path | bytes, field: str, max_pixels: int) -> _Raster:
-    """Open, validate and read band 1 of a GeoTIFF; any failure is an :class:`InvalidInput`."""
+    """Open, validate (:func:`_check_open`, before any pixel is decoded) and read band 1 of a GeoTIFF; any
+    failure is an :class:`InvalidInput`."""
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
-            if isinstance(data, bytes | bytearray | memoryview):
-                if len(data) == 0:
-                    raise InvalidInput("is empty", field)
-                with MemoryFile(bytes(data)) as mem, mem.open(driver="GTiff") as src:
-                    return _read_open(src, field, max_pixels)
-            path = _local_file(data, field)
-            with rasterio.open(path, driver="GTiff") as src:
-                return _read_open(src, field, max_pixels)
+        with _open(data, field) as src:
+            epsg, vertical = _check_open(src, field, max_pixels)
+            band, holes = _decode(src)
+            transform, crs, scale, offset = src.transform, src.crs, src.scales[0], src.offsets[0]
+        # the dataset is closed: GDAL's cache of its blocks is freed before the conversion
+        return _raster(band, holes, transform, crs, epsg, vertical, scale, offset)
     except CovpathError:
         raise
-    except MemoryError as exc:
-        raise InputTooLarge("does not fit in memory", field) from exc
-    except _RASTER_ERRORS as exc:
-        reason = re.sub(r"'?/vsimem/[^\s']*'?\s*", "", _short(exc))
-        raise InvalidInput(f"cannot be read as a GeoTIFF raster: {reason}", field) from exc
+    except (MemoryError, *_RASTER_ERRORS) as exc:
+        raise _wrapped(exc, field) from exc
 
 
-def _read_open(src: Any, field: str, max_pixels: int) -> _Raster:
+def _check_geotiff_header(data: str | Path | bytes, field: str, max_pixels: int) -> None:
+    """Refuse a GeoTIFF over the size limits of :func:`_check_open` from its header alone, before other
+    work; its other problems are left to :func:`_read_geotiff`, which reports them in their turn."""
+    try:
+        with _open(data, field) as src:
+            _check_open(src, field, max_pixels)
+    except InputTooLarge:
+        raise
+    except (CovpathError, MemoryError, *_RASTER_ERRORS):
+        pass
+
+
+def _check_open(src: Any, field: str, max_pixels: int) -> tuple[int, str | None]:
+    """Check an open GeoTIFF from its header (no pixel decoded): band, CRS, transform, and the size limits
+    of the module docstring. Returns the EPSG code and the vertical CRS."""
     if src.count < 1:
         raise InvalidInput("has no raster band", field)
     epsg, vertical = _raster_crs(src, field)
@@ -213,21 +269,76 @@ def _read_open(src: Any, field: str, max_pixels: int) -> _Raster:
     rows, cols = src.height, src.width
     if rows * cols > max_pixels:
         raise InputTooLarge(f"has {rows} x {cols} = {rows * cols} pixels, more than {max_pixels}", field)
-    band = src.read(1, masked=True)
-    holes = np.ma.getmaskarray(band)
-    values = np.ma.getdata(band).astype(np.float64)
-    scale, offset = src.scales[0], src.offsets[0]
-    if scale not in (None, 1.0) or offset not in (None, 0.0):
-        values = values * (1.0 if scale is None else scale) + (0.0 if offset is None else offset)
-    values = values.astype(np.float32)
-    values[holes] = np.nan
+    block_rows, block_cols = src.block_shapes[0]
+    bands = src.count if src.count > 1 and _by_pixel(src) else 1
+    values = -(-rows // block_rows) * -(-cols // block_cols) * block_rows * block_cols * bands
+    if values > 2 * max_pixels + BLOCK_SLACK:
+        per = f" x {bands} bands interleaved by pixel" if bands > 1 else ""
+        raise InputTooLarge(
+            f"stores band 1 in blocks of {block_rows} x {block_cols}{per}: reading it decodes {values} "
+            f"values, more than 2 x {max_pixels} + {BLOCK_SLACK}; write it as a single-band GeoTIFF with "
+            "small tiles or strips", field)
+    return epsg, vertical
+
+
+def _by_pixel(src: Any) -> bool:
+    """Whether the bands are interleaved by pixel (one block holds every band: GDAL decodes them all)."""
+    interleaving = getattr(src, "interleaving", None)
+    return interleaving is None or getattr(interleaving, "name", str(interleaving)).lower() == "pixel"
+
+
+def _decode(src: Any) -> tuple[np.ndarray, np.ndarray | None]:
+    """Band 1 in its own type and its holes (the pixels GDAL's mask marks invalid: nodata, a mask band),
+    None when GDAL says every pixel is valid."""
+    band = src.read(1)
+    flags = src.mask_flag_enums[0]
+    if all(f == rasterio.enums.MaskFlags.all_valid for f in flags):
+        return band, None
+    return band, src.read_masks(1) == 0
+
+
+def _raster(band: np.ndarray, holes: np.ndarray | None, t: Affine, crs: Any, epsg: int, vertical: str | None,
+            scale: float | None, offset: float | None) -> _Raster:
+    """The :class:`_Raster` of a decoded band: scale and offset applied in float64 and the result rounded
+    to float32 (float32 without them is used as it is, without a copy), holes NaN, flipped north-up."""
+    scaled = scale not in (None, 1.0) or offset not in (None, 0.0)
+    if band.dtype == np.float32 and not scaled and band.flags.writeable:
+        values = band
+    else:
+        s, o = (1.0 if scale is None else scale), (0.0 if offset is None else offset)
+        values = np.empty(band.shape, np.float32)
+        step = max(1, _CONVERT_VALUES // max(band.shape[1], 1))
+        for r in range(0, band.shape[0], step):
+            chunk = band[r:r + step].astype(np.float64)
+            if scaled:  # in place: the same values as chunk * s + o
+                chunk *= s
+                chunk += o
+            values[r:r + step] = chunk
+        del band
+    if holes is not None:
+        values[holes] = np.nan
+        del holes
+    rows, cols = values.shape
     a, c, e, f = t.a, t.c, t.e, t.f
     if e > 0:  # south-up: flip the rows
-        values, f, e = values[::-1], f + e * rows, -e
+        _flip_rows(values)
+        f, e = f + e * rows, -e
     if a < 0:  # east-to-west: flip the columns
-        values, c, a = values[:, ::-1], c + a * cols, -a
+        for row in values:
+            row[:] = row[::-1].copy()
+        c, a = c + a * cols, -a
     transform = Affine(a, 0.0, c, 0.0, e, f)
-    return _Raster(np.ascontiguousarray(values), transform, src.crs, epsg, vertical)
+    return _Raster(values, transform, crs, epsg, vertical)
+
+
+def _flip_rows(values: np.ndarray) -> None:
+    """Reverse the rows of a 2D array in place (one row of scratch)."""
+    rows = values.shape[0]
+    for i in range(rows // 2):
+        j = rows - 1 - i
+        tmp = values[i].copy()
+        values[i] = values[j]
+        values[j] = tmp
 
 
 def _raster_crs(src: Any, field: str) -> tuple[int, str | None]:

@@ -24,16 +24,36 @@ fixes the CRS and must cover the grid. The default evaluation area is the grid m
 
 The city's ``notes`` report how many buildings and parts were read, how many had a height tag, levels,
 or a default (by type), and how many float above the ground.
+
+Limits on an upload (content given as ``bytes``), checked before the work they bound, each an
+:class:`~covpath.errors.InputTooLarge` naming ``osm``:
+
+- ``.osm.bz2`` / ``.osm.gz`` are decompressed here, as a stream (every bz2 stream or gzip member in
+  turn, data after the last ignored), into a temporary plain ``.osm`` file, and refused as soon as the
+  output passes ``max_decompressed_bytes`` (:data:`MAX_DECOMPRESSED_BYTES`, 512 MiB) or, past
+  :data:`RATIO_CHECK_BYTES` (16 MiB) of output, is more than :data:`MAX_RATIO` (200) times the
+  compressed bytes read so far (OSM XML compresses 5-20 times): a compression bomb stops after about
+  16 MiB of output (milliseconds), and no input costs more than decompressing
+  ``max_decompressed_bytes`` (seconds: one that hides a bomb behind incompressible data).
+- A PBF's blocks are walked before libosmium reads it: their declared sizes after decompression
+  (which libosmium holds them to) obey the same two limits, and there are at most
+  :data:`MAX_PBF_BLOCKS` of them.
+
+A path is the caller's own file and is read by libosmium as it is, without these limits. The sites
+file is counted first (:func:`~covpath.loaders.sites.check_sites_count`) and a DTM's header checked
+against ``max_pixels`` before the OSM data is read.
 """
 
 from __future__ import annotations
 
+import bz2
 import math
 import re
 import tempfile
+import zlib
 from collections import Counter
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 import shapely
@@ -46,8 +66,8 @@ from covpath.crs import WGS84, lonlat_box, transformer, utm_epsg
 from covpath.errors import CovpathError, InputTooLarge, InvalidInput
 from covpath.loaders._common import SitesInput, _check_epsg, _local_file, _short
 from covpath.loaders.footprints import MAX_BUILDING_HEIGHT_M, buildings_city
-from covpath.loaders.geotiff import _check_covers, _read_geotiff, _resample
-from covpath.loaders.sites import MAX_SITES, SitesOptions
+from covpath.loaders.geotiff import _check_covers, _check_geotiff_header, _read_geotiff, _resample
+from covpath.loaders.sites import MAX_SITES, SitesOptions, check_sites_count
 
 STOREY_M = 3.0
 """Height of one storey (``building:levels``, ``roof:levels``, ``building:min_level``)."""
@@ -68,6 +88,25 @@ DEFAULT_HEIGHT_BY_TYPE: dict[str, float] = {
 }
 """Default height (m) of an untagged building by its ``building`` value."""
 
+MAX_DECOMPRESSED_BYTES = 512 * 2**20
+"""Default ``max_decompressed_bytes``: the most bytes an uploaded OSM file may decompress to (the XML of a
+``.osm.bz2``/``.osm.gz``, the blocks of a PBF)."""
+
+RATIO_CHECK_BYTES = 16 * 2**20
+"""Output after which the compression ratio is checked (:data:`MAX_RATIO`)."""
+
+MAX_RATIO = 200
+"""Most bytes out per compressed byte read, past :data:`RATIO_CHECK_BYTES` (OSM XML compresses 5-20x with
+bz2 or gzip, PBF blocks 2-5x)."""
+
+MAX_PBF_BLOCKS = 100_000
+"""Most blocks in an uploaded PBF (a real extract has one per 8000 objects: ~1000 in 64 MiB)."""
+
+_IN_CHUNK = 64 * 2**10
+_OUT_CHUNK = 2**20
+_PBF_MAX_HEADER = 64 * 2**10
+"""libosmium's limit on the size of a PBF block header."""
+
 _FOOT_M = 0.3048
 _HEIGHT_RE = re.compile(r"^\s*([0-9]+(?:[.,][0-9]+)?)\s*(m|meters?|metres?|ft|feet|')?\s*$", re.IGNORECASE)
 
@@ -84,6 +123,7 @@ def load_osm_city(
     max_sites: int = MAX_SITES,
     area: Area | None = None,
     sites_options: SitesOptions | None = None,
+    max_decompressed_bytes: int = MAX_DECOMPRESSED_BYTES,
 ) -> City:
     """Build a city from the buildings of an OpenStreetMap file (the module docstring gives the rules).
 
@@ -103,19 +143,31 @@ def load_osm_city(
         Optional GeoTIFF terrain model covering the grid (its CRS is the map's).
     name, max_pixels, max_sites, area, sites_options
         As for :func:`~covpath.loaders.load_geotiff_city`.
+    max_decompressed_bytes
+        For content (``bytes``): the most bytes it may decompress to (a ``.osm.bz2``/``.osm.gz``, or the
+        blocks of a PBF), besides the compression ratio limit (module docstring).
 
     Raises
     ------
     InvalidInput
         ``field="osm"``: unreadable, no buildings (in the box); ``"bbox"``, ``"crs_epsg"``, ``"dtm"``
-        and the sites' fields.
+        and the sites' fields; ``"max_decompressed_bytes"`` below 1.
     InputTooLarge
-        The grid has more than ``max_pixels`` pixels.
+        The grid has more than ``max_pixels`` pixels (``"bbox"``, or ``"osm"`` without a box), the DTM
+        more than ``max_pixels`` (``"dtm"``), the sites more than ``max_sites`` (``"sites"``); the OSM
+        content decompresses past ``max_decompressed_bytes``, past the ratio limit, or has more than
+        :data:`MAX_PBF_BLOCKS` blocks (``"osm"``).
     """
     field = "osm"
+    limit = max_decompressed_bytes
+    if isinstance(limit, bool) or not isinstance(limit, int) or limit < 1:
+        raise InvalidInput(f"must be an integer >= 1, got {limit!r}", "max_decompressed_bytes")
     box = lonlat_box(bbox, "bbox") if bbox is not None else None
+    check_sites_count(sites, max_sites, sites_options)
+    if dtm is not None:
+        _check_geotiff_header(dtm, "dtm", max_pixels)
     if isinstance(osm, bytes | bytearray | memoryview):
-        buildings = _read_bytes(bytes(osm), box, field)
+        buildings = _read_bytes(bytes(osm), box, field, limit)
     else:
         buildings = _read_buildings(_local_file(osm, field), box, field)
     if not buildings:
@@ -162,10 +214,11 @@ def load_osm_city(
     )
 
 
-def _read_bytes(data: bytes, box: tuple[float, float, float, float] | None, field: str
-                ) -> list[tuple[Any, dict[str, str]]]:
+def _read_bytes(data: bytes, box: tuple[float, float, float, float] | None, field: str,
+                max_decompressed_bytes: int = MAX_DECOMPRESSED_BYTES) -> list[tuple[Any, dict[str, str]]]:
     """:func:`_read_buildings` of a file's content (an upload), through a temporary file named by its
-    format (libosmium tells formats by name)."""
+    format (libosmium tells formats by name): bz2 and gzip are decompressed here, within the limits of
+    the module docstring, a PBF's block sizes are checked first."""
     head = data[:64].lstrip()
     if b"OSMHeader" in data[:32]:
         suffix = ".osm.pbf"
@@ -177,10 +230,120 @@ def _read_bytes(data: bytes, box: tuple[float, float, float, float] | None, fiel
         suffix = ".osm.gz"
     else:
         raise InvalidInput("is not an OSM file (PBF, or XML plain, .bz2 or .gz)", field)
+    if suffix == ".osm.pbf":
+        _check_pbf(data, field, max_decompressed_bytes)
     with tempfile.TemporaryDirectory(prefix="covpath-osm-") as tmp:
-        path = Path(tmp) / f"upload{suffix}"
-        path.write_bytes(data)
+        if suffix in (".osm.bz2", ".osm.gz"):
+            path = Path(tmp) / "upload.osm"
+            kind = "bz2" if suffix == ".osm.bz2" else "gz"
+            with path.open("wb") as sink:
+                _decompress(data, kind, sink, field, max_decompressed_bytes)
+        else:
+            path = Path(tmp) / f"upload{suffix}"
+            path.write_bytes(data)
         return _read_buildings(path, box, field)
+
+
+def _check_output(out: int, read: int, field: str, max_bytes: int) -> None:
+    """Refuse ``out`` bytes decompressed from the first ``read`` compressed bytes past the limits."""
+    if out > max_bytes:
+        raise InputTooLarge(f"decompresses to more than {max_bytes} bytes, the limit "
+                            "(max_decompressed_bytes); send a smaller extract", field)
+    if out > RATIO_CHECK_BYTES and out > MAX_RATIO * read:
+        raise InputTooLarge(
+            f"decompresses to more than {MAX_RATIO} times its size ({out} bytes from the first {read}), the "
+            f"limit past {RATIO_CHECK_BYTES // 2**20} MiB; refused as a compression bomb (OSM XML compresses "
+            "5-20 times)", field)
+
+
+def _decompress(data: bytes, kind: str, sink: BinaryIO, field: str, max_bytes: int) -> int:
+    """Write the decompression of ``data`` (``kind`` ``"bz2"`` or ``"gz"``; every stream or member in turn,
+    data after the last that does not start another ignored, as libosmium did) to ``sink``, in chunks of
+    at most 1 MiB, within the limits of :func:`_check_output`. Returns the bytes written."""
+    magic = b"BZh" if kind == "bz2" else b"\x1f\x8b"
+    view, n, pos, out = memoryview(data), len(data), 0, 0
+    try:
+        while True:
+            dec: Any = bz2.BZ2Decompressor() if kind == "bz2" else zlib.decompressobj(16 + zlib.MAX_WBITS)
+            pending: bytes | memoryview = b""  # input not yet taken (zlib gives it back, bz2 keeps it)
+            while not dec.eof:
+                if not pending and (kind == "gz" or dec.needs_input):
+                    pending, pos = view[pos:pos + _IN_CHUNK], min(pos + _IN_CHUNK, n)
+                piece = dec.decompress(pending, _OUT_CHUNK)
+                pending = dec.unconsumed_tail if kind == "gz" else b""
+                starved = not pending and (kind == "gz" or dec.needs_input)
+                if not piece and starved and not dec.eof and pos >= n:
+                    raise InvalidInput(f"cannot be read as an OSM file: its {kind} data ends early", field)
+                out += len(piece)
+                _check_output(out, pos, field, max_bytes)
+                sink.write(piece)
+            pos -= len(dec.unused_data)  # where the next stream would start
+            if view[pos:pos + len(magic)] != magic:
+                return out
+    except (OSError, EOFError, ValueError, zlib.error) as exc:
+        raise InvalidInput(f"cannot be decompressed ({kind}): {_short(exc)}", field) from exc
+
+
+def _varint(data: bytes, pos: int, end: int) -> tuple[int, int]:
+    """A protobuf varint at ``pos`` and the position after it (ValueError past ``end``)."""
+    value = shift = 0
+    while pos < end and shift < 64:
+        b = data[pos]
+        pos += 1
+        value |= (b & 0x7F) << shift
+        if b < 0x80:
+            return value, pos
+        shift += 7
+    raise ValueError("bad varint")
+
+
+def _pb_fields(data: bytes, pos: int, end: int) -> dict[int, int]:
+    """Of a protobuf message: each varint field's value and each length-delimited field's length (the
+    last occurrence); ValueError for a malformed one."""
+    out: dict[int, int] = {}
+    while pos < end:
+        key, pos = _varint(data, pos, end)
+        wire = key & 7
+        if wire == 0:
+            out[key >> 3], pos = _varint(data, pos, end)
+        elif wire == 2:
+            length, pos = _varint(data, pos, end)
+            out[key >> 3], pos = length, pos + length
+        elif wire in (1, 5):
+            pos += 8 if wire == 1 else 4
+        else:
+            raise ValueError("bad wire type")
+    if pos > end:
+        raise ValueError("truncated field")
+    return out
+
+
+def _check_pbf(data: bytes, field: str, max_bytes: int) -> None:
+    """Refuse a PBF whose blocks decompress past the limits of :func:`_check_output` (their declared
+    ``raw_size``, to which libosmium holds them) or that has more than :data:`MAX_PBF_BLOCKS` blocks.
+    A malformed file stops the walk: libosmium then says what is wrong, having decompressed no more than
+    the blocks walked."""
+    n, pos, total, blocks = len(data), 0, 0, 0
+    while pos + 4 <= n:
+        size = int.from_bytes(data[pos:pos + 4], "big")
+        start = pos + 4 + size
+        if size > _PBF_MAX_HEADER or start > n:
+            return
+        try:
+            header = _pb_fields(data, pos + 4, start)
+            end = start + header.get(3, 0)  # BlobHeader.datasize
+            if end > n:
+                return
+            blob = _pb_fields(data, start, end)  # Blob: raw (1), raw_size (2), compressed data (3-7)
+        except ValueError:
+            return
+        total += max(blob.get(1, 0), blob.get(2, 0))
+        blocks += 1
+        if blocks > MAX_PBF_BLOCKS:
+            raise InputTooLarge(f"has more than {MAX_PBF_BLOCKS} PBF blocks, the limit (a real extract has "
+                                "one per 8000 objects)", field)
+        _check_output(total, end, field, max_bytes)
+        pos = end
 
 
 def _read_buildings(path: Path, box: tuple[float, float, float, float] | None, field: str

@@ -10,12 +10,17 @@ Rules:
 - Sectors come from ``azimuths``/``downtilt`` (default: three sectors at 0/120/240 degrees).
 - A loader's ``sites`` argument is :class:`~covpath.city.Site` objects or a sites file read against the
   city's DSM and ground, so roof-relative heights work there too.
+- At most ``max_sites`` sites (:data:`MAX_SITES`), counted as the file is read and refused
+  (:class:`~covpath.errors.InputTooLarge` naming ``sites``) as soon as the count passes it, before the
+  per-site work: CSV rows are read one at a time and reading stops at the first row past the limit;
+  GeoJSON is refused while it is parsed, at the first ``Feature`` object past the limit. The city loaders
+  call :func:`check_sites_count` before their rasters are read. An OpenCelliD export is limited by the
+  sites its cells merge into (:mod:`covpath.loaders.opencellid`).
 """
 
 from __future__ import annotations
 
-import csv
-import io
+import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -39,10 +44,10 @@ from covpath.loaders._common import (
     _load_text,
     _number,
     _number_list,
-    _parse_json,
     _resolve_coords,
     _short,
 )
+from covpath.loaders._text import csv_rows
 
 SiteFormat = Literal["csv", "geojson", "opencellid"]
 
@@ -228,10 +233,12 @@ def load_sites(
     if fmt == "csv":
         if coords is not None:
             raise InvalidInput("applies to GeoJSON only; CSV says x,y or lon,lat in its header", "coords")
-        records = _csv_records(text, field, opts.columns, notes)
+        records = _csv_records(text, field, opts.columns, notes, max_sites)
     elif fmt == "geojson":
-        doc = _parse_json(text, field)
+        doc = _parse_geojson(text, field, max_sites)
         features = _feature_list(doc, field)
+        if len(features) > max_sites:
+            raise InputTooLarge(f"has {len(features)} sites, more than the limit of {max_sites}", field)
         coords = _resolve_coords(doc, coords, crs_epsg, field)
         problems: list[tuple[str | None, str]] = []
         records = []
@@ -271,6 +278,67 @@ def load_sites(
     return SiteList(out, notes)
 
 
+def check_sites_count(sites: SitesInput, max_sites: int = MAX_SITES,
+                      options: SitesOptions | None = None) -> None:
+    """Refuse a sites file of more than ``max_sites`` sites before other work: what a city loader calls
+    before it reads its rasters.
+
+    CSV rows and GeoJSON features are counted as :func:`load_sites` counts them, stopping at the first
+    past the limit. :class:`~covpath.city.Site` objects and OpenCelliD exports (whose sites are known
+    only once their cells are merged on the city's rasters) pass, as do files with any other problem:
+    :func:`load_sites` reports those in their turn.
+
+    Raises
+    ------
+    InputTooLarge
+        ``field="sites"``: more than ``max_sites`` rows or features.
+    """
+    if not isinstance(sites, str | Path | bytes | bytearray | memoryview):
+        return
+    field = "sites"
+    opts = options or SitesOptions()
+    try:
+        text, suffix = _load_text(sites, field)
+        fmt = opts.format or _sniff(text, suffix)
+        if fmt == "csv":
+            _csv_records(text, field, opts.columns, [], max_sites)
+        elif fmt == "geojson":
+            features = _feature_list(_parse_geojson(text, field, max_sites), field)
+            if len(features) > max_sites:
+                raise InputTooLarge(f"has {len(features)} sites, more than the limit of {max_sites}", field)
+    except InputTooLarge:
+        raise
+    except InvalidInput:
+        return
+
+
+class _TooManyFeatures(Exception):
+    """Raised from inside ``json.loads`` to stop parsing a GeoJSON past the sites limit."""
+
+
+def _parse_geojson(text: str, field: str, max_sites: int) -> Any:
+    """The JSON document of a GeoJSON sites file, parsed only until its objects of type ``Feature``
+    (anywhere in the document) pass ``max_sites``."""
+    count = 0
+
+    def hook(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        nonlocal count
+        obj = dict(pairs)
+        if obj.get("type") == "Feature":
+            count += 1
+            if count > max_sites:
+                raise _TooManyFeatures
+        return obj
+
+    try:
+        return json.loads(text, object_pairs_hook=hook)
+    except _TooManyFeatures:
+        raise InputTooLarge(f"has more than {max_sites} features, more than the limit of {max_sites} sites "
+                            "(reading stopped there)", field) from None
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise InvalidInput(f"is not valid JSON: {_short(exc)}", field) from exc
+
+
 def _sniff(text: str, suffix: str) -> SiteFormat:
     """The format of a sites file from its name or, failing that, its content."""
     from covpath.loaders.opencellid import looks_like_opencellid
@@ -288,15 +356,6 @@ def _at(rec: _SiteRecord, reason: str) -> str:
 
 def _norm(name: str) -> str:
     return "_".join(name.strip().lower().replace("-", " ").split())
-
-
-def _csv_rows(text: str, field: str) -> list[tuple[int, list[str]]]:
-    """The non-blank rows of a CSV with their line numbers (1-based)."""
-    try:
-        reader = csv.reader(io.StringIO(text))
-        return [(reader.line_num, row) for row in reader if any(cell.strip() for cell in row)]
-    except csv.Error as exc:
-        raise InvalidInput(f"is not valid CSV: {_short(exc)}", field) from exc
 
 
 def _csv_columns(header: list[str], columns: Mapping[str, str], field: str,
@@ -345,14 +404,22 @@ def _csv_columns(header: list[str], columns: Mapping[str, str], field: str,
     return out
 
 
-def _csv_records(text: str, field: str, columns: Mapping[str, str], notes: list[str]) -> list[_SiteRecord]:
-    rows = _csv_rows(text, field)
-    if not rows:
+def _csv_records(text: str, field: str, columns: Mapping[str, str], notes: list[str],
+                 max_sites: int = MAX_SITES) -> list[_SiteRecord]:
+    """The records of a CSV's rows, read one at a time: more than ``max_sites`` rows is refused at the
+    first past the limit, before the rest is read."""
+    rows = csv_rows(text, field)
+    first = next(rows, None)
+    if first is None:
         raise InvalidInput("is empty (expected a header row and one row per site)", field)
-    header = rows[0][1]
+    header = first[1]
     cols = _csv_columns(header, columns, field, notes)
-    records, problems = [], []
-    for k, (line, row) in enumerate(rows[1:]):
+    records: list[_SiteRecord] = []
+    problems: list[tuple[str | None, str]] = []
+    for k, (line, row) in enumerate(rows):
+        if k >= max_sites:
+            raise InputTooLarge(f"has at least {k + 1} sites (line {line}), more than the limit of "
+                                f"{max_sites}; reading stopped there", field)
         where = f"{field}[{k}]"
         if len(row) != len(header):
             problems.append((where, f"has {len(row)} values, the header has {len(header)} columns "
@@ -556,7 +623,11 @@ def _make_city(
     extra_notes: tuple[str, ...] = (),
 ) -> City:
     dsm = np.ascontiguousarray(dsm, dtype=np.float32)
-    ground = np.minimum(np.ascontiguousarray(ground, dtype=np.float32), dsm)
+    ground = np.ascontiguousarray(ground, dtype=np.float32)
+    if not ground.flags.writeable or np.may_share_memory(ground, dsm):
+        ground = np.minimum(ground, dsm)
+    else:  # the loaders' own array: clipped in place, without another copy
+        np.minimum(ground, dsm, out=ground)
     if isinstance(sites, str | Path | bytes | bytearray):
         site_list = load_sites(
             bytes(sites) if isinstance(sites, bytearray) else sites,
