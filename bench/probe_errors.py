@@ -248,6 +248,93 @@ def categories(info: dict[str, Any]) -> dict[str, list[tuple[str, str, dict[str,
     return out
 
 
+def bombs() -> list[tuple[str, str, dict[str, Any], str]]:
+    """Compressed bombs and costly uploads: ``(name, url, request kwargs, field expected)``."""
+    import bz2
+    import gzip
+    import io
+    import zipfile
+
+    from rasterio.io import MemoryFile
+    from rasterio.transform import from_origin
+    from rasterio.windows import Window
+
+    sites = ("s.csv", b"id,x,y,height\na,100010,200010,20\n")
+    spaces = bz2.compress(b" " * (64 << 20), 9)  # 64 MiB of spaces; 64 streams: 4 GiB
+    zeros = gzip.compress(b"\0" * (64 << 20), 9)
+    with MemoryFile() as mem:  # 10^8 pixels, deflate, one tile written (a sparse GeoTIFF)
+        with mem.open(driver="GTiff", height=10_000, width=10_000, count=1, dtype="float32", crs="EPSG:31370",
+                      transform=from_origin(100000.0, 210000.0, 1.0, 1.0), tiled=True, blockxsize=512,
+                      blockysize=512, compress="deflate", sparse_ok=True) as dst:
+            dst.write(np.full((1, 512, 512), 10.0, np.float32), window=Window(0, 0, 512, 512))
+        sparse = mem.read()
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("wpmz/template.kml", b" " * (1 << 30))  # 1 GiB member
+    kmz = buf.getvalue()
+    rows = b"id,x,y,height\n" + b"".join(b"s%d,%d,200010,20\n" % (k, 100000 + k % 1000) for k in range(10**6))
+    return [
+        (f"OSM .osm.bz2, {len(spaces) * 64 // 1024} KB -> 4 GiB", "/v1/cities",
+         {"files": {"osm": ("c.osm.bz2", spaces * 64), "sites": sites}}, "osm"),
+        (f"OSM .osm.gz, {len(zeros) * 16 // 1024} KB -> 1 GiB", "/v1/cities",
+         {"files": {"osm": ("c.osm.gz", zeros * 16), "sites": sites}}, "osm"),
+        (f"DSM GeoTIFF, deflate, 10^8 px, {len(sparse) // 1024} KB", "/v1/cities",
+         {"files": {"dsm": ("d.tif", sparse), "sites": sites}}, "dsm"),
+        (f"DJI KMZ mission, {len(kmz) // 1024} KB -> 1 GiB", "/v1/routes/check",
+         {"files": {"file": ("m.kmz", kmz)}, "data": {"band": "lte1800"}}, "file"),
+        (f"sites CSV, 10^6 rows, {len(rows) >> 20} MB", "/v1/cities",
+         {"files": {"dsm": ("d.tif", tif(200)), "sites": ("s.csv", rows)}}, "sites"),
+        ("batch of 100 000 empty requests", "/v1/paths/batch", {"json": {"requests": [{}] * 100_000}},
+         "requests"),
+    ]
+
+
+def _rss_peak_kb(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1])
+    return 0
+
+
+def probe_bombs(c: httpx.Client, base_url: str, api_pid: int, mid: str) -> list[dict[str, Any]]:
+    """Each bomb once, with ``/healthz`` polled every 10 ms meanwhile: status, field, seconds, the API's
+    peak RSS growth and the ``/healthz`` latencies."""
+    import threading
+    import time
+
+    out = []
+    for name, url, kw, field in bombs():
+        if url == "/v1/routes/check":
+            kw = {**kw, "data": {**kw["data"], "map": mid}}
+        lat: list[float] = []
+        done = threading.Event()
+
+        def poll(done: threading.Event = done, lat: list[float] = lat) -> None:
+            with httpx.Client(base_url=base_url, timeout=60) as h:
+                while not done.is_set():
+                    t0 = time.perf_counter()
+                    h.get("/healthz")
+                    lat.append(time.perf_counter() - t0)
+                    time.sleep(0.01)
+
+        rss0 = _rss_peak_kb(api_pid)
+        t = threading.Thread(target=poll)
+        t.start()
+        t0 = time.perf_counter()
+        resp = c.post(url, **kw)
+        dt = time.perf_counter() - t0
+        done.set()
+        t.join()
+        lat.sort()
+        body = resp.json() if resp.headers.get("content-type", "").endswith("json") else {}
+        out.append({"name": name, "status": resp.status_code, "field": body.get("field"), "expected": field,
+                    "s": dt, "rss_mb": (_rss_peak_kb(api_pid) - rss0) / 1024,
+                    "healthz_p99_ms": 1e3 * lat[min(len(lat) - 1, int(0.99 * len(lat)))] if lat else 0.0,
+                    "healthz_n": len(lat)})
+        print(out[-1], flush=True)
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true")
@@ -285,6 +372,7 @@ def main() -> int:
                     total_5xx += n5
                     rows.append((cat, sum(counts.values()), dict(sorted(counts.items())), n5, unnamed))
                     print(cat, dict(sorted(counts.items())), "5xx:", n5, "no field:", unnamed, flush=True)
+                booms = probe_bombs(c, stack.base_url, stack.api.pid, mid)
         finally:
             stack.stop()
     md = "\n".join([
@@ -296,6 +384,12 @@ def main() -> int:
         "|---|---|---|---|---|",
         *(f"| {c} | {n} | {s} | {n5} | {u} |" for c, n, s, n5, u in rows),
         "", f"Total: {sum(r[1] for r in rows)} requests, {sum(r[3] for r in rows)} 5xx.",
+        "", "Bombs and costly uploads, each sent once while another client polls `/healthz` every 10 ms "
+        "(targets: 413 naming the field in <= 1 s, API peak RSS +<= 100 MB, `/healthz` p99 <= 50 ms):", "",
+        "| input | answer | field | seconds | API peak RSS growth (MB) | /healthz p99 (ms, n) |",
+        "|---|---|---|---|---|---|",
+        *(f"| {b['name']} | {b['status']} | {b['field']} | {b['s']:.2f} | {b['rss_mb']:.0f} | "
+          f"{b['healthz_p99_ms']:.1f} ({b['healthz_n']}) |" for b in booms),
     ])
     return publish(SECTION, md, args.write)
 
