@@ -91,6 +91,9 @@ class Services:
         self._store = None
         self._demo: str | None = None
         self._demo_lock = asyncio.Lock()
+        self.imports = asyncio.Semaphore(1)
+        """City imports run one at a time per API process: a legal 25 Mpx DSM holds ~0.9 GB while its
+        ground is estimated, so concurrent uploads queue instead of adding up."""
         self.map_infos: _Lru = _Lru(256)
         self.city_metas: _Lru = _Lru(256)
 

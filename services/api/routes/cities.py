@@ -92,17 +92,18 @@ async def create_city(
                          sites_operator, sites_merge_m)
     common = {"sites": sites_b, "name": name, "sites_options": opts, "max_pixels": lim.max_dsm_pixels,
               "max_sites": lim.max_sites}
-    if dsm is not None:
-        dsm_b, dtm_b = await _read(dsm), await _read(dtm)
-        city = await svc.in_thread(load_geotiff_city, dsm_b, dtm=dtm_b, **common)
-    elif osm is not None:
-        box = lonlat_box(bbox, "bbox") if bbox and bbox.strip() else None
-        city = await svc.in_thread(load_osm_city, await _read(osm), bbox=box, crs_epsg=crs_epsg,
-                                   dtm=await _read(dtm), max_decompressed_bytes=lim.max_decompressed_bytes,
-                                   **common)
-    else:
-        fp_b = await _read(footprints)
-        city = await svc.in_thread(load_footprints_city, fp_b, crs_epsg=crs_epsg, **common)
+    async with svc.imports:  # one import at a time in this process (memory; deps.Services.imports)
+        if dsm is not None:
+            dsm_b, dtm_b = await _read(dsm), await _read(dtm)
+            city = await svc.in_thread(load_geotiff_city, dsm_b, dtm=dtm_b, **common)
+        elif osm is not None:
+            box = lonlat_box(bbox, "bbox") if bbox and bbox.strip() else None
+            city = await svc.in_thread(load_osm_city, await _read(osm), bbox=box, crs_epsg=crs_epsg,
+                                       dtm=await _read(dtm),
+                                       max_decompressed_bytes=lim.max_decompressed_bytes, **common)
+        else:
+            fp_b = await _read(footprints)
+            city = await svc.in_thread(load_footprints_city, fp_b, crs_epsg=crs_epsg, **common)
     existed = await svc.in_thread(svc.store.has_city, city.city_id)
     response.headers["Location"] = f"/v1/cities/{city.city_id}"
     await svc.own("city", city.city_id)  # the same inputs uploaded by two keys: both own the city
