@@ -64,7 +64,7 @@ TAGS = [
 def _freeze_startup() -> None:
     """Once per process, when the first app has started: every object so far leaves the garbage
     collector's reach (:func:`gc.freeze`), so a full collection walks only what requests made. Cached
-    repeats at saturation: p99 37-55 ms against 112-128 ms without it (bench/http_load.py, 2026-12-17).
+    repeats at saturation: p99 37-55 ms against 112-128 ms without it (bench/http_load.py).
     Once, not per app, so a process that makes many apps (tests) keeps collecting their garbage; what is
     garbage already is collected first, not pinned."""
     gc.collect()

@@ -46,12 +46,10 @@ whole 128 x 128 tiles of the demo city: max |dSINR| 4e-5 dB (omni) and 7e-5 dB (
 0.05 dB; NaN exactly inside the surface; serving cell identical except at near-ties of two cells
 (agreement >= 0.99999). Speed (bench/RESULTS.md, "Map build", the 2-core machine): the full demo
 (1e6 columns x 125 levels, 19 sites, 3 bands, every tile through :func:`covpath.volume.compute_tile`,
-per-tile horizons, the far field and the writes included) builds in 7.56-8.07 s with ``omni`` on the
-AMD EPYC of 2026-12-18 03:27-03:30, against 9.04-9.48 s for the code of that day's start, interleaved
-(the last far join moved into :func:`sinr_tile`, and the writer's :func:`encode_sinr`); its speed moves
-by up to ~2x within hours, so compare only interleaved runs. Hot loops index with unsigned ints where
-numba cannot prove an index non-negative: it wraps negative indices around, a compare and a select per
-access (docs/scale.md).
+per-tile horizons, the far field and the writes included) builds in about 7-8 s with ``omni``; the
+machine's speed moves by up to ~2x within hours, so compare only interleaved runs. Hot loops index with
+unsigned ints where numba cannot prove an index non-negative: it wraps negative indices around, a compare
+and a select per access (docs/scale.md).
 
 Horizon maps (:func:`horizon_maps`)
 -----------------------------------
@@ -62,9 +60,9 @@ tree ray stays within ~``HORIZON_EPS`` m sideways of the exact rays it stands fo
 land in the same cells. Measured agreement with the reference on (site, above-surface voxel) LoS states:
 99.94-99.98 % on ``demo_city(260..500, 3..8 sites, seeds 1-13)``, 99.976 % for 3 sites of the full demo
 over its 1000 x 1000 area (bar 99.5 %; the previous ring recurrence, XDraw-style interpolation between
-the two cells of the previous ring, gave 99.15-99.76 %). Cost (bench/RESULTS.md): 0.069 s per site over
-the full 1500 x 1500 demo (19 sites: 1.31 s wall, 2.56 s CPU on 2 threads, AMD EPYC 2026-12-18, a slow
-phase of the machine); sites are shared round-robin among the threads, each reusing its scratch.
+the two cells of the previous ring, gave 99.15-99.76 %). Cost (bench/RESULTS.md): about 0.07 s per site
+over the full 1500 x 1500 demo (19 sites: ~1.3 s wall, ~2.6 s CPU on 2 threads); sites are shared
+round-robin among the threads, each reusing its scratch.
 """
 
 from __future__ import annotations

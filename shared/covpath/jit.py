@@ -6,17 +6,16 @@ Compiling all of covpath's kernels took 62-71 s on the 2-core machine (5 runs). 
 compiled a kernel also runs it more slowly than a process that loaded it: the SINR kernel
 (``sinr_tile``) on the demo's central tile, 2 bands, took 0.59 s in the process that compiled it
 and 0.475 s in the next process, which loaded the same code from the cache and gave the same bits
-(AMD EPYC, 2026-12-18). Why is not known. So on a fresh install the first build paid for the
+(bench/RESULTS.md). Why is not known. So on a fresh install the first build paid for the
 compilation, and then ran slower in the worker that had compiled.
 
 :func:`warm_up` runs every kernel of a build and of every planner on a small city, in a temporary
 store. Afterwards the service's processes, the command line and the benchmarks load the kernels and do
 not compile them. Numba compiles a kernel once per argument type, writability included, so the build's
-raster inputs are always read-only C arrays (:func:`covpath._kernels.readonly`): until 2026-12-18 a
-small city whose chunks spanned its whole DSM passed read-only slices where other cities pass copies,
-and its first build compiled its own variants of the SINR and far-field kernels (~20 s each) after
-the warm-up (tests/core/test_jit.py builds such maps and checks that no kernel gains a signature).
-Compiling everything took 47.8 s with one variant of the horizon kernel fewer (AMD EPYC, 2026-12-18).
+raster inputs are always read-only C arrays (:func:`covpath._kernels.readonly`): otherwise a small city
+whose chunks span its whole DSM passes read-only slices where other cities pass copies, and its first
+build compiles its own variants of the SINR and far-field kernels (~20 s each) after the warm-up
+(tests/core/test_jit.py builds such maps and checks that no kernel gains a signature).
 ``make``'s setup and the image build (deploy/Dockerfile) run it. The cache belongs to the CPU it was
 compiled on: a process on another CPU compiles again, as it would without this step.
 """

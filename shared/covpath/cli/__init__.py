@@ -103,12 +103,13 @@ def run() -> None:
     """The ``covpath`` script: :func:`main`, then exit without the interpreter's final garbage collections.
 
     At exit CPython collects every object cycle of every module (numba's types and dispatchers, LLVM,
-    scipy, zarr, pydantic's schemas), which took 0.39-0.53 s after a ~1.7 s cold ``covpath plan`` (AMD
-    EPYC, 2026-12-17); memory the OS reclaims anyway. :func:`gc.freeze` moves every object out of the
-    collector's reach first (0.05 s), so the process exits as soon as the command is done; exit handlers
-    and thread joins run as usual, and objects freed by reference count are freed as before. The
-    collector also runs every 10,000 net allocations instead of 700: the imports of a command allocate
-    ~1e6 objects, which took 362 collections (0.15-0.17 s of a cold plan) and now take 24 (0.09 s)."""
+    scipy, zarr, pydantic's schemas), which took 0.39-0.53 s after a ~1.7 s cold ``covpath plan`` (the
+    2-core machine of bench/RESULTS.md); memory the OS reclaims anyway. :func:`gc.freeze` moves every
+    object out of the collector's reach first (0.05 s), so the process exits as soon as the command is
+    done; exit handlers and thread joins run as usual, and objects freed by reference count are freed as
+    before. The collector also runs every 10,000 net allocations instead of 700: the imports of a command
+    allocate ~1e6 objects, which took 362 collections (0.15-0.17 s of a cold plan) and now take 24
+    (0.09 s)."""
     gc.set_threshold(10_000, 10, 10)
     code = main()
     gc.freeze()
