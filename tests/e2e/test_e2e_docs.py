@@ -1,4 +1,5 @@
-"""docs/integration.md's examples, run in order against the session stack: the guide cannot drift."""
+"""docs/integration.md's examples, run in order against the session stack, and the README's first request: the
+guides cannot drift."""
 
 from __future__ import annotations
 
@@ -57,3 +58,39 @@ def test_the_integration_guide_runs(client: httpx.Client, built: dict[str, Any],
         assert "intent" in ns  # the EGM96 grid ships with covpath: the intent example got its 200
     finally:
         server.shutdown()
+
+
+README = DOC.parents[1] / "README.md"
+
+
+def _readme_request() -> dict[str, Any]:
+    """The body of the README's first request (its curl ``-d '...'``)."""
+    import json
+
+    block = README.read_text().split("## A first request", 1)[1].split("```console", 1)[1].split("```", 1)[0]
+    command = block.split("\n{", 1)[0]
+    return json.loads(command.split("-d '", 1)[1].rsplit("'", 1)[0].replace("\n", " "))
+
+
+def test_the_readmes_first_request_is_for_make_runs_map(client: httpx.Client, built: dict[str, Any]) -> None:
+    from covpath.cli._common import map_spec
+    from covpath.demo import demo_city
+    from services.settings import Settings
+
+    req = _readme_request()
+    s = Settings()  # make run's defaults: the demo city it builds, with its bands
+    city = demo_city(s.demo_size, n_sites=s.demo_sites)
+    spec = map_spec(city, bands=s.demo_bands)
+    assert req["map"] == spec.map_id and req["band"] in [b.id for b in spec.bands]
+    a, t = spec.area, city.meta.transform
+    for end in (req["start"], req["goal"]):  # inside the map's area, as printed
+        assert t[2] + a.col0 < end["x"] < t[2] + a.col1 and t[5] - a.row1 < end["y"] < t[5] - a.row0, end
+    # the same request, on the session's (smaller) demo map: its fields are what the API takes
+    start, goal = pair(built)
+    live = {**req, "map": built["map_id"], "band": built["bands"][0]["id"],
+            "start": {**start, "agl": req["start"]["agl"]}, "goal": goal}
+    r = client.post("/v1/paths", json=live)
+    assert r.status_code == 200, r.text
+    assert {"mean_sinr_db", "outage_probability", "length_m"} <= set(r.json()["properties"]["metrics"])
+    assert client.post("/v1/paths?format=plan", json=live).headers["content-disposition"].endswith(
+        f'filename="{req["planner"]}-{live["band"]}.plan"')
