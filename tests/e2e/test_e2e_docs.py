@@ -94,3 +94,26 @@ def test_the_readmes_first_request_is_for_make_runs_map(client: httpx.Client, bu
     assert {"mean_sinr_db", "outage_probability", "length_m"} <= set(r.json()["properties"]["metrics"])
     assert client.post("/v1/paths?format=plan", json=live).headers["content-disposition"].endswith(
         f'filename="{req["planner"]}-{live["band"]}.plan"')
+
+
+def test_the_service_guides_session_is_make_runs() -> None:
+    """docs/service.md's worked session, as printed, is against `make run`'s demo map: every map id is
+    its id, and every position is inside its area but the one its error example puts outside."""
+    from covpath.cli._common import map_spec
+    from covpath.demo import demo_city
+    from services.settings import Settings
+
+    text = (DOC.parent / "service.md").read_text()
+    session = text.split("## A worked session", 1)[1].split("\n## ", 1)[0]
+    s = Settings()
+    city = demo_city(s.demo_size, n_sites=s.demo_sites)
+    spec = map_spec(city, bands=s.demo_bands)
+    ids = set(re.findall(r"/v1/maps/([0-9a-f]{16})", session)) | set(re.findall(r'"map": "([0-9a-f]{16})"',
+                                                                              session))
+    assert ids == {spec.map_id}
+    a, t = spec.area, city.meta.transform
+    xy = [(float(x), float(y)) for x, y in re.findall(r'"x": (\d+), "y": (\d+)', session)]
+    xy += [(float(x), float(y)) for x, y in re.findall(r"x=(\d+)&y=(\d+)", session)]
+    x0, x1, y0, y1 = t[2] + a.col0, t[2] + a.col1, t[5] - a.row1, t[5] - a.row0
+    outside = [p for p in xy if not (x0 < p[0] < x1 and y0 < p[1] < y1)]
+    assert len(xy) >= 4 and len(outside) == 1 and f"({outside[0][0]}, {outside[0][1]}) is outside" in session
