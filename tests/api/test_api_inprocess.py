@@ -258,3 +258,12 @@ def test_a_method_not_allowed_says_which_are(client: TestClient) -> None:
         r = client.request("TRACE", path)
         assert r.status_code == 405 and r.headers["content-type"] == "application/problem+json"
         assert "POST" in r.headers["allow"], (path, r.headers)
+
+
+def test_ogc_execute_refuses_what_it_would_ignore(client: TestClient) -> None:
+    url = "/v1/processes/plan-path/execution"
+    r = client.post(url, json={"inputs": path_body(), "response": "document"})
+    assert r.status_code == 422 and r.json()["field"] == "response" and "raw" in r.json()["reason"]
+    r = client.post(url, json={"inputs": path_body(), "outputs": {"map": {}}})
+    assert r.status_code == 422 and r.json()["field"] == "outputs" and "path" in r.json()["reason"]
+    assert "oas30" not in str(client.get("/v1/conformance").json())  # the document is OpenAPI 3.1

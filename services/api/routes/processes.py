@@ -19,7 +19,7 @@ from fastapi import APIRouter, Body, Header, Path, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
-from covpath.errors import NotFound
+from covpath.errors import InvalidInput, NotFound
 from services.api.deps import CallerDep, ServicesDep
 from services.api.limits import ARRAY_LIMITS, check_array_length
 from services.api.routes import fleets, maps, paths
@@ -31,9 +31,10 @@ router = APIRouter()
 landing = APIRouter()
 
 OGC = "http://www.opengis.net/spec/ogcapi-processes-1/1.0/conf"
-CONFORMANCE = [f"{OGC}/{c}" for c in ("core", "ogc-process-description", "json", "oas30", "job-list",
-                                      "dismiss", "callback")]
-"""The conformance classes of OGC API - Processes - Part 1 that this API implements."""
+CONFORMANCE = [f"{OGC}/{c}" for c in ("core", "ogc-process-description", "json", "job-list", "dismiss",
+                                      "callback")]
+"""The conformance classes of OGC API - Processes - Part 1 that this API implements (not ``oas30``: the
+API's document is OpenAPI 3.1, for which Part 1 has no class)."""
 
 PROCESSES: dict[str, tuple[type[pydantic.BaseModel], list[str], str]] = {
     "build-map": (MapRequest, ["async-execute"], "POST /v1/maps"),
@@ -110,6 +111,24 @@ async def describe_process(process_id: Annotated[str, Path(max_length=32)]) -> d
     return {**_summary(pid), "inputs": inputs, "outputs": OUTPUTS[pid]}
 
 
+def _check_response(pid: str, body: dict[str, Any]) -> None:
+    """The execute request's ``response`` and ``outputs`` (OGC API - Processes Part 1, 7.11.2): the answer
+    is the process's outputs as its route gives them (``raw``), all of them; asking for anything else is a
+    422 naming the field rather than being silently ignored."""
+    response = body.get("response", "raw")
+    if response != "raw":
+        raise InvalidInput(f"{response!r} is not supported: only 'raw' (the process's answer as its route "
+                           "gives it)", "response")
+    outputs = body.get("outputs")
+    if outputs is None:
+        return
+    if not isinstance(outputs, dict):
+        raise InvalidInput("must be an object of output ids", "outputs")
+    unknown = sorted(set(outputs) - set(OUTPUTS[pid]))
+    if unknown:
+        raise InvalidInput(f"{unknown} are not outputs of {pid}; it has {sorted(OUTPUTS[pid])}", "outputs")
+
+
 @router.post(
     "/{process_id}/execution",
     summary="Execute a process: the same as its route, with that route's body as `inputs`",
@@ -133,6 +152,7 @@ async def execute(
     if not isinstance(inputs, dict):
         raise RequestValidationError([{"type": "missing", "loc": ("body", "inputs"), "msg": "an object of "
                                        "the process's inputs is required", "input": None}])
+    _check_response(pid, body)
     if pid in ARRAY_LIMITS:
         check_array_length(inputs, pid, svc.settings)
     sub = body.get("subscriber")
