@@ -184,6 +184,25 @@ def _state_rules(spec: dict[str, Any], comps: dict[str, Any]) -> None:
                 _amend(_body_schema(op, "application/json", comps), EXECUTE_BODY)
 
 
+DEMO_MAP = "3601a8d48f5aba5a"
+"""The map ``make run`` builds (the built-in demo city with the default settings): the examples' map."""
+_PATH_EXAMPLE: dict[str, Any] = {"map": DEMO_MAP, "band": "nr3500", "planner": "caastar",
+                                 "start": {"x": 104300, "y": 196200, "agl": 30},
+                                 "goal": {"x": 105200, "y": 195300}}
+EXAMPLES: dict[str, dict[str, Any]] = {
+    "plan_path": _PATH_EXAMPLE,
+    "plan_batch": {"requests": [_PATH_EXAMPLE, {**_PATH_EXAMPLE, "planner": "och"}]},
+    "build_map": {"city": "demo", "bands": ["lte1800", "nr3500", "mmw28"]},
+    "plan_fleet": {"map": DEMO_MAP, "band": "nr3500", "missions": [
+        {"id": "m1", "start": {"x": 104300, "y": 196200}, "goal": {"x": 105200, "y": 195300},
+         "earliest": "2026-06-01T10:00:00Z", "latest": "2026-06-01T10:30:00Z"},
+        {"id": "m2", "start": {"x": 105200, "y": 196200}, "goal": {"x": 104300, "y": 195300},
+         "earliest": "2026-06-01T10:00:00Z", "latest": "2026-06-01T10:30:00Z"}]},
+    "execute": {"inputs": _PATH_EXAMPLE},
+}
+"""Operation id -> an example body that works against ``make run`` (Swagger's "Try it out" fills it in)."""
+
+
 def operation_id(route: APIRoute) -> str:
     """The operation id of a route: its function's name."""
     return route.name
@@ -206,6 +225,8 @@ def document(app: FastAPI) -> dict[str, Any]:
     for ops in spec.get("paths", {}).values():
         for op in ops.values():
             name = op.get("operationId", "")
+            if name in EXAMPLES:
+                op["requestBody"]["content"]["application/json"]["example"] = EXAMPLES[name]
             responses = op.setdefault("responses", {})
             if op.get("security") and not KEY_PROBLEMS.keys() <= responses.keys():
                 for status, description in KEY_PROBLEMS.items():

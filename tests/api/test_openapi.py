@@ -284,3 +284,28 @@ def test_secured_operations_answer_401_and_403(spec: dict[str, Any], client: Tes
                 assert r.json()["code"] == ("missing-api-key" if status == 401 else "invalid-api-key")
         if not op.get("security"):
             assert not {401, 403} & set(got.values()), (op["operationId"], got)
+
+
+def test_every_json_post_has_an_example_that_its_schema_accepts(spec: dict[str, Any]) -> None:
+    from services.api.openapi import EXAMPLES
+
+    posts = {op["operationId"]: op for ops in spec["paths"].values() for m, op in ops.items() if m == "post"
+             and "application/json" in op.get("requestBody", {}).get("content", {})}
+    assert set(EXAMPLES) <= set(posts)
+    for name, op in posts.items():
+        body = op["requestBody"]["content"]["application/json"]
+        if "example" not in body:
+            assert name == "create_zone_set" or "examples" in body, name  # zones: its own example files
+            continue
+        schema = {**body["schema"], "components": spec["components"]}
+        errors = list(Draft202012Validator(schema).iter_errors(body["example"]))
+        assert not errors, (name, [e.message for e in errors[:3]])
+
+
+def test_the_examples_map_is_the_one_make_run_builds() -> None:
+    from covpath.cli._common import map_spec
+    from covpath.demo import demo_city
+    from services.api.openapi import DEMO_MAP
+
+    s = Settings()
+    assert map_spec(demo_city(s.demo_size, n_sites=s.demo_sites), bands=s.demo_bands).map_id == DEMO_MAP
