@@ -80,4 +80,7 @@ def test_warm_up_command_prints_its_times() -> None:
     r = subprocess.run([sys.executable, "-m", "covpath.cli", "warm-up"], capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.startswith("numba kernels ready: build ")
+    lines = r.stdout.splitlines()
+    assert lines[0].startswith("compiling covpath's numba kernels") and lines[-1].startswith(
+        "numba kernels ready: build ")
+    assert any("planner caa3d" in line for line in lines) and any("map kernels" in line for line in lines)
