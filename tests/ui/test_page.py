@@ -1,4 +1,6 @@
-"""The web page in headless Chromium against the real service: map, planning by clicks, downloads, errors.
+"""The web page in headless Chromium against the real service: map, planning by clicks, downloads, errors,
+the map's readouts and legends, what people type, the layout on a phone and a desktop, and that nothing
+is fetched from another host.
 
 Set ``COVPATH_UI_SCREENSHOT=docs/ui.png`` to save the page after planning (the README's screenshot).
 """
@@ -11,6 +13,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import httpx
 import numpy as np
@@ -63,12 +66,12 @@ def tile_pixel(browser: Any, layer: str, lon: float, lat: float) -> list[int] | 
         const box = lf.map.getContainer().getBoundingClientRect(), cx = box.left + p.x, cy = box.top + p.y;
         for (const t of Object.values(lf.{layer}._tiles)) {{  // the current zoom's loaded tiles
           const img = t.el, r = img.getBoundingClientRect();
-          if (!t.current || !t.loaded || !img.naturalWidth) continue;
+          if (!t.current || !t.loaded || !(img.naturalWidth || img.width)) continue;
           if (cx < r.left || cx >= r.right || cy < r.top || cy >= r.bottom) continue;
           const c = document.createElement("canvas"); c.width = c.height = 1;
           const g = c.getContext("2d");
-          const u = (cx - r.left) * img.naturalWidth / r.width;
-          const v = (cy - r.top) * img.naturalHeight / r.height;
+          const u = (cx - r.left) * (img.naturalWidth || img.width) / r.width;  // <img> or <canvas>
+          const v = (cy - r.top) * (img.naturalHeight || img.height) / r.height;
           g.drawImage(img, u, v, 1, 1, 0, 0, 1, 1);
           return Array.from(g.getImageData(0, 0, 1, 1).data);
         }}
@@ -85,6 +88,43 @@ def fmt(v: float | None, d: int) -> str:
     return "-" if v is None else f"{v:.{d}f}"
 
 
+def rect(browser: Any, selector: str) -> dict[str, float]:
+    return js(browser, f"document.querySelector({json.dumps(selector)}).getBoundingClientRect().toJSON()")
+
+
+def no_sideways_scroll(browser: Any) -> bool:
+    return bool(js(browser, "document.scrollingElement.scrollWidth <= window.innerWidth"))
+
+
+def in_viewport(browser: Any, r: dict[str, float]) -> bool:
+    w, h = js(browser, "[window.innerWidth, window.innerHeight]")
+    return (r["width"] > 0 and r["left"] >= -0.5 and r["right"] <= w + 0.5
+            and r["top"] >= -0.5 and r["bottom"] <= h + 0.5)
+
+
+def open_menu(browser: Any, row: Any) -> Any:
+    """Open the download menu of a metrics table row; returns the menu's list."""
+    from selenium.webdriver.common.by import By
+
+    summary = row.find_element(By.CSS_SELECTOR, "details.dl-menu > summary")
+    browser.execute_script("arguments[0].scrollIntoView({block: 'center'});", summary)
+    summary.click()
+    menu = row.find_element(By.CSS_SELECTOR, "details.dl-menu .dl-list")
+    wait_for(menu.is_displayed, 5, "the download menu")
+    return menu
+
+
+def move_to(browser: Any, lon: float, lat: float) -> None:
+    """Rest the pointer over the map where it draws (lon, lat)."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    el = browser.find_element(By.ID, "map")
+    px, py, w, h = js(browser, f"""(() => {{ const m = window.covpathLeaflet.map,
+        p = m.latLngToContainerPoint([{lat}, {lon}]), s = m.getSize(); return [p.x, p.y, s.x, s.y]; }})()""")
+    ActionChains(browser).move_to_element_with_offset(el, round(px - w / 2), round(py - h / 2)).perform()
+
+
 @pytest.fixture(scope="module")
 def page(browser: Any, ui_stack: Stack, ui_map: dict[str, Any]) -> Any:
     browser.get(ui_stack.base_url + "/")
@@ -98,6 +138,26 @@ def test_static_files_served_without_a_key(ui_stack: Stack) -> None:
     assert r.status_code == 200 and "covpath" in r.text and "/static/app.js" in r.text
     assert httpx.get(ui_stack.base_url + "/static/app.js").status_code == 200
     assert httpx.get(ui_stack.base_url + "/v1/ui/maps/0123456789abcdef/sites").status_code == 401
+
+
+def test_favicon_and_docs_pages_served_from_here(ui_stack: Stack) -> None:
+    """The site icon is served (no 404 in every browser tab); the page and the docs pages may load from
+    this server only (their Content-Security-Policy), ReDoc with the guard that keeps its logo offline."""
+    base = ui_stack.base_url
+    r = httpx.get(base + "/favicon.ico")
+    assert r.status_code == 200 and r.headers["content-type"] == "image/x-icon", r.headers
+    assert r.content[:4] == b"\x00\x00\x01\x00"  # an ICO file
+    svg = httpx.get(base + "/static/favicon.svg")
+    assert svg.status_code == 200 and svg.text.lstrip().startswith("<svg")
+    for path in ("/", "/docs", "/redoc"):
+        r = httpx.get(base + path)
+        csp = r.headers.get("content-security-policy", "")
+        assert r.status_code == 200 and "default-src 'self'" in csp, path
+        assert "img-src 'self' data: blob:" in csp, path
+        assert "https://" not in csp and "favicon" in r.text, path
+    redoc = httpx.get(base + "/redoc").text
+    assert redoc.index("/static/offline.js") < redoc.index("redoc.standalone.js")
+    assert '"validatorUrl": null' in httpx.get(base + "/docs").text
 
 
 def test_without_a_key_the_page_says_so(page: Any) -> None:
@@ -194,13 +254,100 @@ def test_plan_by_clicking(page: Any, ui_client: httpx.Client, ui_map: dict[str, 
         Path(shot).parent.mkdir(parents=True, exist_ok=True)
         page.save_screenshot(shot)
 
-    # download the caastar path as a QGroundControl mission
-    rows["caastar"].find_element(By.CSS_SELECTOR, "button.download-plan").click()
+    # download the caastar path as a QGroundControl mission, from the row's one download menu of every format
+    formats = [f["extension"] for f in ui_client.get("/v1/formats").json()["formats"]]
+    for r in rows.values():
+        assert len(r.find_elements(By.CSS_SELECTOR, "details.dl-menu")) == 1
+    menu = open_menu(page, rows["caastar"])
+    assert [b.text.split()[-1] for b in menu.find_elements(By.CSS_SELECTOR, "button")] == formats
+    menu.find_element(By.CSS_SELECTOR, "button.download-plan").click()
     f = wait_for(lambda: [q for q in downloads.glob("*.plan")], 30, "the .plan download")[0]
+    assert f.name == "caastar-lte1800.plan" and js(page, "window.covpathState.lastDownload") == f.name
+    assert not menu.is_displayed()  # the menu closes once a format is picked
     plan = json.loads(f.read_text())
     assert plan["fileType"] == "Plan" and len(plan["mission"]["items"]) >= 2
     body = next(p["body"] for p in state["paths"] if p["planner"] == "caastar")
     assert plan == ui_client.post("/v1/paths?format=plan", json=body).json()
+
+
+def test_map_readout_legends_and_picking_a_path_out(page: Any, ui_client: httpx.Client,
+                                                   ui_map: dict[str, Any]) -> None:
+    """The map has a scale bar and labelled sites; the pointer resting on it shows the SINR and serving cell
+    there (the point query's); the SINR colours spread over the values in view, or the server's fixed
+    scale; the serving layer has a legend; hovering a table row picks its path out (the paper's planners
+    that share a ground track are dashed apart); a click outside the map's area is refused at once."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    mid = ui_map["map_id"]
+    assert js(page, "window.covpathState.paths.length") == len(TICKED)
+    page.execute_script("document.getElementById('map').scrollIntoView({block: 'start'});")
+    scale = page.find_element(By.CSS_SELECTOR, ".leaflet-control-scale-line")
+    assert scale.text.endswith((" m", " km")), scale.text
+    labels = js(page, "[...document.querySelectorAll('.leaflet-tooltip.site-label')].map(e => e.textContent)")
+    assert sorted(labels) == sorted(s["id"] for s in js(page, "window.covpathState.sites"))
+
+    # the colour scale: spread over the values in view (the 40 m layer of the last test), or fixed
+    colour = js(page, "window.covpathState.colour")
+    lo, hi = colour["range"]
+    assert colour["mode"] == "spread" and -10 <= lo < hi <= 30 and hi - lo < 40, colour
+    legend = page.find_element(By.ID, "legend").text
+    assert f"≤ {lo} dB" in legend and f"≥ {hi} dB" in legend and "spread" in legend, legend
+    page.execute_script("const s = document.getElementById('scale-select'); s.value = 'fixed';"
+                        " s.dispatchEvent(new Event('change'));")
+    assert js(page, "sinrRange()") == [-10, 30] and "fixed" in page.find_element(By.ID, "legend").text
+    page.execute_script("const s = document.getElementById('scale-select'); s.value = 'spread';"
+                        " s.dispatchEvent(new Event('change'));")
+    assert js(page, "window.covpathState.colour.range") == [lo, hi]
+
+    # what is under the pointer, once it rests
+    start = js(page, "window.covpathState.start")
+    page.execute_script("window.covpathState.readout = null;")
+    move_to(page, start["lon"], start["lat"])
+    got = wait_for(lambda: js(page, "window.covpathState.readout"), 20, "the readout")
+    assert abs(got["lon"] - start["lon"]) < 3e-5 and abs(got["lat"] - start["lat"]) < 2e-5, (got, start)
+    want = ui_client.get(f"/v1/maps/{mid}/point", params={"band": "lte1800", "lon": got["lon"],
+                                                          "lat": got["lat"], "agl": 40}).json()
+    assert got["sinr_db"] == want["sinr_db"] and got["serving_cell"] == want["serving_cell"], (got, want)
+    text = page.find_element(By.ID, "readout").text
+    assert f"SINR {want['sinr_db']:.1f} dB" in text and f"serving {want['serving_cell']}" in text, text
+
+    # hovering a row picks its path out, on the map and in the profile; agl22 is dashed, straight is not
+    lines = "window.covpathLeaflet.lines"
+    assert js(page, f"{lines}.agl22.line.options.dashArray")
+    assert not js(page, f"{lines}.straight.line.options.dashArray")
+    row = page.find_element(By.CSS_SELECTOR, "#metrics tbody tr[data-planner=agl22]")
+    page.execute_script("arguments[0].scrollIntoView({block: 'center'});", row)
+    ActionChains(page).move_to_element(row).perform()
+    wait_for(lambda: js(page, "window.covpathState.highlight") == "agl22", 5, "agl22 picked out")
+    assert js(page, f"{lines}.agl22.line.options.opacity") == 1
+    assert js(page, f"{lines}.straight.line.options.opacity") < 0.5
+    assert "hl" in row.get_attribute("class")
+    assert page.find_element(By.CSS_SELECTOR, "#profile-legend .item.hl").text == "agl22"
+    ActionChains(page).move_to_element(page.find_element(By.TAG_NAME, "h1")).perform()
+    wait_for(lambda: js(page, "window.covpathState.highlight") is None, 5, "no path picked out")
+
+    # the serving layer's legend: each cell in its colour
+    page.execute_script("document.getElementById('map').scrollIntoView({block: 'start'});")
+    set_layer(page, "serving", 40)
+    legend = page.find_element(By.ID, "legend")
+    cells = ui_map["cells"]
+    assert all(c in legend.text for c in cells), legend.text
+    assert len(legend.find_elements(By.CSS_SELECTOR, ".cell .swatch")) == len(cells)
+    set_layer(page, "sinr", 40)
+
+    # a click outside the map's area: refused on the spot, the start and goal unchanged
+    ends = "[window.covpathState.start, window.covpathState.goal, window.covpathState.clickNext]"
+    before = js(page, ends)
+    w, s, e, n = ui_map["bounds"]["bbox_lonlat"]
+    click_map(page, w - (e - w) * 0.1, (s + n) / 2)
+    refused = wait_for(lambda: js(page, "window.covpathState.refused"), 5, "the refusal")
+    assert "Outside the map's area" in refused["message"]
+    popup = page.find_element(By.CSS_SELECTOR, ".leaflet-popup.refused")
+    wait_for(popup.is_displayed, 5, "the popup")  # it fades in
+    assert "dashed outline" in popup.text
+    assert js(page, ends) == before
+    page.execute_script("window.covpathLeaflet.map.closePopup();")
 
 
 def tallest_building(info: dict[str, Any]) -> tuple[dict[str, float], float, dict[str, float]]:
@@ -315,9 +462,56 @@ def test_bad_request_is_a_readable_message(page: Any, ui_map: dict[str, Any]) ->
     wait_for(lambda: err.is_displayed(), 60, "the error message")
     wait_for(lambda: js(page, "!window.covpathState.planning"), 60, "planning to end")
     text = err.text
-    assert "Position outside the map" in text and "field: start" in text, text
+    assert "Position outside the map" in text and "Start (lon 3.7" in text, text
     assert "is outside the map's area" in text and "{" not in text, text
+    for server_word in ("field:", "(x, y)", "start.", "start:"):  # the server's names, not the page's
+        assert server_word not in text, text
     assert js(page, "window.covpathState.lastError.status") == 422
+    assert "invalid" in box.get_attribute("class")  # the box named is marked
+    assert in_viewport(page, rect(page, "#error")), rect(page, "#error")
+
+
+def test_coordinates_are_read_as_people_type_them(page: Any, ui_map: dict[str, Any]) -> None:
+    """A decimal comma, degrees-minutes-seconds with hemisphere letters; what the page cannot read is
+    named next to its box in the page's words, and nothing is sent."""
+    from selenium.webdriver.common.by import By
+
+    cases = {"3,72": 3.72, "-3,5": -3.5, "3° 43' 12\" E": 3.72, "3°43′12″E": 3.72, "3 43 12 E": 3.72,
+             "W 3": -3.0, " 3.72 ": 3.72}
+    for text, want in cases.items():
+        assert js(page, f"parseAngle({json.dumps(text)}, 'lon')") == {"value": want}, text
+    for text, want in {"51°04'N": 51 + 4 / 60, "N 51 4 30": 51.075, "51,0752": 51.0752}.items():
+        assert abs(js(page, f"parseAngle({json.dumps(text)}, 'lat').value") - want) < 1e-6, text
+    bad = {"51°04'N": "not N", "abc": "not a number", "3°61'": "minutes", "181": "between"}
+    for text, why in bad.items():
+        got = js(page, f"parseAngle({json.dumps(text)}, 'lon')")
+        assert "error" in got and why in got["error"] and "longitude" in got["error"], (text, got)
+
+    s, _g = pair(ui_map, 0.15)
+    p = lonlat(s)
+    deg = int(p["lat"])
+    minutes = (p["lat"] - deg) * 60
+    dms = f"{deg}°{int(minutes):02d}'{(minutes - int(minutes)) * 60:.3f}\"N"
+    for box_id, text in (("start-lon", f"{p['lon']:.6f}".replace(".", ",")), ("start-lat", dms)):
+        box = page.find_element(By.ID, box_id)
+        box.clear()
+        box.send_keys(text)
+    page.find_element(By.ID, "start-agl").click()  # leaving the box reads it
+    got = wait_for(lambda: js(page, "window.covpathState.start"), 5, "the typed start")
+    assert abs(got["lon"] - p["lon"]) < 1e-6 and abs(got["lat"] - p["lat"]) < 1e-6, (got, p)
+    assert page.find_element(By.ID, "start-lon").get_attribute("value") == str(got["lon"])
+
+    box = page.find_element(By.ID, "start-lat")
+    box.clear()
+    box.send_keys("51°04'Q")
+    page.find_element(By.ID, "plan").click()
+    err = page.find_element(By.ID, "error")
+    wait_for(err.is_displayed, 10, "the message")
+    assert 'Start lat: "51°04\'Q" is not a latitude' in err.text and "N or S" in err.text, err.text
+    assert "invalid" in box.get_attribute("class")
+    assert js(page, "window.covpathState.lastError.status") is None  # the page said so; nothing was sent
+    assert js(page, "document.getElementById('error').previousElementSibling.id") == "plan-actions"
+    page.execute_script(f"setPosition('start', {p['lat']}, {p['lon']}); clearError();")
 
 
 def test_zones_drawn_planned_around_and_a_mission_checked(page: Any, ui_client: httpx.Client,
@@ -473,8 +667,8 @@ def test_sector_marks_only_on_sector3_maps(page: Any, ui_client: httpx.Client) -
 
 @pytest.mark.parametrize("width", [390, 360])
 def test_the_page_works_on_a_phone(page: Any, ui_map: dict[str, Any], width: int) -> None:
-    """On a phone-sized window nothing overflows sideways (the metrics table scrolls inside its box), the
-    map loads its tiles and the planning panel is whole on screen."""
+    """On a phone-sized window nothing overflows sideways (the profile scrolls inside its box), the map
+    loads its tiles and the planning panel is whole on screen."""
     from selenium.webdriver.common.by import By
 
     size = page.get_window_size()
@@ -486,10 +680,107 @@ def test_the_page_works_on_a_phone(page: Any, ui_map: dict[str, Any], width: int
         assert js(page, "window.innerWidth") <= width
         assert js(page, "document.documentElement.scrollWidth <= window.innerWidth"), \
             js(page, "[document.documentElement.scrollWidth, window.innerWidth]")
-        for el in ("map", "plan-panel", "plan", "start-lon", "goal-agl", "metrics-wrap", "profile-canvas"):
+        for el in ("map", "plan-panel", "plan", "start-lon", "goal-agl", "metrics-wrap", "profile-wrap"):
             r = js(page, f"document.getElementById('{el}').getBoundingClientRect().toJSON()")
             assert r["left"] >= 0 and r["right"] <= js(page, "window.innerWidth") + 0.5, (el, r)
         assert js(page, "document.getElementById('map').getBoundingClientRect().width") > 300
         page.find_element(By.ID, "plan").click()  # clickable: nothing covers it
     finally:
         page.set_window_size(size["width"], size["height"])
+
+
+@pytest.mark.parametrize("size", [(360, 800), (1400, 1000)], ids=["360x800", "1400x1000"])
+def test_the_page_fits_and_errors_show_where_they_happen(page: Any, ui_map: dict[str, Any],
+                                                          size: tuple[int, int]) -> None:
+    """After Plan at a phone's and a desktop's width: no sideways scroll, the table is not clipped and has
+    one download menu per row that opens on screen, the profile keeps its size and 12 px type (scrolling in
+    its own box); after a failing Plan the message is on screen, next to the button."""
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    old = page.get_window_size()
+    try:
+        page.set_window_size(*size)
+        page.refresh()
+        wait_for(lambda: js(page, "window.covpathState.ready && window.covpathState.tilesLoaded > 0")
+                 and tiles_idle(page), 60, f"the page at {size}")
+        Select(page.find_element(By.ID, "map-select")).select_by_value(ui_map["map_id"])  # not a later build
+        shown = f"window.covpathState.map.map_id === '{ui_map['map_id']}'"
+        wait_for(lambda: js(page, shown) and tiles_idle(page), 30, "the map")
+        assert no_sideways_scroll(page), js(page, "[document.scrollingElement.scrollWidth, innerWidth]")
+        for which, p in zip(("start", "goal"), (lonlat(q) for q in pair(ui_map, 0.15)), strict=True):
+            page.execute_script(f"setPosition('{which}', {p['lat']}, {p['lon']});")
+        page.find_element(By.ID, "plan").click()
+        planned = ("!window.covpathState.planning && window.covpathState.profile.samples > 0"
+                   f" && window.covpathState.paths.length === {len(PLANNERS)}")
+        wait_for(lambda: js(page, planned), 90, "the paths")
+        assert not page.find_element(By.ID, "error").is_displayed(), page.find_element(By.ID, "error").text
+        assert no_sideways_scroll(page), js(page, "[document.scrollingElement.scrollWidth, innerWidth]")
+
+        # the table: not clipped, one row per path of at most ~3 lines, each with one download menu
+        fit = js(page, """(() => { const w = document.getElementById('metrics-wrap'),
+            t = document.getElementById('metrics'); return [t.scrollWidth, w.clientWidth]; })()""")
+        assert fit[0] <= fit[1] + 0.5, fit
+        wrap, table = rect(page, "#metrics-wrap"), rect(page, "#metrics")
+        assert wrap["left"] - 0.5 <= table["left"] and table["right"] <= wrap["right"] + 0.5, (wrap, table)
+        assert table["right"] <= js(page, "window.innerWidth"), table
+        rows = page.find_elements(By.CSS_SELECTOR, "#metrics tbody tr")
+        assert len(rows) == len(PLANNERS)
+        for r in rows:
+            assert r.rect["height"] < 140, (r.get_attribute("data-planner"), r.rect)
+            assert len(r.find_elements(By.CSS_SELECTOR, "details.dl-menu")) == 1
+        open_menu(page, rows[-1])
+        box = rect(page, "#metrics tbody tr:last-child .dl-list")
+        assert in_viewport(page, box), box
+        assert no_sideways_scroll(page)
+        page.find_element(By.TAG_NAME, "body").send_keys("\ue00c")  # Escape closes it
+        wait_for(lambda: not js(page, "document.querySelector('details.dl-menu[open]')"), 5, "menu closed")
+
+        # the profile: drawn at its own size in CSS px (never squeezed), its box on screen
+        prof = js(page, """(() => { const c = document.getElementById('profile-canvas'),
+            w = document.getElementById('profile-wrap'), p = window.covpathState.profile;
+            return {css: c.getBoundingClientRect().width, px: c.width, dpr: devicePixelRatio,
+                    wrap: w.clientWidth, scroll: w.scrollWidth, font: p.fontPx}; })()""")
+        assert prof["css"] >= 560 and abs(prof["px"] - prof["css"] * prof["dpr"]) <= 1, prof
+        assert prof["font"] >= 12 and prof["scroll"] >= min(prof["css"], prof["wrap"]), prof
+        assert rect(page, "#profile-wrap")["right"] <= js(page, "window.innerWidth") + 0.5
+
+        # a failing Plan: the message is next to the button, on screen
+        page.execute_script("window.scrollTo(0, 0);")
+        w = ui_map["bounds"]["bbox_lonlat"][0]
+        page.execute_script(f"const b = document.getElementById('start-lon'); b.value = '{w - 0.005:.6f}';"
+                            " b.dispatchEvent(new Event('change'));")
+        page.find_element(By.ID, "plan").click()
+        err = page.find_element(By.ID, "error")
+        wait_for(lambda: err.is_displayed() and js(page, "!window.covpathState.planning"), 60, "the message")
+        assert "is outside the map's area" in err.text, err.text
+        assert js(page, "document.getElementById('error').previousElementSibling.id") == "plan-actions"
+        assert in_viewport(page, rect(page, "#error")), (rect(page, "#error"), size)
+        assert no_sideways_scroll(page)
+    finally:
+        page.set_window_size(old["width"], old["height"])
+
+
+def test_no_request_leaves_the_server(page: Any, ui_stack: Stack) -> None:
+    """The page, /docs and /redoc load everything from this server: no resource the browser fetched (its
+    performance entries) is on another host, ReDoc's sidebar logo included."""
+    here = urlsplit(ui_stack.base_url).netloc
+    ready = {"/": "window.covpathState && window.covpathState.ready && window.covpathState.tilesLoaded > 0",
+             "/docs": "document.querySelectorAll('.opblock').length > 0",
+             "/redoc": "document.body.innerText.includes('API docs by Redocly')"}
+    try:
+        for path, cond in ready.items():
+            page.get(ui_stack.base_url + path)
+            wait_for(lambda cond=cond: js(page, cond), 60, f"{path} drawn")
+            time.sleep(1.0)  # what it fetches once drawn (images, fonts)
+            names = js(page, "performance.getEntriesByType('navigation').concat("
+                             "performance.getEntriesByType('resource')).map(e => e.name)")
+            elsewhere = [n for n in names
+                         if urlsplit(n).scheme in ("http", "https") and urlsplit(n).netloc != here]
+            assert len(names) > 1 and not elsewhere, (path, elsewhere)
+            foreign = js(page, "[...document.querySelectorAll('img, link, script')]"
+                               ".map(e => e.src || e.href || '')"
+                               ".filter(u => /^https?:/.test(u) && new URL(u).host !== location.host)")
+            assert not foreign, (path, foreign)
+    finally:
+        page.get(ui_stack.base_url + "/")
