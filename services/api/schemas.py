@@ -11,6 +11,7 @@ from typing import Annotated, Any, Literal
 from fastapi import Query
 from pydantic import BaseModel, ConfigDict, Field
 
+from covpath import specs
 from covpath.bands import DEFAULT_BANDS
 from covpath.city import CONTENT_ID
 from covpath.formats import FORMATS
@@ -92,10 +93,10 @@ class MapRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra=MAP_RULES)
 
     city: CityRef = "demo"
-    bands: list[str] = Field(default_factory=lambda: list(DEFAULT_BANDS), min_length=1, max_length=16,
+    bands: list[str] = Field(default_factory=lambda: list(specs.DEFAULT_BANDS), min_length=1, max_length=16,
                              description=f"band ids, each once; built in: {', '.join(DEFAULT_BANDS)}",
                              json_schema_extra={"uniqueItems": True})
-    antenna: Literal["omni", "sector3"] = "omni"
+    antenna: Literal["omni", "sector3"] = specs.DEFAULT_ANTENNA
     area: tuple[Finite, Finite, Finite, Finite] | None = Field(
         None, description="[xmin, ymin, xmax, ymax] in the city's CRS (xmin < xmax, ymin < ymax, inside the "
                           "city, at least 8 m x 8 m); not with area_lonlat; default: the city's evaluation "
@@ -106,7 +107,7 @@ class MapRequest(BaseModel):
                           "map-CRS box enclosing it; not with area",
         json_schema_extra={"prefixItems": LONLAT_BOX},
     )
-    top_agl: float = Field(120.0, gt=10.0, le=500.0, allow_inf_nan=False,
+    top_agl: float = Field(specs.DEFAULT_TOP_AGL, gt=10.0, le=500.0, allow_inf_nan=False,
                            description="volume top above the highest ground, m")
     tile: int = Field(512, ge=8, le=1024, description="tile edge (columns) of the build's fan-out: at most "
                       "128 or a multiple of 128 (chunks are at most 128 columns). Every multiple of 128 "
@@ -114,8 +115,9 @@ class MapRequest(BaseModel):
                       "edge and names another map")
     exact: bool = Field(False, description="every cell computed exactly at every voxel (no far-field "
                         "aggregation beyond 500 m): the reference mode, for small cities")
-    resolution_m: Literal[1, 2, 5] = Field(1, description="horizontal voxel size, m; a voxel column keeps "
-                                           "the highest surface it covers (obstacles stay conservative)")
+    resolution_m: Literal[1, 2, 5] = Field(specs.DEFAULT_RESOLUTION,
+                                           description="horizontal voxel size, m; a voxel column keeps the "
+                                           "highest surface it covers (obstacles stay conservative)")
     subscriber: Subscriber | None = Field(None, description=SUBSCRIBER_DOC)
 
 

@@ -20,6 +20,7 @@ from covpath.city import CONTENT_ID, Frozen
 from covpath.errors import InvalidInput
 from covpath.planners import PLANNERS, PlannerSpec
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints
+from covpath.specs import DEFAULT_PLANNER
 from covpath.vehicle import VehicleName
 
 PLAN_VERSION = "2"
@@ -141,7 +142,7 @@ class PlanRequest(Frozen):
     model_config = ConfigDict(json_schema_extra=_with_params_rules)
 
     band: Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[a-z0-9_]+$")]
-    planner: PlannerName = "caastar"
+    planner: PlannerName = DEFAULT_PLANNER
     start: Position
     goal: Position
     params: dict[str, Any] = Field(default_factory=dict)
@@ -163,7 +164,7 @@ class PlanRequest(Frozen):
     def _normalise_params(cls, data: Any) -> Any:
         if not isinstance(data, dict):
             return data
-        name = data.get("planner", "caastar")
+        name = data.get("planner", DEFAULT_PLANNER)
         spec = PLANNERS.get(name) if isinstance(name, str) else None
         if not isinstance(spec, PlannerSpec):
             return data  # the planner field reports it

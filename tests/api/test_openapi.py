@@ -303,9 +303,10 @@ def test_every_json_post_has_an_example_that_its_schema_accepts(spec: dict[str, 
 
 
 def test_the_examples_map_is_the_one_make_run_builds() -> None:
-    from covpath.cli._common import map_spec
     from covpath.demo import demo_city
+    from covpath.specs import map_spec
     from services.api.openapi import DEMO_MAP
 
     s = Settings()
-    assert map_spec(demo_city(s.demo_size, n_sites=s.demo_sites), bands=s.demo_bands).map_id == DEMO_MAP
+    demo = demo_city(s.demo_size, n_sites=s.demo_sites)
+    assert map_spec(demo.city_id, demo.meta, s.demo_bands).map_id == DEMO_MAP

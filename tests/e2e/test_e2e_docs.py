@@ -73,14 +73,14 @@ def _readme_request() -> dict[str, Any]:
 
 
 def test_the_readmes_first_request_is_for_make_runs_map(client: httpx.Client, built: dict[str, Any]) -> None:
-    from covpath.cli._common import map_spec
     from covpath.demo import demo_city
+    from covpath.specs import map_spec
     from services.settings import Settings
 
     req = _readme_request()
     s = Settings()  # make run's defaults: the demo city it builds, with its bands
     city = demo_city(s.demo_size, n_sites=s.demo_sites)
-    spec = map_spec(city, bands=s.demo_bands)
+    spec = map_spec(city.city_id, city.meta, s.demo_bands)
     assert req["map"] == spec.map_id and req["band"] in [b.id for b in spec.bands]
     a, t = spec.area, city.meta.transform
     for end in (req["start"], req["goal"]):  # inside the map's area, as printed
@@ -99,15 +99,15 @@ def test_the_readmes_first_request_is_for_make_runs_map(client: httpx.Client, bu
 def test_the_service_guides_session_is_make_runs() -> None:
     """docs/service.md's worked session, as printed, is against `make run`'s demo map: every map id is
     its id, and every position is inside its area but the one its error example puts outside."""
-    from covpath.cli._common import map_spec
     from covpath.demo import demo_city
+    from covpath.specs import map_spec
     from services.settings import Settings
 
     text = (DOC.parent / "service.md").read_text()
     session = text.split("## A worked session", 1)[1].split("\n## ", 1)[0]
     s = Settings()
     city = demo_city(s.demo_size, n_sites=s.demo_sites)
-    spec = map_spec(city, bands=s.demo_bands)
+    spec = map_spec(city.city_id, city.meta, s.demo_bands)
     ids = set(re.findall(r"/v1/maps/([0-9a-f]{16})", session)) | set(re.findall(r'"map": "([0-9a-f]{16})"',
                                                                               session))
     assert ids == {spec.map_id}

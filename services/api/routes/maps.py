@@ -10,14 +10,11 @@ import pydantic
 from fastapi import APIRouter, Path, Query
 from fastapi.responses import JSONResponse, Response
 
-from covpath.antennas import AntennaModel
-from covpath.bands import resolve_bands
-from covpath.city import area_from_bounds
-from covpath.crs import map_bbox
 from covpath.errors import InvalidInput, NotFound
 from covpath.request import Position
+from covpath.specs import map_spec
 from covpath.tiles import MAX_ZOOM, Layer, check_tile
-from covpath.volume import FarField, MapSpec, check_map_cost, snap_area
+from covpath.volume import check_map_cost
 from services import keys, queue
 from services.api.deps import CallerDep, Services, ServicesDep
 from services.api.errors import ServiceUnavailable, problem_from_record
@@ -44,15 +41,8 @@ AglQuery = Annotated[float, Query(ge=0.0, le=500.0, allow_inf_nan=False, descrip
 async def build_map(body: MapRequest, svc: ServicesDep, caller: CallerDep) -> JSONResponse:
     cid = await svc.city_id(body.city)
     meta = await svc.city_meta(cid)
-    if body.area is not None and body.area_lonlat is not None:
-        raise InvalidInput("give area or area_lonlat, not both", "area")
-    bounds = map_bbox(meta.crs_epsg, body.area_lonlat) if body.area_lonlat is not None else body.area
-    area = meta.area if bounds is None else area_from_bounds(meta.transform, meta.shape, bounds,
-                                                             "area_lonlat" if body.area is None else "area")
-    area = snap_area(area, body.resolution_m)
-    spec = MapSpec(city_id=cid, bands=resolve_bands(body.bands), antenna=AntennaModel(kind=body.antenna),
-                   area=area, top_agl=body.top_agl, tile=body.tile,
-                   far_field=None if body.exact else FarField(), resolution_m=body.resolution_m)
+    spec = map_spec(cid, meta, body.bands, body.antenna, body.top_agl, body.exact, body.resolution_m,
+                    area=body.area, area_lonlat=body.area_lonlat, tile=body.tile)
     check_map_cost(spec, len(meta.sites), svc.settings.max_cells, svc.settings.max_map_voxels)
     map_id = spec.map_id
     await svc.own("map", map_id)  # a tenant sees the maps it asked for (deps.Services.owns_map)

@@ -9,7 +9,7 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-from covpath import bands as _bands
+from covpath import specs
 from covpath.errors import InvalidInput
 
 Handler = Callable[[argparse.Namespace], int]
@@ -69,20 +69,8 @@ def resolve_city(store, ref: str):  # noqa: ANN001, ANN201 - Store -> City
     return store.get_city(ref)
 
 
-DEFAULT_BANDS = ",".join(_bands.DEFAULT_BANDS)
-"""The bands ``build-map`` builds by default (:data:`covpath.bands.DEFAULT_BANDS`), comma-separated."""
-
-
-def map_spec(city, bands: str = DEFAULT_BANDS, antenna: str = "omni", top_agl: float = 120.0,  # noqa: ANN001
-             exact: bool = False, resolution: int = 1, area=None):  # noqa: ANN001, ANN201 - MapSpec
-    """The :class:`~covpath.volume.MapSpec` that ``covpath build-map`` builds for these options (``area``:
-    the city's evaluation area when None)."""
-    from covpath.antennas import AntennaModel
-    from covpath.volume import FarField, MapSpec, snap_area
-
-    return MapSpec(city_id=city.city_id, bands=parse_bands(bands), antenna=AntennaModel(kind=antenna),
-                   area=snap_area(area or city.meta.area, resolution), top_agl=top_agl,
-                   far_field=None if exact else FarField(), resolution_m=resolution)
+DEFAULT_BANDS = ",".join(specs.DEFAULT_BANDS)
+"""The bands ``build-map`` builds by default (:data:`covpath.specs.DEFAULT_BANDS`), comma-separated."""
 
 
 def open_map_ref(store, ref: str):  # noqa: ANN001, ANN201 - Store -> CoverageMap
@@ -90,11 +78,9 @@ def open_map_ref(store, ref: str):  # noqa: ANN001, ANN201 - Store -> CoverageMa
     the store lacks is a :class:`~covpath.errors.NotFound` that says which command builds or lists maps."""
     from covpath.errors import NotFound
 
-    demo = ref == "demo"
+    demo = ref == specs.DEMO
     if demo:
-        from covpath.demo import demo_city
-
-        ref = map_spec(demo_city()).map_id
+        ref = specs.demo_map_spec().map_id
     try:
         return store.open_map(ref)
     except NotFound:

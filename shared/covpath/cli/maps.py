@@ -7,11 +7,11 @@ import argparse
 import json
 import sys
 
+from covpath import specs
 from covpath.city import DEFAULT_MARGIN_M
 from covpath.cli._common import (
     DEFAULT_BANDS,
     command,
-    map_spec,
     open_store,
     parse_numbers,
     resolve_city,
@@ -99,17 +99,16 @@ def _bounds(text: str | None, name: str) -> tuple[float, float, float, float] | 
 
 def _area(city, args: argparse.Namespace):  # noqa: ANN001, ANN202 - City -> Area | None
     """The area of ``--area`` or ``--area-lonlat`` on ``city``'s grid (None: neither given)."""
-    from covpath.city import area_from_bounds
-    from covpath.crs import map_bbox
-
     box, ll = _bounds(args.area, "area"), _bounds(args.area_lonlat, "area_lonlat")
-    if box and ll:
-        raise InvalidInput("give --area or --area-lonlat, not both", "area")
-    if ll:
-        box = map_bbox(city.meta.crs_epsg, ll)
-    if box is None:
-        return None
-    return area_from_bounds(city.meta.transform, city.meta.shape, box, "area_lonlat" if ll else "area")
+    return None if box is None and ll is None else specs.map_area(city.meta, box, ll)
+
+
+def map_spec_of(city, args: argparse.Namespace):  # noqa: ANN001, ANN201 - City -> MapSpec
+    """The map of ``build-map``'s options on ``city``: :func:`covpath.specs.map_spec`, as ``POST /v1/maps``
+    makes it from the same options."""
+    return specs.map_spec(city.city_id, city.meta, args.bands, args.antenna, args.top_agl, args.exact,
+                          args.resolution, area=_bounds(args.area, "area"),
+                          area_lonlat=_bounds(args.area_lonlat, "area_lonlat"))
 
 
 @command("import-city", _cfg_import)
@@ -155,8 +154,8 @@ def _import_city(args: argparse.Namespace) -> int:
     cid = store.put_city(city)
     say(cid)
     if args.build:
-        _build(store, city, map_spec(city, args.bands, args.antenna, args.top_agl, args.exact,
-                                     args.resolution))
+        _build(store, city, specs.map_spec(city.city_id, city.meta, args.bands, args.antenna, args.top_agl,
+                                           args.exact, args.resolution))
     return 0
 
 
@@ -219,8 +218,7 @@ def _build_map(args: argparse.Namespace) -> int:
     """
     store = open_store(args)
     city = resolve_city(store, args.city)
-    _build(store, city, map_spec(city, args.bands, args.antenna, args.top_agl, args.exact, args.resolution,
-                                 area=_area(city, args)))
+    _build(store, city, map_spec_of(city, args))
     return 0
 
 

@@ -12,6 +12,7 @@ import json
 import sys
 from pathlib import Path
 
+from covpath import specs
 from covpath.cli._common import (
     command,
     open_map_ref,
@@ -35,7 +36,8 @@ def _add_positions(p: argparse.ArgumentParser) -> None:
 def _cfg_plan(p: argparse.ArgumentParser) -> None:
     # no registry import here: building the parser must stay fast for every command (covpath maps)
     _add_positions(p)
-    p.add_argument("--planner", default="caastar", help="a registered planner (covpath planners lists them)")
+    p.add_argument("--planner", default=specs.DEFAULT_PLANNER,
+                   help="a registered planner (covpath planners lists them)")
     p.add_argument("--param", action="append", metavar="KEY=VALUE",
                    help="planner parameter, repeatable (e.g. caa3d: w=0.2); covpath planners lists them")
     p.add_argument("--allow-backward", action="store_true", help="caastar: allow backward moves")

@@ -18,6 +18,7 @@ from covpath.city import CONTENT_ID, Frozen
 from covpath.errors import InvalidInput
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints
 from covpath.request import PlannerName, Position, problems
+from covpath.specs import DEFAULT_PLANNER
 from covpath.vehicle import VehicleName
 
 MAX_MISSIONS = 500
@@ -42,7 +43,7 @@ class FleetMission(Frozen):
     latest: AwareDatetime | None = None
     priority: Annotated[int, Field(ge=-1_000_000, le=1_000_000)] = 0
     speed_mps: Annotated[float, Field(gt=0.0, le=50.0, allow_inf_nan=False)] = 10.0
-    planner: PlannerName = "caastar"
+    planner: PlannerName = DEFAULT_PLANNER
     params: dict[str, Any] = Field(default_factory=dict)
     route: Annotated[tuple[Position, ...], Field(max_length=200)] = ()
     vehicle: VehicleName = "px4-multirotor"
