@@ -16,7 +16,7 @@ from fastapi import Depends, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 
 from services.api import errors, openapi
-from services.api.deps import Services, require_api_key
+from services.api.deps import Services
 from services.api.limits import BodySizeLimit
 from services.api.metrics import MetricsMiddleware
 from services.api.routes import (
@@ -32,6 +32,7 @@ from services.api.routes import (
     ui,
     zones,
 )
+from services.api.tenancy import require_api_key
 from services.settings import Settings, get_settings
 
 DESCRIPTION = """

@@ -71,7 +71,7 @@ KEY_PROBLEMS: dict[str, str] = {
     "403": f"{PROBLEMS[403]['description']}: the X-API-Key is not one of the configured keys",
 }
 """What every operation with the API-key ``security`` can answer
-(:func:`services.api.deps.require_api_key`)."""
+(:func:`services.api.tenancy.require_api_key`)."""
 
 _NULL: dict[str, Any] = {"type": "null"}
 _FILE: dict[str, Any] = {"type": "string"}

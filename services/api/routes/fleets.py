@@ -14,11 +14,12 @@ from covpath.errors import NotFound
 from covpath.fleet.model import FleetRequest
 from covpath.formats import FORMATS
 from services import keys, queue
-from services.api.deps import CallerDep, ServicesDep
+from services.api.deps import ServicesDep
 from services.api.limits import array_limit, check_array_length
 from services.api.routes.paths import _check_map
 from services.api.routes.zones import check_zone_sets
 from services.api.schemas import PROBLEMS, SUBSCRIBER_DOC, MapId, PathFormat
+from services.api.tenancy import CallerDep
 from services.callbacks import Subscriber
 from services.jobs import status_info
 

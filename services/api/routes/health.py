@@ -60,7 +60,7 @@ async def readyz(svc: ServicesDep) -> JSONResponse:
 
 async def _writable(svc: Services) -> str:
     """``"ok"`` when Redis takes a small write now -- as queueing a job needs -- once room is made in a full
-    one (:meth:`~services.api.deps.Services.make_room`, as a submission would); else why not."""
+    one (:meth:`~services.api.admission.Admission.make_room`, as a submission would); else why not."""
     for attempt in range(2):
         try:
             await svc.redis.set(keys.READY_PROBE, str(time.time()), ex=60)

@@ -16,9 +16,10 @@ from covpath.specs import map_spec
 from covpath.tiles import MAX_ZOOM, Layer, check_tile
 from covpath.volume import check_map_cost
 from services import keys, queue
-from services.api.deps import CallerDep, Services, ServicesDep
+from services.api.deps import Services, ServicesDep
 from services.api.errors import ServiceUnavailable, problem_from_record
 from services.api.schemas import PROBLEMS, MapId, MapRequest
+from services.api.tenancy import CallerDep
 from services.jobs import status_info
 
 router = APIRouter()
@@ -45,7 +46,7 @@ async def build_map(body: MapRequest, svc: ServicesDep, caller: CallerDep) -> JS
                     area=body.area, area_lonlat=body.area_lonlat, tile=body.tile)
     check_map_cost(spec, len(meta.sites), svc.settings.max_cells, svc.settings.max_map_voxels)
     map_id = spec.map_id
-    await svc.own("map", map_id)  # a tenant sees the maps it asked for (deps.Services.owns_map)
+    await svc.own("map", map_id)  # a tenant sees the maps it asked for (tenancy.Tenancy.owns_map)
     if await svc.map_state(map_id) == "complete":
         info = await svc.map_info(map_id)
         return JSONResponse(info, status_code=200, headers={"Content-Location": f"/v1/maps/{map_id}"})

@@ -17,12 +17,13 @@ from covpath.errors import MapNotReady, NotFound
 from covpath.formats import FORMATS
 from covpath.planners import PLANNERS
 from services import keys, queue
-from services.api.deps import IDEMPOTENCY_PARAM, CallerDep, Services, ServicesDep, caller_of
+from services.api.deps import Services, ServicesDep
 from services.api.errors import ServiceUnavailable, problem_from_record
 from services.api.limits import array_limit, check_array_length
 from services.api.metrics import PATH_CACHE
 from services.api.routes.zones import check_zone_sets
 from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, PathRequest
+from services.api.tenancy import IDEMPOTENCY_PARAM, CallerDep, caller_of
 from services.api.views import path_response
 from services.cache import error_expired
 from services.jobs import FINAL, status_info

@@ -20,11 +20,12 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
 from covpath.errors import InvalidInput, NotFound
-from services.api.deps import CallerDep, ServicesDep
+from services.api.deps import ServicesDep
 from services.api.limits import ARRAY_LIMITS, check_array_length
 from services.api.routes import fleets, maps, paths
 from services.api.routes.fleets import FleetBody
 from services.api.schemas import PROBLEMS, BatchRequest, FormatQuery, MapRequest, PathRequest
+from services.api.tenancy import CallerDep
 from services.jobs import PROCESS_TITLES
 
 router = APIRouter()

@@ -1,4 +1,4 @@
-"""The API's clients (services/api/deps.py) against a real Redis at ``maxmemory`` (noeviction): the Celery
+"""Job admission (services/api/admission.py) against a real Redis at ``maxmemory`` (noeviction): the Celery
 producer heals after a refused send, a submission that cannot be queued leaves nothing behind, a full Redis
 makes room by dropping the oldest cache entries, and ``/readyz`` is 503 exactly while jobs cannot be
 queued."""
