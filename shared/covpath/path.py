@@ -22,13 +22,40 @@ from covpath.metrics import path_metrics
 from covpath.planners import ProfilePath, VolumePath
 from covpath.profile import Profile
 from covpath.request import PlanRequest
-from covpath.simplify import Simplified
 
 __all__ = ["PlannedPath", "build_path"]
 
 
 SURFACE_MARGIN_M = 50.0
 """Metres around a path within which :attr:`PlannedPath.surface_max_amsl` takes the highest surface."""
+
+
+@dataclass(frozen=True)
+class Simplified:
+    """The mission's nodes (indices into the planned path, first and last included) and what they keep.
+
+    ``outage_m`` and ``mean_sinr_db`` are measured on 1 m samples of the legs, ``before`` on the
+    planned path's own legs (node to node) and ``after`` on the mission's."""
+
+    nodes: np.ndarray
+    tolerance_m: float
+    outage_m_before: float
+    outage_m_after: float
+    mean_sinr_db_before: float
+    mean_sinr_db_after: float
+    length_m: float
+    notes: tuple[str, ...] = ()
+
+    def describe(self) -> dict[str, object]:
+        """JSON-ready summary (the GeoJSON ``mission`` property)."""
+        km = max(self.length_m / 1000.0, 1e-9)
+        return {"waypoints": [int(i) for i in self.nodes], "items": int(len(self.nodes)),
+                "tolerance_m": self.tolerance_m, "items_per_km": round(len(self.nodes) / km, 2),
+                "outage_m": {"planned": round(self.outage_m_before, 2),
+                             "mission": round(self.outage_m_after, 2)},
+                "mean_sinr_db": {"planned": round(self.mean_sinr_db_before, 3),
+                                 "mission": round(self.mean_sinr_db_after, 3)},
+                "notes": list(self.notes)}
 
 
 @dataclass(frozen=True)

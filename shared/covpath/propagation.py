@@ -44,12 +44,21 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from covpath.bands import BandConfig
+
+class Band(Protocol):
+    """What the path-loss models read of a band (:class:`covpath.bands.BandConfig` is one): named here,
+    so that this module needs nothing of ``bands``, which needs its registry (:data:`MODELS`)."""
+
+    model: str
+    fc_ghz: float
+    n_los: float
+    n_nlos: float
+    pl0_los_db: float | None
+    pl0_nlos_db: float | None
 
 C_LIGHT = 299_792_458.0
 UMA_AV_MIN_H = 22.5
@@ -78,7 +87,7 @@ def _uma_38901(
     return np.where(los, pl_los, np.maximum(pl_los, pl_nlos))
 
 
-def _uma(band: BandConfig, d2: np.ndarray, dz: np.ndarray, h: np.ndarray, hb: np.ndarray, los: np.ndarray,
+def _uma(band: Band, d2: np.ndarray, dz: np.ndarray, h: np.ndarray, hb: np.ndarray, los: np.ndarray,
          d3: np.ndarray) -> np.ndarray:
     aerial = _uma_av(d3, h, band.fc_ghz, los)
     ground = _uma_38901(d2, dz, h, hb, band.fc_ghz, los)
@@ -90,7 +99,7 @@ def fspl_1m_db(fc_ghz: float) -> float:
     return 20.0 * float(np.log10(4.0 * np.pi * fc_ghz * 1e9 / C_LIGHT))
 
 
-def intercepts_db(band: BandConfig) -> tuple[float, float]:
+def intercepts_db(band: Band) -> tuple[float, float]:
     """LoS and NLoS intercepts ``PL0`` (dB at 1 m) of a log-distance-family band (NaN for ``uma``)."""
     if band.model == "close_in":
         return fspl_1m_db(band.fc_ghz), fspl_1m_db(band.fc_ghz)
@@ -99,7 +108,7 @@ def intercepts_db(band: BandConfig) -> tuple[float, float]:
     return float("nan"), float("nan")
 
 
-def _log_distance(band: BandConfig, d2: np.ndarray, dz: np.ndarray, h: np.ndarray, hb: np.ndarray,
+def _log_distance(band: Band, d2: np.ndarray, dz: np.ndarray, h: np.ndarray, hb: np.ndarray,
                   los: np.ndarray, d3: np.ndarray) -> np.ndarray:
     a_los, a_nlos = intercepts_db(band)
     lg = np.log10(d3)
@@ -138,7 +147,7 @@ checks that they agree)."""
 
 
 def path_loss_db(
-    band: BandConfig,
+    band: Band,
     d2d: np.ndarray | float,
     dz: np.ndarray | float,
     h_ut: np.ndarray | float,

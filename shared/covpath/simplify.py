@@ -26,7 +26,6 @@ when the constraints alone need more waypoints, :class:`~covpath.errors.InvalidI
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -34,43 +33,15 @@ import numpy as np
 from covpath.coverage import CoverageMap
 from covpath.errors import InvalidInput
 from covpath.metrics import OUTAGE_DB
+from covpath.path import PlannedPath, Simplified
 from covpath.profile import FlightConstraints, Profile
 
 if TYPE_CHECKING:
     from covpath.airspace.space import Airspace
-    from covpath.path import PlannedPath
 
 MAX_SINR_DROP_DB = 0.2
 """Largest drop of mean SINR (dB) a simplified leg may have, and largest change of the whole mission's."""
 _EPS_M = 1e-6
-
-
-@dataclass(frozen=True)
-class Simplified:
-    """The mission's nodes (indices into the planned path, first and last included) and what they keep.
-
-    ``outage_m`` and ``mean_sinr_db`` are measured on 1 m samples of the legs, ``before`` on the
-    planned path's own legs (node to node) and ``after`` on the mission's."""
-
-    nodes: np.ndarray
-    tolerance_m: float
-    outage_m_before: float
-    outage_m_after: float
-    mean_sinr_db_before: float
-    mean_sinr_db_after: float
-    length_m: float
-    notes: tuple[str, ...] = ()
-
-    def describe(self) -> dict[str, object]:
-        """JSON-ready summary (the GeoJSON ``mission`` property)."""
-        km = max(self.length_m / 1000.0, 1e-9)
-        return {"waypoints": [int(i) for i in self.nodes], "items": int(len(self.nodes)),
-                "tolerance_m": self.tolerance_m, "items_per_km": round(len(self.nodes) / km, 2),
-                "outage_m": {"planned": round(self.outage_m_before, 2),
-                             "mission": round(self.outage_m_after, 2)},
-                "mean_sinr_db": {"planned": round(self.mean_sinr_db_before, 3),
-                                 "mission": round(self.mean_sinr_db_after, 3)},
-                "notes": list(self.notes)}
 
 
 class _Legs:

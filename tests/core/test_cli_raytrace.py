@@ -8,8 +8,8 @@ import pytest
 
 from covpath.city import City
 from covpath.cli import main
-from covpath.cli._common import map_spec
 from covpath.raytrace.planes import load_planes
+from covpath.specs import map_spec
 from covpath.store import Store
 
 
@@ -23,7 +23,7 @@ def test_raytrace_compare_calibrate(llvm19: str, small_city: City, tmp_path: Pat
                                     capsys: pytest.CaptureFixture) -> None:
     store = Store(str(tmp_path / "store"))
     store.put_city(small_city)
-    spec = map_spec(small_city, bands="nr3500")
+    spec = map_spec(small_city.city_id, small_city.meta, "nr3500")
     store.build_map(small_city, spec)
     s = ["--store", str(tmp_path / "store")]
     m = ["--map", spec.map_id, "--band", "nr3500"]
@@ -61,7 +61,7 @@ def test_raytrace_compare_calibrate(llvm19: str, small_city: City, tmp_path: Pat
 
 def test_bad_input_names_the_field(small_store: Store, small_city: City,
                                    capsys: pytest.CaptureFixture) -> None:
-    spec = map_spec(small_city)
+    spec = map_spec(small_city.city_id, small_city.meta)
     s = ["--store", str(small_store.url)]
     for args, field in (
         (("raytrace", "--map", spec.map_id, "--band", "nr3500", "--rays", "1.5"), "rays"),

@@ -1,7 +1,7 @@
 """The import structure of the code: the core never imports the services or a web/queue library, no two
 modules import each other (directly or around a circle), and no module imports its own package (a
-package's ``__init__`` registers its submodules, never the other way round). Every import counts,
-function-level ones included; only ``if TYPE_CHECKING:`` blocks are left out."""
+package's ``__init__`` registers its submodules, never the other way round). Every import counts:
+function-level ones and those in ``if TYPE_CHECKING:`` blocks included (a type-only cycle is a knot too)."""
 
 from __future__ import annotations
 
@@ -25,14 +25,8 @@ def _modules(base: Path) -> dict[str, Path]:
 
 def _imports(path: Path, modules: set[str] | None = None) -> set[str]:
     tree = ast.parse(path.read_text())
-    skip = set()
-    for node in ast.walk(tree):  # the bodies of `if TYPE_CHECKING:`
-        if isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING":
-            skip.update(id(n) for b in node.body for n in ast.walk(b))
     names = set()
     for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
         if isinstance(node, ast.ImportFrom) and node.module and not node.level:
             subs = {f"{node.module}.{a.name}" for a in node.names}
             found = subs & (modules or set())

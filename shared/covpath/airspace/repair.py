@@ -37,10 +37,9 @@ from covpath.coverage import CoverageMap
 from covpath.crs import to_lonlat
 from covpath.errors import CovpathError
 from covpath.metrics import OUTAGE_DB
-from covpath.path import PlannedPath
+from covpath.path import PlannedPath, Simplified
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints
 from covpath.request import PlanRequest
-from covpath.simplify import Simplified
 
 OUTPUT_FORMAT = {"qgc": "plan", "ardupilot": "waypoints", "wpml": "wpml", "kml": "kml", "gpx": "gpx",
                  "geojson": "geojson"}

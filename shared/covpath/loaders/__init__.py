@@ -25,12 +25,12 @@ Paths must name existing local files (no URLs, no GDAL virtual file systems). Ge
 GDAL's GTiff driver only, so an uploaded VRT cannot make the service read other files.
 """
 
-from covpath.loaders._common import Coords, SitesInput
+from covpath.loaders._common import Coords, SitesInput, SitesOptions
 from covpath.loaders.footprints import MAX_BUILDING_HEIGHT_M, METRES_PER_LEVEL, load_footprints_city
 from covpath.loaders.geotiff import load_geotiff_city
 from covpath.loaders.ground import GROUND_TOL_M, estimate_ground, ground_method
 from covpath.loaders.osm import load_osm_city
-from covpath.loaders.sites import SiteList, SitesOptions, load_sites, sites_options
+from covpath.loaders.sites import SiteList, load_sites, sites_options
 
 __all__ = [
     "GROUND_TOL_M",

@@ -22,16 +22,17 @@ import re
 from collections.abc import Mapping, Sequence
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import pydantic
 import rasterio.errors
 import shapely
+from pydantic import Field
 from pyproj import CRS
 from pyproj.exceptions import CRSError
 
-from covpath.city import Site
+from covpath.city import Frozen, Site
 from covpath.crs import WGS84, transformer
 from covpath.errors import InvalidInput
 
@@ -233,3 +234,23 @@ def _from_validation_one(err: Any, prefix: str, rename: Mapping[str, str]) -> In
 def _short(exc: BaseException) -> str:
     msg = str(exc).strip() or type(exc).__name__
     return msg if len(msg) <= 300 else msg[:297] + "..."
+
+
+SiteFormat = Literal["csv", "geojson", "opencellid"]
+
+
+class SitesOptions(Frozen):
+    """How to read a sites file: its format, a column mapping, and the OpenCelliD filters and rules.
+
+    ``columns`` maps a field (a key of :data:`ALIASES`) to the name of the column that holds it, for a
+    CSV whose names are not among the aliases (``{"height": "ant_h", "x": "east"}``)."""
+
+    format: SiteFormat | None = None
+    columns: dict[str, str] = Field(default_factory=dict)
+    radios: tuple[str, ...] = ("LTE", "NR")
+    operator: tuple[int, int] | None = Field(
+        default=None, description="OpenCelliD (mcc, net) to keep; needed when the file has several"
+    )
+    merge_m: Annotated[float, Field(ge=0, le=500)] = 50.0
+    roof_offset_m: Annotated[float, Field(ge=0, le=50)] = 3.0
+    mast_height_m: Annotated[float, Field(gt=0, le=300)] = 25.0

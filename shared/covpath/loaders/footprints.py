@@ -37,6 +37,7 @@ from covpath.loaders._common import (
     _RASTER_ERRORS,
     Coords,
     SitesInput,
+    SitesOptions,
     _check_epsg,
     _feature_list,
     _load_json,
@@ -45,7 +46,7 @@ from covpath.loaders._common import (
     _resolve_coords,
     _short,
 )
-from covpath.loaders.sites import MAX_SITES, SitesOptions, _make_city, check_sites_count
+from covpath.loaders.sites import MAX_SITES, _make_city, check_sites_count
 
 METRES_PER_LEVEL = 3.0
 """Building height per storey when a footprint gives ``building:levels`` instead of ``height``."""

@@ -55,12 +55,13 @@ from covpath.loaders._common import (
     _PIXEL_RTOL,
     _RASTER_ERRORS,
     SitesInput,
+    SitesOptions,
     _epsg_checked,
     _local_file,
     _short,
 )
 from covpath.loaders.ground import estimate_ground, ground_method
-from covpath.loaders.sites import MAX_SITES, SitesOptions, _make_city, check_sites_count
+from covpath.loaders.sites import MAX_SITES, _make_city, check_sites_count
 
 BLOCK_SLACK = 2**22
 """Values beyond ``2 x max_pixels`` that the blocks holding band 1 may cover (tiles overhanging the

@@ -61,7 +61,7 @@ from covpath.loaders._common import _short
 from covpath.loaders._text import csv_rows
 
 if TYPE_CHECKING:
-    from covpath.loaders.sites import SitesOptions
+    from covpath.loaders._common import SitesOptions
 
 COLUMNS = ("radio", "mcc", "net", "area", "cell", "unit", "lon", "lat", "range", "samples", "changeable",
            "created", "updated", "averagesignal")

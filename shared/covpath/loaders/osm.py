@@ -64,10 +64,10 @@ from rasterio.transform import Affine
 from covpath.city import Area, City
 from covpath.crs import WGS84, lonlat_box, transformer, utm_epsg
 from covpath.errors import CovpathError, InputTooLarge, InvalidInput
-from covpath.loaders._common import SitesInput, _check_epsg, _local_file, _short
+from covpath.loaders._common import SitesInput, SitesOptions, _check_epsg, _local_file, _short
 from covpath.loaders.footprints import MAX_BUILDING_HEIGHT_M, buildings_city
 from covpath.loaders.geotiff import _check_covers, _check_geotiff_header, _read_geotiff, _resample
-from covpath.loaders.sites import MAX_SITES, SitesOptions, check_sites_count
+from covpath.loaders.sites import MAX_SITES, check_sites_count
 
 STOREY_M = 3.0
 """Height of one storey (``building:levels``, ``roof:levels``, ``building:min_level``)."""

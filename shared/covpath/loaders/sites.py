@@ -25,18 +25,19 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any
 
 import numpy as np
 import pydantic
-from pydantic import Field
 
-from covpath.city import Area, City, CityMeta, Frozen, Sector, Site, import_area
+from covpath.city import Area, City, CityMeta, Sector, Site, import_area
 from covpath.crs import WGS84, transformer
 from covpath.errors import InputTooLarge, InvalidInput
 from covpath.loaders._common import (
     Coords,
+    SiteFormat,
     SitesInput,
+    SitesOptions,
     _check_epsg,
     _feature_list,
     _from_validation,
@@ -48,8 +49,6 @@ from covpath.loaders._common import (
     _short,
 )
 from covpath.loaders._text import csv_rows
-
-SiteFormat = Literal["csv", "geojson", "opencellid"]
 
 ALIASES: dict[str, tuple[str, ...]] = {
     "id": ("id", "site_id", "site", "name", "site_name", "cell_id", "enodeb_id", "gnodeb_id"),
@@ -65,23 +64,6 @@ ALIASES: dict[str, tuple[str, ...]] = {
     "crs": ("crs", "epsg", "srid"),
 }
 """CSV column names understood for each field (after lower-casing, blanks and hyphens as ``_``)."""
-
-
-class SitesOptions(Frozen):
-    """How to read a sites file: its format, a column mapping, and the OpenCelliD filters and rules.
-
-    ``columns`` maps a field (a key of :data:`ALIASES`) to the name of the column that holds it, for a
-    CSV whose names are not among the aliases (``{"height": "ant_h", "x": "east"}``)."""
-
-    format: SiteFormat | None = None
-    columns: dict[str, str] = Field(default_factory=dict)
-    radios: tuple[str, ...] = ("LTE", "NR")
-    operator: tuple[int, int] | None = Field(
-        default=None, description="OpenCelliD (mcc, net) to keep; needed when the file has several"
-    )
-    merge_m: Annotated[float, Field(ge=0, le=500)] = 50.0
-    roof_offset_m: Annotated[float, Field(ge=0, le=50)] = 3.0
-    mast_height_m: Annotated[float, Field(gt=0, le=300)] = 25.0
 
 
 def sites_options(format: str | None = None, columns: str | None = None, radios: str | None = None,
