@@ -39,7 +39,7 @@ BUILDS = f"{PREFIX}:builds"
 EPOCH = f"{PREFIX}:epoch"
 """When this Redis first saw a covpath worker (no TTL): its absence means Redis lost its data, and the
 worker that sets it again resumes the store's unfinished builds
-(:func:`services.worker.tasks.resume_builds`)."""
+(:func:`services.worker.heal.resume_builds`)."""
 
 READY_PROBE = f"{PREFIX}:ready-probe"
 """Written by ``/readyz`` (TTL 60 s): whether Redis takes writes, as queueing a job needs."""

@@ -1,7 +1,7 @@
 """The queue both sides share: the Celery configuration, the queues and the task names and routes.
 
 The API imports this module to send tasks (:func:`make_app` without tasks: a producer); the worker's
-app (:mod:`services.worker.app`) is the same configuration with :mod:`services.worker.tasks` included.
+app (:mod:`services.worker.app`) is the same configuration with its task modules included.
 Task names are the constants below, so the two sides cannot disagree on them.
 
 Reliability, chosen on purpose:
@@ -138,7 +138,7 @@ def _deliver_when_full() -> None:
     kombu writes every delivered message to its ``unacked`` index (so that a dead worker's messages can
     be restored after the visibility timeout); with Redis full that write fails and the worker exited.
     Then the message is kept in memory only and run: if this worker dies before finishing it, the heartbeat
-    healer (:func:`services.worker.tasks.heal_jobs`) redoes its job instead of the visibility timeout.
+    healer (:func:`services.worker.heal.heal_jobs`) redoes its job instead of the visibility timeout.
     """
     import logging
 
