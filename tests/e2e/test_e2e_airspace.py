@@ -100,4 +100,4 @@ def test_bad_zone_and_mission_files_are_422_naming_the_field(client: httpx.Clien
         r = client.post("/v1/routes/check", files={"file": (name, data)},
                         data={"map": built["map_id"], "band": "lte1800"})
         assert r.status_code == 422, (name, r.text)
-        assert r.json()["field"]
+        assert r.json()["field"] == "file" or r.json()["field"].startswith("file."), r.text  # the form field

@@ -16,7 +16,7 @@ from fastapi import APIRouter, File, Form, UploadFile
 from fastapi.responses import Response
 from pydantic import AwareDatetime, TypeAdapter, ValidationError
 
-from covpath.errors import InvalidInput
+from covpath.errors import CovpathError, InvalidInput
 from services import keys, queue
 from services.api.deps import ServicesDep
 from services.api.routes.maps import answer_query, band_info
@@ -39,6 +39,12 @@ def _ids(text: str | None, field: str) -> list[str]:
     return out
 
 
+def _in_file(field: str | None) -> str:
+    """A place the mission loader names (``points[3].alt``, a KMZ member) as a field of the form: under
+    ``file``."""
+    return "file" if not field or field == "file" else f"file.{field}"
+
+
 async def _mission_query(svc: ServicesDep, file: UploadFile, map: str, band: str, format: str | None,
                          zones: str | None, authorisations: str | None, departure: datetime | None,
                          speed_mps: float, zone_buffer_m: float, task: str, kind: str,
@@ -55,7 +61,11 @@ async def _mission_query(svc: ServicesDep, file: UploadFile, map: str, band: str
     await band_info(svc, map_id, band)
     await check_zone_sets(svc, zone_ids)
     data = await file.read()
-    mission = await svc.in_thread(read_mission, data, file.filename, format)
+    try:
+        mission = await svc.in_thread(read_mission, data, file.filename, format)
+    except CovpathError as e:  # the loader names places in the file: under the form field that holds it
+        raise type(e)(e.reason, _in_file(e.field),
+                      tuple((_in_file(f), r) for f, r in e.problems)) from None
     body = {"format": mission.format, "speed_mps": mission.speed_mps, "notes": list(mission.notes),
             "points": [dataclasses.asdict(p) for p in mission.points]}
     opts = {"zones": zone_ids, "authorisations": auth, "speed_mps": speed_mps, "zone_buffer_m": zone_buffer_m,
