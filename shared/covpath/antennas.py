@@ -21,7 +21,7 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import Field
 
-from covpath.city import Frozen
+from covpath.frozen import Frozen
 
 
 class AntennaModel(Frozen):

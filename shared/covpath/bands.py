@@ -22,8 +22,8 @@ from typing import Annotated, Literal
 
 from pydantic import Field, SerializerFunctionWrapHandler, model_serializer, model_validator
 
-from covpath.city import Frozen
 from covpath.errors import InvalidInput, NotFound
+from covpath.frozen import Frozen
 from covpath.propagation import MODELS
 
 THERMAL_NOISE_DBM_HZ = -174.0

@@ -21,9 +21,10 @@ from dataclasses import dataclass, field
 from typing import Annotated
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 from covpath.errors import InvalidInput
+from covpath.frozen import Frozen
 
 CONTENT_ID = r"[0-9a-f]{16}"
 """The form of every content-addressed id (cities, maps): 16 lower-case hex digits of a SHA-256."""
@@ -33,12 +34,6 @@ MAX_HOLE_SHARE = 0.01
 
 DEFAULT_MARGIN_M = 250
 """Default evaluation area: the DSM minus this margin on every side (the paper: 1.5 km map, 1 km^2 area)."""
-
-
-class Frozen(BaseModel):
-    """Base for covpath's specs: immutable, no unknown fields, JSON round-trip."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
 
 class Sector(Frozen):

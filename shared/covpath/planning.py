@@ -38,9 +38,9 @@ import numpy as np
 from covpath.airspace.route import route_around
 from covpath.airspace.space import Airspace, compile_airspace
 from covpath.airspace.zones import ZoneSet
-from covpath.city import Frozen
 from covpath.coverage import CoverageMap
 from covpath.errors import InfeasiblePosition, InputTooLarge, InvalidInput, NoFeasiblePath, NotFound
+from covpath.frozen import Frozen
 from covpath.path import PlannedPath, build_path
 from covpath.planners import (
     PLANNERS,

@@ -24,7 +24,7 @@ from typing import Annotated
 import numpy as np
 from pydantic import Field
 
-from covpath.city import Frozen
+from covpath.frozen import Frozen
 
 
 class FlightConstraints(Frozen):

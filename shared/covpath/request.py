@@ -16,8 +16,9 @@ from pydantic import AwareDatetime, ConfigDict, Field, ValidationError, model_va
 from pydantic_core import PydanticCustomError
 
 from covpath.airspace.space import DEFAULT_BUFFER_M
-from covpath.city import CONTENT_ID, Frozen
+from covpath.city import CONTENT_ID
 from covpath.errors import InvalidInput
+from covpath.frozen import Frozen
 from covpath.planners import PLANNERS, PlannerSpec
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints
 from covpath.specs import DEFAULT_PLANNER

@@ -37,7 +37,7 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import Field
 
-from covpath.city import Frozen
+from covpath.frozen import Frozen
 
 __all__ = ["VEHICLES", "Flight", "VehicleName", "VehicleProfile", "fly"]
 

@@ -41,8 +41,9 @@ from pydantic import Field, model_validator
 from covpath import _kernels
 from covpath.antennas import AntennaModel, sector_gain_db
 from covpath.bands import BandConfig
-from covpath.city import CONTENT_ID, Area, City, Frozen
+from covpath.city import CONTENT_ID, Area, City
 from covpath.errors import InputTooLarge
+from covpath.frozen import Frozen
 from covpath.propagation import MODELS, intercepts_db, path_loss_db
 
 MODEL_VERSION = "6"

@@ -28,7 +28,7 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import AwareDatetime, Field, model_validator
 
-from covpath.city import Frozen
+from covpath.frozen import Frozen
 
 Reference = Literal["AGL", "AMSL", "WGS84"]
 Restriction = Literal["PROHIBITED", "REQ_AUTHORISATION", "CONDITIONAL", "NO_RESTRICTION"]

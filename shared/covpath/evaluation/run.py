@@ -19,9 +19,9 @@ import numpy as np
 from covpath._path_kernels import path_summary
 from covpath.airspace.route import route_around
 from covpath.airspace.space import Airspace
-from covpath.city import Frozen
 from covpath.coverage import CoverageMap
 from covpath.errors import InvalidInput, NoFeasiblePath, NotFound
+from covpath.frozen import Frozen
 from covpath.metrics import OUTAGE_DB, outage_runs
 from covpath.planners import PLANNERS, CaaStarParams, VolumePath, feasible_levels, passable
 from covpath.planners._search import Space, corridor, route_corridor

@@ -14,8 +14,9 @@ from pydantic import AwareDatetime, Field, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
 from covpath.airspace.zones import ZoneSet
-from covpath.city import CONTENT_ID, Frozen
+from covpath.city import CONTENT_ID
 from covpath.errors import InvalidInput
+from covpath.frozen import Frozen
 from covpath.profile import DEFAULT_CONSTRAINTS, FlightConstraints
 from covpath.request import PlannerName, Position, problems
 from covpath.specs import DEFAULT_PLANNER

@@ -32,9 +32,10 @@ from pydantic import Field
 from pyproj import CRS
 from pyproj.exceptions import CRSError
 
-from covpath.city import Frozen, Site
+from covpath.city import Site
 from covpath.crs import WGS84, transformer
 from covpath.errors import InvalidInput
+from covpath.frozen import Frozen
 
 _PIXEL_RTOL = 1e-6
 """Relative tolerance on pixel sizes (1 m, square) and on whole-metre extents."""

@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from covpath.city import Frozen
 from covpath.errors import InfeasiblePosition, NoFeasiblePath
+from covpath.frozen import Frozen
 from covpath.profile import Profile
 
 

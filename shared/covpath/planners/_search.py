@@ -16,8 +16,8 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import Field
 
-from covpath.city import Frozen
 from covpath.errors import InvalidInput, NoFeasiblePath
+from covpath.frozen import Frozen
 from covpath.planners._base import VolumePath, feasible_band
 from covpath.planners._kernels import HALF_LUT, caa3d_search, corridor_cells, cost_factors
 from covpath.profile import Profile

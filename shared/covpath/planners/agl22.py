@@ -28,7 +28,7 @@ from typing import Annotated
 import numpy as np
 from pydantic import Field
 
-from covpath.city import Frozen
+from covpath.frozen import Frozen
 from covpath.planners._base import PlannerSpec, ProfilePath, check_endpoints, check_passable, feasible_band
 from covpath.planners._kernels import follow_targets
 from covpath.profile import Profile

@@ -40,8 +40,8 @@ from typing import Annotated
 
 from pydantic import Field
 
-from covpath.city import Frozen
 from covpath.errors import NoFeasiblePath
+from covpath.frozen import Frozen
 from covpath.planners._base import (
     PlannerSpec,
     ProfilePath,

@@ -22,7 +22,7 @@ Example: the best SINR is at level 3, then level 1:
 
 from __future__ import annotations
 
-from covpath.city import Frozen
+from covpath.frozen import Frozen
 from covpath.planners._base import (
     PlannerSpec,
     ProfilePath,

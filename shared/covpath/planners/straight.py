@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from covpath.city import Frozen
 from covpath.errors import NoFeasiblePath
+from covpath.frozen import Frozen
 from covpath.planners._base import PlannerSpec, ProfilePath, check_endpoints, check_passable, feasible_band
 from covpath.planners._kernels import follow_targets
 from covpath.profile import Profile

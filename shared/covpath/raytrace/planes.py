@@ -35,8 +35,9 @@ from pydantic import Field, field_validator
 
 from covpath import _kernels
 from covpath.bands import BandConfig
-from covpath.city import City, Frozen
+from covpath.city import City
 from covpath.errors import InvalidInput, NotFound
+from covpath.frozen import Frozen
 from covpath.volume import Links, MapSpec, cell_tx_power, cells_of, links_at, sinr_of
 
 MAX_HEIGHTS = 8
