@@ -62,29 +62,37 @@ class Admission:
     async def send(self, name: str, args: list[Any]) -> None:
         """Enqueue task ``name`` (routed to its queue by :mod:`services.queue`). Any failure to publish
         is a 503 (:class:`RedisFull` when Redis refused it for memory). The Celery producer's pools are
-        then dropped and re-made at the next send (:meth:`_new_producer`), never closed for good: kombu
-        leaves a pooled connection broken by an ``OOM`` reply, and a pool closed by ``force_close_all``
-        stays closed (every later send failed until a restart)."""
-        try:
-            await run_in_threadpool(self.celery.send_task, name, args=args)
-        except Exception as e:  # noqa: BLE001 - Redis down, full (OOM reply), or a broken pooled connection
-            self._new_producer()
-            if cache.is_full(e):
-                raise RedisFull("Redis is full (maxmemory) and refused the task; retry shortly") from e
-            if isinstance(e, KombuOperationalError | OSError):
-                raise ServiceUnavailable(f"cannot queue the task: {e}") from e
-            raise ServiceUnavailable(f"cannot queue the task ({type(e).__name__}); retry shortly") from e
+        then dropped and re-made (:meth:`_new_producer`), never closed for good: kombu leaves a pooled
+        connection broken by an ``OOM`` reply, and a pool closed by ``force_close_all`` stays closed
+        (every later send failed until a restart). A send that fails on such a broken connection
+        (kombu's ``AttributeError``, not Redis' answer) is tried once more on the new producer."""
+        for attempt in range(2):
+            try:
+                await run_in_threadpool(self.celery.send_task, name, args=args)
+                return
+            except Exception as e:  # noqa: BLE001 - Redis down, full (OOM reply), or a broken connection
+                self._new_producer()
+                if cache.is_full(e):
+                    raise RedisFull("Redis is full (maxmemory) and refused the task; retry shortly") from e
+                if isinstance(e, KombuOperationalError | OSError):
+                    raise ServiceUnavailable(f"cannot queue the task: {e}") from e
+                if attempt:
+                    raise ServiceUnavailable(f"cannot queue the task ({type(e).__name__}); retry "
+                                             "shortly") from e
+                log.warning("sending %s failed on a broken producer (%s); trying a new one", name, e)
 
     def _new_producer(self) -> None:
         """Drop the Celery producer -- its app, connection and producer pools -- for a new one: the next
-        send connects afresh (a pooled kombu connection that got an ``OOM`` reply is not reusable)."""
+        send connects afresh (a pooled kombu connection that got an ``OOM`` reply is not reusable). The
+        old pools are closed before the new app exists, so nothing of the new one can be among them."""
         from kombu import pools
 
-        old, self.celery = self.celery, make_app()
+        old = self.celery
         with contextlib.suppress(Exception):
             pools.reset()  # closes every pooled connection of this process and forgets the pools
         with contextlib.suppress(Exception):
             old.close()
+        self.celery = make_app()
 
     async def make_room(self) -> int:
         """Delete the oldest cache entries of the main Redis to make room for a refused write
