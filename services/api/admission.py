@@ -191,21 +191,15 @@ class Admission:
         """Delete a job whose task was never queued, and everything naming it (deletions only, which a
         full Redis accepts); waiters that joined it are woken and find it gone (503, retry)."""
         try:
-            await self._forget_script(keys=[keys.job(job_id), keys.JOBS_INDEX, keys.WATCH, claim or "",
-                                            keys.owners("job", job_id), keys.subscribers(job_id),
-                                            keys.DONE_CHANNEL],
-                                      args=[job_id, 1 if claim else 0])
+            forget = self.redis.register_script(_FORGET)  # rare: a job that could not be queued
+            await forget(keys=[keys.job(job_id), keys.JOBS_INDEX, keys.WATCH, claim or "",
+                               keys.owners("job", job_id), keys.subscribers(job_id), keys.DONE_CHANNEL],
+                         args=[job_id, 1 if claim else 0])
             t = TENANT.get()
             if t is not None:
                 await self.redis.zrem(keys.client_jobs(t.client), job_id)
         except aioredis.RedisError as e:  # Redis away: the job record goes with it, or expires
             log.warning("job %s was not queued and could not be deleted: %s", job_id, e)
-
-    @property
-    def _forget_script(self):  # noqa: ANN202 - redis.asyncio Script
-        if self.__dict__.get("_forget_lua") is None:
-            self.__dict__["_forget_lua"] = self.redis.register_script(_FORGET)
-        return self.__dict__["_forget_lua"]
 
     async def _admit(self, task: str, caller: Caller | None) -> None:
         """Backpressure and the per-client rate limit of new jobs (see :meth:`submit`)."""
